@@ -1,0 +1,108 @@
+"""Rotations and homogeneous transforms.
+
+TAA (translation-axis-angle, the paper's eq. 2) is a 6-vector ``[x, y, z, rx, ry, rz]``:
+position in m and a rotation vector ``r = theta * axis`` in rad. A transform ``T_a_b``
+is the (4, 4) pose of frame b in frame a (eq. 4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_SMALL = 1e-8  # rad: below this, Rodrigues uses its Taylor series
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v], the (3, 3) cross-product matrix: ``skew(v) @ u == cross(v, u)``."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def vee(S: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`skew` on the antisymmetric part of a (3, 3) matrix."""
+    return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+
+
+def rotvec_to_matrix(r: np.ndarray) -> np.ndarray:
+    """Rodrigues (eq. 3): R = I + sin|r| [r]/|r| + (1 - cos|r|) [r]^2/|r|^2.
+
+    Args:
+        r: (3,) rotation vector, rad.
+    Returns:
+        (3, 3) rotation matrix. Series coefficients are used for |r| < 1e-8.
+    """
+    r = np.asarray(r, dtype=float)
+    theta = float(np.linalg.norm(r))
+    K = skew(r)
+    if theta < _SMALL:
+        a, b = 1.0 - theta**2 / 6.0, 0.5 - theta**2 / 24.0
+    else:
+        a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta**2
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """Log map: the rotation vector of R with angle in [0, pi].
+
+    Robust near 0 (series) and near pi (axis from the symmetric part, sign from the
+    antisymmetric part); at exactly pi either of the two equal answers is returned.
+    """
+    R = np.asarray(R, dtype=float)
+    v = vee(R)  # = sin(theta) * axis
+    s = float(np.linalg.norm(v))
+    c = 0.5 * (np.trace(R) - 1.0)
+    theta = float(np.arctan2(s, c))
+    if theta < _SMALL:
+        return v * (1.0 + theta**2 / 6.0)
+    if c > 0.0:
+        return v * (theta / s)
+    # Near pi: S = cos(theta) I + (1 - cos(theta)) a a^T.
+    aa = (0.5 * (R + R.T) - c * np.eye(3)) / (1.0 - c)
+    k = int(np.argmax(np.diag(aa)))
+    axis = aa[:, k] / np.sqrt(aa[k, k])
+    if axis @ v < 0.0:
+        axis = -axis
+    return theta * axis
+
+
+def rot_z(angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` rad about z."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def make_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(4, 4) T = [[R, p], [0, 1]] from a (3, 3) rotation and a (3,) translation."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def taa_to_transform(taa: np.ndarray) -> np.ndarray:
+    """(4, 4) transform from a (6,) TAA vector [m, rad]."""
+    taa = np.asarray(taa, dtype=float)
+    if taa.shape != (6,):
+        raise ValueError(f"a TAA pose has 6 numbers, got shape {taa.shape}")
+    return make_transform(rotvec_to_matrix(taa[3:]), taa[:3])
+
+
+def transform_to_taa(T: np.ndarray) -> np.ndarray:
+    """(6,) TAA vector [m, rad] of a (4, 4) transform (angle in [0, pi])."""
+    return np.concatenate([T[:3, 3], matrix_to_rotvec(T[:3, :3])])
+
+
+def inverse(T: np.ndarray) -> np.ndarray:
+    """T^-1 = [[R^T, -R^T p], [0, 1]]."""
+    R, p = T[:3, :3], T[:3, 3]
+    return make_transform(R.T, -R.T @ p)
+
+
+def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """T <> p (eq. 5) for (..., 3) points: R p + t."""
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle in [0, pi] rad of a rotation matrix."""
+    return float(np.linalg.norm(matrix_to_rotvec(R)))
