@@ -84,6 +84,9 @@ def translation_scale_interval(sp: SPGeometry, T_bottom_top: np.ndarray) -> tupl
     R, p = T_bottom_top[:3, :3], T_bottom_top[:3, 3]
     c = sp.joints_top @ R.T - sp.joints_bottom
     a, b, cc = p @ p, 2 * c @ p, np.einsum("ij,ij->i", c, c)
+    if a < 1e-18:  # no translation to scale: the lengths do not depend on s
+        ok = np.all(cc >= sp.length_min**2) and np.all(cc <= sp.length_max**2)
+        return (0.0, np.inf) if ok else None
     lo, hi = 0.0, np.inf  # the translation keeps its direction: s >= 0
     forbidden: list[tuple[float, float]] = []
     for bj, cj in zip(b, cc):
