@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, TextIO
@@ -171,6 +172,47 @@ def cmd_dataset(args: argparse.Namespace, config: AssemblerConfig) -> int:
     return 0
 
 
+def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.core import multistart  # casadi: loaded only by the commands that optimise
+    from assembler_ros.core.opt import OptOptions
+
+    if args.starts < 1:
+        raise UsageError(f"--starts: need at least 1, got {args.starts}")
+    if args.workers < 1:
+        raise UsageError(f"--workers: need at least 1, got {args.workers}")
+    goals = _goals_from_args(args)
+    options = OptOptions(enforce_force_max=args.enforce_force_max)
+    requests = [multistart.PoseRequest(g, args.init, args.starts, args.formulation, options, seed=k)
+                for k, g in enumerate(goals)]
+    if len(requests) == 1:
+        results = iter([multistart.solve_parallel_starts(config, requests[0], args.workers)])
+    else:
+        results = multistart.solve_many(config, requests, args.workers)
+    bar = tqdm(total=len(requests), desc="pose", file=sys.stderr, disable=len(requests) < 2, leave=False)
+
+    def docs() -> Iterator[dict]:
+        for goal, result in zip(goals, results):
+            bar.update(1)
+            yield result.to_document(goal)
+
+    try:
+        _write_lines(args.output, docs())
+    finally:
+        bar.close()
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.bench import poses
+
+    for name in ("n", "starts", "workers"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"--{name}: need at least 1, got {getattr(args, name)}")
+    command = "assembler " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("assembler") else "assembler bench poses"
+    return poses.main(config, args.n, args.seed, args.starts, args.workers, args.literal_n,
+                      Path(args.out), Path(args.datasets) if args.datasets else None, command)
+
+
 def _print_report(name: str, report: PoseReport, config: AssemblerConfig, note: str) -> None:
     print(f"\n{name} ({note})")
     print(f"  valid: {report.valid}   force-valid: {report.force_valid}   "
@@ -204,8 +246,15 @@ def cmd_demo(args: argparse.Namespace, config: AssemblerConfig) -> int:
     sik = sik_init(config, goal)
     _print_report("SIK initialiser", evaluate(config, sik.T_base_plate, T_goal), config,
                   f"recourse rescaled SPs {list(sik.rescaled)}, could not fix {list(sik.unfixable)}")
-    print("\nThe initialisers reach the goal but overload the bottom SP: force-optimal pose "
-          "optimisation (OPT) is what brings the forces under f_max.")
+    from assembler_ros.core.opt import optimise  # casadi: loaded only where it is used
+
+    result = optimise(config, goal, same.T_base_plate, start="same")
+    _print_report("OPT, force-optimal pose", result.report, config,
+                  f"{result.status.value} from the same-SP start: {result.iterations} IPOPT iterations, "
+                  f"{1e3 * result.solve_time:.0f} ms")
+    print(f"\nOPT moves the interior plates so the largest leg force drops from "
+          f"{evaluate(config, same.T_base_plate).max_force:.1f} N to {result.max_force:.1f} N "
+          f"with the end effector still at the goal.")
     return 0
 
 
@@ -239,6 +288,32 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("-o", "--output", metavar="FILE", required=True)
     d.set_defaults(run=cmd_dataset)
+
+    o = sub.add_parser("pose", parents=[common], help="force-optimal pose (OPT) for goals")
+    g = o.add_mutually_exclusive_group(required=True)
+    g.add_argument("--goal", nargs=6, type=float, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+    g.add_argument("--goals", metavar="FILE", help="JSON Lines, each record with a 'goal' key")
+    o.add_argument("--init", choices=sorted(INITIALISERS), default="same", help="the first start")
+    o.add_argument("--starts", type=int, default=1, metavar="K",
+                   help="starts in all: init, the other same-SP reflection, SIK, random perturbations")
+    o.add_argument("--formulation", choices=["reduced", "literal"], default="reduced")
+    o.add_argument("--enforce-force-max", action="store_true", help="constrain max |force| <= f_max (M18)")
+    o.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="processes: over goals for a file, over starts for one goal (default: all cores)")
+    o.add_argument("-o", "--output", metavar="FILE")
+    o.set_defaults(run=cmd_pose)
+
+    b = sub.add_parser("bench", parents=[common], help="benchmarks that reproduce the paper's tables")
+    bsub = b.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    bp = bsub.add_parser("poses", parents=[common], help="Tables 1-2, Figures 7-8: GEN, SIK and OPT on the datasets")
+    bp.add_argument("-n", type=int, default=1000, help="goals per dataset")
+    bp.add_argument("--seed", type=int, default=1, help="dataset seed")
+    bp.add_argument("--starts", type=int, default=4, help="multi-start size for goals one start leaves over f_max")
+    bp.add_argument("--literal-n", type=int, default=100, help="goals per dataset solved with both formulations")
+    bp.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    bp.add_argument("--datasets", metavar="DIR", help="read <kind>.jsonl from DIR instead of generating")
+    bp.add_argument("--out", metavar="DIR", default="bench/results/poses")
+    bp.set_defaults(run=cmd_bench)
 
     m = sub.add_parser("demo", parents=[common], help="the main job: rest and bent-over stacks, checked")
     m.set_defaults(run=cmd_demo)

@@ -53,8 +53,8 @@ def _tilt_cosine(T: np.ndarray) -> float:
     return float(p[2] / max(np.linalg.norm(p), 1e-300))
 
 
-def same_sp_init(config: AssemblerConfig, goal_taa: np.ndarray) -> SameSPResult:
-    """Same-SP initial stack for a goal end-effector pose.
+def same_sp_tries(config: AssemblerConfig, goal_taa: np.ndarray) -> list[SameSPResult]:
+    """Both same-SP stacks for a goal: the first try, then (for a rotated goal) the reflected one.
 
     Args:
         goal_taa: (6,) goal of plate N in the base frame, TAA [m, rad]. Its rotation
@@ -63,12 +63,20 @@ def same_sp_init(config: AssemblerConfig, goal_taa: np.ndarray) -> SameSPResult:
     goal_taa = np.asarray(goal_taa, dtype=float)
     n = config.num_sps
     r = normalise_rotation(goal_taa[3:])
-    tries = [(False, shared_pose(n, goal_taa[:3], r))]
     theta = float(np.linalg.norm(r))
-    if theta > 0:
-        tries.append((True, shared_pose(n, goal_taa[:3], r * (theta - 2 * math.pi) / theta)))
-    for reflected, T in tries:
-        if _tilt_cosine(T) > math.cos(MAX_TILT):
-            return SameSPResult(compose(np.repeat(T[None], n, axis=0)), reflected, True)
-    reflected, T = max(tries, key=lambda t: _tilt_cosine(t[1]))
-    return SameSPResult(compose(np.repeat(T[None], n, axis=0)), reflected, False)
+    rotations = [(False, r)] + ([(True, r * (theta - 2 * math.pi) / theta)] if theta > 0 else [])
+    out = []
+    for reflected, rot in rotations:
+        T = shared_pose(n, goal_taa[:3], rot)
+        out.append(SameSPResult(compose(np.repeat(T[None], n, axis=0)), reflected,
+                                _tilt_cosine(T) > math.cos(MAX_TILT)))
+    return out
+
+
+def same_sp_init(config: AssemblerConfig, goal_taa: np.ndarray) -> SameSPResult:
+    """The same-SP initial stack: the first accepted try, else the try closer to vertical."""
+    tries = same_sp_tries(config, goal_taa)
+    for t in tries:
+        if t.accepted:
+            return t
+    return max(tries, key=lambda t: _tilt_cosine(t.T_base_plate[1]))

@@ -6,8 +6,8 @@ length so a straight column of plates comes out evenly spaced; plate i sits at
 parameter i / N. Plate rotations come from recursive averaging of the middle plate(s)
 between two plates whose rotations are known. Recourse: an SP with a leg outside
 [L_min, L_max] has its translation rescaled (rotation kept) until every leg is within
-bounds, and the plates above it follow, so the end effector may leave the goal; the
-result is then reported invalid by the validity check.
+bounds and the plates above it are planned again from its new top plate; a rescaled
+top SP moves the end effector off the goal, which the validity check then reports.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import dataclasses
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.config import AssemblerConfig, SPGeometry
 from assembler_ros.core.kinematics import leg_lengths
 from assembler_ros.core.transforms import (
     apply,
+    inverse,
     make_transform,
     matrix_to_rotvec,
     rotvec_to_matrix,
@@ -120,25 +120,42 @@ def rescale_into_bounds(sp: SPGeometry, T_bottom_top: np.ndarray) -> np.ndarray 
     return make_transform(T_bottom_top[:3, :3], s * T_bottom_top[:3, 3])
 
 
+def sik_chain(config: AssemblerConfig, num_sps: int, T_base_start: np.ndarray, T_base_goal: np.ndarray) -> np.ndarray:
+    """(num_sps + 1, 4, 4): the spline stack from a start plate to the goal, base frame.
+
+    The spline and the rotation averaging are computed in the start plate's frame, so the
+    same construction serves the whole chain and the part above a rescaled SP.
+    """
+    T_start_goal = inverse(T_base_start) @ T_base_goal
+    centres = spline_centres(num_sps, float(config.rest_pose[2]), T_start_goal)
+    rotations = recursive_rotations(num_sps, T_start_goal[:3, :3])
+    return np.array([T_base_start @ make_transform(R, p) for R, p in zip(rotations, centres)])
+
+
 def sik_init(config: AssemblerConfig, goal_taa: np.ndarray) -> SIKResult:
-    """SIK initial stack for a goal end-effector pose (6,) TAA [m, rad], base frame."""
+    """SIK initial stack for a goal end-effector pose (6,) TAA [m, rad], base frame.
+
+    Recourse, SP by SP from the base: an SP with a leg out of [L_min, L_max] has its
+    translation rescaled into bounds (rotation kept) and the plates above it are planned
+    again by the spline from its new top plate to the goal ("the end effector position is
+    recalculated accordingly"). Only a rescaled top SP moves the end effector off the goal.
+    """
     n = config.num_sps
     T_goal = taa_to_transform(goal_taa)
-    height = float(config.rest_pose[2])
-    centres = spline_centres(n, height, T_goal)
-    rotations = recursive_rotations(n, T_goal[:3, :3])
-    plates = np.array([make_transform(R, p) for R, p in zip(rotations, centres)])
-    rel = decompose(plates)
+    plates = sik_chain(config, n, np.eye(4), T_goal)
     rescaled, unfixable = [], []
     for i in range(n):
         sp = config.sp(i)
-        lengths = leg_lengths(sp, rel[i])
+        rel = inverse(plates[i]) @ plates[i + 1]
+        lengths = leg_lengths(sp, rel)
         if np.all(lengths >= sp.length_min) and np.all(lengths <= sp.length_max):
             continue
-        fixed = rescale_into_bounds(sp, rel[i])
+        fixed = rescale_into_bounds(sp, rel)
         if fixed is None:
             unfixable.append(i)
-        else:
-            rel[i] = fixed
-            rescaled.append(i)
-    return SIKResult(compose(rel), tuple(rescaled), tuple(unfixable))
+            continue
+        rescaled.append(i)
+        plates[i + 1] = plates[i] @ fixed
+        if i + 1 < n:
+            plates[i + 1:] = sik_chain(config, n - i - 1, plates[i + 1], T_goal)
+    return SIKResult(plates, tuple(rescaled), tuple(unfixable))

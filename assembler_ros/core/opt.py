@@ -1,0 +1,360 @@
+"""Force-optimal pose optimisation, OPT (Section 3.4, with NOTES.md statics).
+
+For a goal end-effector pose, choose the interior plate poses minimising the largest
+|leg force| subject to every kinematic validity constraint, with the base fixed and
+plate N exactly at the goal (M13), solved by IPOPT through CasADi.
+
+Two formulations of the same problem (``formulation=``):
+
+- ``"reduced"`` (default): the driving variables only, the interior plate poses, each
+  as a position and a Gibbs vector w relative to an anchor rotation (R = R_anchor
+  cayley(w): no orthonormality constraints), plus the leg forces as variables tied by
+  the equilibrium equalities Jt tau = -W and the epigraph variable t >= |tau|. Plate 0
+  and plate N are constants, so the end effector is at the goal by construction.
+- ``"literal"``: the paper's QCQP as it stands (:mod:`opt_literal`), every auxiliary
+  quantity a variable with its defining equality.
+
+Robustness (3.4.4): IPOPT runs at most k iterations at a time (k = 500, halved on each
+solver error, up to 5 retries, 2,500 iterations in all); between runs the model is
+re-initialised from the current plates (re-anchored rotations, end effector reset). A
+first "locally infeasible" answer costs k iterations and re-initialises; a second one in
+a row ends the solve as infeasible. Every result is re-checked with the numpy core and
+reports what the numpy core says.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import time
+from typing import Callable
+
+from assembler_ros.core._casadi import ca
+import numpy as np
+
+from assembler_ros.core import symbolic
+from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.evaluation import PoseReport, evaluate
+from assembler_ros.core.pose_document import to_document
+from assembler_ros.core.kinematics import ROTATION_CONSTRAINTS
+from assembler_ros.core.statics import leg_forces
+from assembler_ros.core.transforms import make_transform, taa_to_transform
+
+FORCE_SCALE = 100.0  # N per solver unit: forces enter IPOPT as O(1) numbers
+IPOPT_TOL = 1e-8  # scaled KKT tolerance
+IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations in our measurements
+CONSTRAINT_TOL = 1e-9  # m / cosine / scaled N: well inside the 1e-6 validity tolerance
+
+
+class OptStatus(str, enum.Enum):
+    OPTIMAL = "optimal"  # valid and max |force| <= f_max
+    OVER_FORCE_MAX = "valid_over_force_max"  # valid, but the best found exceeds f_max
+    INFEASIBLE = "infeasible"  # no valid pose found from this start: the goal may be unreachable
+    SOLVER_FAILURE = "solver_failure"  # IPOPT kept failing; the pose is not valid
+
+
+@dataclasses.dataclass(frozen=True)
+class OptOptions:
+    """Solver settings (defaults from the paper, 3.4.4)."""
+
+    enforce_force_max: bool = False  # M18: t <= f_max as a constraint
+    max_iterations: int = 2500
+    refine_every: int = 500  # k
+    max_retries: int = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class OptResult:
+    """An OPT answer, as the numpy core sees it.
+
+    report: the numpy evaluation of the returned plates against the goal.
+    iterations: IPOPT iterations over all runs; solve_time: s, wall clock.
+    start: which initial stack this came from (e.g. "same", "sik").
+    solver_status: IPOPT's last return status. binding: for an infeasible goal, the
+    constraints violated at the best point found (or why it was rejected up front).
+    force_gap: N, max |solver's leg force - numpy statics| at the answer (NaN if unsolved).
+    """
+
+    status: OptStatus
+    report: PoseReport
+    iterations: int
+    solve_time: float
+    start: str
+    solver_status: str
+    binding: tuple[str, ...] = ()
+    force_gap: float = float("nan")
+
+    @property
+    def max_force(self) -> float:
+        return self.report.max_force
+
+    def to_document(self, goal_taa: np.ndarray) -> dict:
+        """The OPT result document (msg_docs/opt_result.md)."""
+        return {
+            "goal": np.asarray(goal_taa, dtype=float).tolist(),
+            "status": self.status.value,
+            "start": self.start,
+            "iterations": self.iterations,
+            "solve_time": self.solve_time,
+            "solver_status": self.solver_status,
+            "binding": list(self.binding),
+            "force_gap": self.force_gap if np.isfinite(self.force_gap) else None,
+            "pose": to_document(self.report),
+        }
+
+
+def leg_up_implied(sp) -> bool:
+    """True when the bottom-angle constraint already keeps every leg pointing up.
+
+    A leg within angle_max of its rest direction, itself alpha from vertical, is at most
+    angle_max + alpha from vertical; below 90 deg its z component is positive, so the
+    optimiser need not carry eq. 11 (the numpy check still does).
+    """
+    rest = sp.rest_legs
+    alpha = np.arccos(rest[:, 2] / np.linalg.norm(rest, axis=1))
+    return bool(np.all(sp.angle_max + alpha < np.pi / 2))
+
+
+def reach_bound(config: AssemblerConfig) -> float:
+    """m: no SP can move its top plate origin further than this from its bottom origin.
+
+    p = b_j + L_j - R a_j for every leg j, so |p| <= min_j (|b_j| + |a_j|) + L_max.
+    """
+    return max(
+        float(np.min(np.linalg.norm(sp.joints_bottom, axis=1) + np.linalg.norm(sp.joints_top, axis=1)))
+        + sp.length_max
+        for sp in config.sps
+    )
+
+
+class ReducedModel:
+    """The reduced OPT NLP of one Assembler, built once; IPOPT solvers cached per k."""
+
+    def __init__(self, config: AssemblerConfig):
+        self.config = config
+        n = config.num_sps
+        self.n_interior = n - 1
+        w = ca.SX.sym("w", 6 * self.n_interior)  # per interior plate: p (3), Gibbs w (3)
+        tau = ca.SX.sym("tau", 6 * n)  # leg forces / FORCE_SCALE
+        t = ca.SX.sym("t")  # max |force| / FORCE_SCALE
+        goal_R = ca.SX.sym("goal_R", 3, 3)
+        goal_p = ca.SX.sym("goal_p", 3)
+        anchors = [ca.SX.sym(f"anchor{k}", 3, 3) for k in range(1, n)]
+        payload_mass = ca.SX.sym("payload_mass")
+        payload_point = ca.SX.sym("payload_point", 3)
+        plates: list[symbolic.Pose] = [(ca.SX.eye(3), ca.SX.zeros(3, 1))]
+        for k in range(self.n_interior):
+            p, g = w[6 * k:6 * k + 3], w[6 * k + 3:6 * k + 6]
+            plates.append((anchors[k] @ symbolic.cayley(g), p))
+        plates.append((goal_R, goal_p))
+        margins, lbg, ubg = [], [], []
+
+        def add(expr: ca.SX, lb: float, ub: float = np.inf) -> None:
+            margins.append(expr)
+            lbg.append(np.full(expr.numel(), lb))
+            ubg.append(np.full(expr.numel(), ub))
+
+        for i in range(n):
+            sp = config.sp(i)
+            cons = symbolic.sp_constraints(sp, plates[i], plates[i + 1])
+            _, L = symbolic.sp_legs(sp, plates[i], plates[i + 1])
+            add(ca.sum2(L * L), sp.length_min**2, sp.length_max**2)  # M10, one two-sided row per leg
+            for name in ("bottom_angle", "top_angle", *ROTATION_CONSTRAINTS):
+                add(cons[name], 0.0)
+            if not leg_up_implied(sp):
+                add(cons["leg_up"], 0.0)
+        W, Jt = symbolic.sp_loads_and_jacobians(config, plates, payload_mass, payload_point)
+        balance = [(Jt[i] @ tau[6 * i:6 * i + 6] * FORCE_SCALE + W[i]) / FORCE_SCALE for i in range(n)]
+        g = ca.vertcat(*margins, *balance, t - tau, t + tau)
+        x = ca.vertcat(w, tau, t)
+        params = ca.vertcat(ca.vec(goal_R), goal_p, *[ca.vec(a) for a in anchors], payload_mass, payload_point)
+        self.nlp = {"x": x, "p": params, "f": t, "g": g}
+        self.lbg = np.concatenate([*lbg, np.zeros(6 * n), np.zeros(12 * n)])
+        self.ubg = np.concatenate([*ubg, np.zeros(6 * n), np.full(12 * n, np.inf)])
+        self.nx = int(x.numel())
+
+    @functools.lru_cache(maxsize=8)
+    def solver(self, max_iter: int) -> ca.Function:
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter,
+            "ipopt.tol": IPOPT_TOL,
+            "ipopt.constr_viol_tol": CONSTRAINT_TOL,
+            "ipopt.mu_init": IPOPT_MU_INIT,
+        }
+        return ca.nlpsol("opt_reduced", "ipopt", self.nlp, opts)
+
+    # numpy <-> solver vector
+    def pack(self, plates: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        """(x0, anchors) for a stack: interior plates anchored at themselves (w = 0)."""
+        body = []
+        for k in range(1, self.config.num_sps):
+            body += [plates[k][:3, 3], np.zeros(3)]
+        tau = forces.ravel() / FORCE_SCALE
+        x0 = np.concatenate([*body, tau, [np.max(np.abs(tau))]])
+        return x0, [plates[k][:3, :3] for k in range(1, self.config.num_sps)]
+
+    def unpack(self, x: np.ndarray, anchors: list[np.ndarray], T_goal: np.ndarray) -> np.ndarray:
+        plates = [np.eye(4)]
+        for k, R_anchor in enumerate(anchors):
+            p, g = x[6 * k:6 * k + 3], x[6 * k + 3:6 * k + 6]
+            plates.append(make_transform(R_anchor @ _cayley(g), p))
+        plates.append(T_goal)
+        return np.array(plates)
+
+    def forces(self, x: np.ndarray) -> np.ndarray:
+        """(N, 6) N, the solver's leg-force variables."""
+        n = self.config.num_sps
+        return x[6 * self.n_interior:6 * self.n_interior + 6 * n].reshape(n, 6) * FORCE_SCALE
+
+    def params(self, T_goal: np.ndarray, anchors: list[np.ndarray]) -> np.ndarray:
+        c = self.config
+        return np.concatenate([T_goal[:3, :3].ravel(order="F"), T_goal[:3, 3],
+                               *[a.ravel(order="F") for a in anchors], [c.payload_mass], c.payload_point])
+
+    def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
+        lbx = np.full(self.nx, -np.inf)
+        ubx = np.full(self.nx, np.inf)
+        lbx[-1] = 0.0
+        if options.enforce_force_max:
+            ubx[-1] = self.config.force_max / FORCE_SCALE
+        return lbx, ubx
+
+
+def _cayley(w: np.ndarray) -> np.ndarray:
+    """numpy twin of :func:`symbolic.cayley`."""
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return np.eye(3) + 2 * (K + K @ K) / (1 + w @ w)
+
+
+@functools.lru_cache(maxsize=4)
+def reduced_model(config: AssemblerConfig) -> ReducedModel:
+    """The model of an Assembler, built on first use and reused (configs hash by identity)."""
+    return ReducedModel(config)
+
+
+def _initial_forces(config: AssemblerConfig, plates: np.ndarray) -> np.ndarray:
+    try:
+        f = leg_forces(config, plates)
+    except np.linalg.LinAlgError:
+        return np.zeros((config.num_sps, 6))
+    return np.where(np.isfinite(f), f, 0.0)
+
+
+_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+_INFEASIBLE = {"Infeasible_Problem_Detected"}
+_CONTINUE = {"Maximum_Iterations_Exceeded"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One IPOPT run: the plates it ended at, its leg forces (N, 6) in N (None when the
+    iterate is unusable), its return status and iteration count."""
+
+    plates: np.ndarray
+    forces: np.ndarray | None
+    status: str
+    iterations: int
+
+
+def refine(solve_once: Callable[[np.ndarray, int], Step], plates: np.ndarray, options: OptOptions) -> tuple[Step, int, bool]:
+    """The iterative-refinement scheme of 3.4.4 around one formulation.
+
+    Args:
+        solve_once: (plates, max_iter) -> Step; it must re-initialise every auxiliary
+            quantity from the plates it is given (and put the end effector at the goal).
+    Returns:
+        (last usable step, iterations used, converged).
+    """
+    remaining, k, retries, infeasible_streak, used = options.max_iterations, options.refine_every, 0, 0, 0
+    last = Step(plates, None, "Not_Started", 0)
+    while remaining > 0:
+        step = solve_once(last.plates, min(k, remaining))
+        used += step.iterations
+        if step.status in _SUCCESS:
+            return step, used, True
+        if step.status in _CONTINUE:
+            last, remaining, infeasible_streak = step, remaining - step.iterations, 0
+        elif step.status in _INFEASIBLE:
+            infeasible_streak += 1
+            if infeasible_streak == 2:
+                return step, used, False
+            last, remaining = step, remaining - k
+        else:  # solver error: halve k, retry from the last good plates
+            retries += 1
+            if retries > options.max_retries:
+                return dataclasses.replace(last, status=step.status), used, False
+            remaining -= step.iterations
+            k = max(1, k // 2)
+    return last, used, False
+
+
+def optimise(
+    config: AssemblerConfig,
+    goal_taa: np.ndarray,
+    T_init: np.ndarray,
+    options: OptOptions = OptOptions(),
+    start: str = "given",
+    formulation: str = "reduced",
+) -> OptResult:
+    """OPT from one initial stack.
+
+    Args:
+        goal_taa: (6,) end-effector goal, base frame, TAA [m, rad].
+        T_init: (N + 1, 4, 4) initial plates (any stack; its plate N is replaced by the goal).
+        formulation: "reduced" or "literal".
+    """
+    goal_taa = np.asarray(goal_taa, dtype=float)
+    if goal_taa.shape != (6,) or not np.all(np.isfinite(goal_taa)):
+        raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal_taa.tolist()}")
+    T_goal = taa_to_transform(goal_taa)
+    if formulation == "reduced":
+        solve_once = _reduced_solver(config, T_goal, options)
+    elif formulation == "literal":
+        from assembler_ros.core.opt_literal import literal_solver
+
+        solve_once = literal_solver(config, T_goal, options)
+    else:
+        raise ValueError(f"formulation must be 'reduced' or 'literal', got {formulation!r}")
+    t0 = time.perf_counter()  # the model is built once per Assembler: not part of a solve
+    plates = np.array(T_init, dtype=float)
+    plates[-1] = T_goal
+    reach = config.num_sps * reach_bound(config)
+    if np.linalg.norm(goal_taa[:3]) > reach:
+        report = evaluate(config, plates, T_goal)
+        return OptResult(OptStatus.INFEASIBLE, report, 0, time.perf_counter() - t0, start, "not_solved",
+                         (f"reach: |goal position| {np.linalg.norm(goal_taa[:3]):.3f} m > {reach:.3f} m",))
+    step, iterations, converged = refine(solve_once, plates, options)
+    report = evaluate(config, step.plates, T_goal)
+    elapsed = time.perf_counter() - t0
+    gap = float("nan") if step.forces is None else float(np.max(np.abs(step.forces - report.leg_forces)))
+    if report.valid:
+        ok = report.max_force <= config.force_max
+        return OptResult(OptStatus.OPTIMAL if ok else OptStatus.OVER_FORCE_MAX, report, iterations, elapsed,
+                         start, step.status, force_gap=gap)
+    counted = {"leg_force"} if options.enforce_force_max else set()  # M18 makes forces a constraint
+    binding = tuple(sorted({v.constraint for v in report.violations if v.constraint != "leg_force" or counted}))
+    final = OptStatus.INFEASIBLE if step.status in _INFEASIBLE or converged else OptStatus.SOLVER_FAILURE
+    return OptResult(final, report, iterations, elapsed, start, step.status, binding, gap)
+
+
+def _reduced_solver(config: AssemblerConfig, T_goal: np.ndarray, options: OptOptions):
+    model = reduced_model(config)
+    model.solver(min(options.refine_every, options.max_iterations))  # build before the clock starts
+    lbx, ubx = model.bounds(options)
+
+    def solve_once(plates: np.ndarray, max_iter: int) -> Step:
+        x0, anchors = model.pack(plates, _initial_forces(config, plates))
+        solver = model.solver(max_iter)
+        sol = solver(x0=x0, p=model.params(T_goal, anchors), lbx=lbx, ubx=ubx, lbg=model.lbg, ubg=model.ubg)
+        stats = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        status, its = stats.get("return_status", "Unknown"), int(stats.get("iter_count", 0))
+        if not np.all(np.isfinite(x)):
+            return Step(plates, None, status, its)
+        return Step(model.unpack(x, anchors, T_goal), model.forces(x), status, its)
+
+    return solve_once

@@ -1,0 +1,113 @@
+"""CasADi expressions of the chain's kinematics and statics, for the optimisers.
+
+The same equations as :mod:`kinematics` and :mod:`statics`, written for CasADi SX
+symbols and evaluated in the base frame; ``test/test_symbolic.py`` checks them against
+the numpy core at random poses. A plate pose is a pair ``(R, p)``: a (3, 3) rotation and
+a (3, 1) position, both base frame. Wrench order [moment; force], as in :mod:`statics`.
+"""
+
+from __future__ import annotations
+
+from assembler_ros.core._casadi import ca
+import numpy as np
+
+from assembler_ros.core.config import AssemblerConfig, SPGeometry
+
+Pose = tuple[ca.SX, ca.SX]  # (R (3, 3), p (3, 1)) in the base frame
+
+
+def cayley(w: ca.SX) -> ca.SX:
+    """Rotation from a Gibbs vector w = tan(angle / 2) * axis (Cayley transform):
+
+        R = I + 2 ([w] + [w]^2) / (1 + w . w)
+
+    Rational and smooth everywhere (no 0/0 at the identity, unlike Rodrigues), so
+    IPOPT gets exact, well-behaved derivatives for rotations up to nearly pi.
+    """
+    K = ca.skew(w)
+    return ca.SX.eye(3) + 2 * (K + K @ K) / (1 + ca.dot(w, w))
+
+
+def sp_legs(sp: SPGeometry, bottom: Pose, top: Pose) -> tuple[ca.SX, ca.SX]:
+    """Base-frame bottom joints b (6, 3) and leg vectors L = t - b (6, 3) of one SP."""
+    (Rb, pb), (Rt, pt) = bottom, top
+    b = (Rb @ sp.joints_bottom.T + ca.repmat(pb, 1, 6)).T
+    t = (Rt @ sp.joints_top.T + ca.repmat(pt, 1, 6)).T
+    return b, t - b
+
+
+def sp_constraints(sp: SPGeometry, bottom: Pose, top: Pose) -> dict[str, ca.SX]:
+    """The SP-frame validity constraints as base-frame expressions, each >= 0 when met.
+
+    Same names and values as :func:`kinematics.sp_margins` (the angle and leg-up
+    constraints are rotated into the base frame, which leaves the dot products alone):
+
+    - leg_length_min / max: |L| - L_min, L_max - |L|
+    - bottom_angle: L_hat . (R_b L_rest_hat) - cos(theta_max)
+    - top_angle: L_hat . (R_t L_rest_hat) - cos(theta_max), since R_b R_bt = R_t
+    - leg_up: L . (R_b e_z)
+    - plate_rotation_k: (R_b^T R_t)[k, k] = R_b[:, k] . R_t[:, k], minus cos(theta_R_max)
+    """
+    (Rb, _), (Rt, _) = bottom, top
+    _, L = sp_legs(sp, bottom, top)
+    length = ca.sqrt(ca.sum2(L * L))
+    rest = sp.rest_legs / np.linalg.norm(sp.rest_legs, axis=1, keepdims=True)
+    cos_max = float(np.cos(sp.angle_max))
+    out = {
+        "leg_length_min": length - sp.length_min,
+        "leg_length_max": sp.length_max - length,
+        "bottom_angle": ca.sum2(L * (Rb @ rest.T).T) / length - cos_max,
+        "top_angle": ca.sum2(L * (Rt @ rest.T).T) / length - cos_max,
+        "leg_up": L @ Rb[:, 2],
+    }
+    cos_rot = float(np.cos(sp.rotation_max))
+    for k, axis in enumerate("xyz"):
+        out[f"plate_rotation_{axis}"] = ca.dot(Rb[:, k], Rt[:, k]) - cos_rot
+    return out
+
+
+def gravity_wrench(mass, point: ca.SX, g: np.ndarray) -> ca.SX:
+    """G_m(c) = [c x (m g); m g] (6, 1) for a point (3, 1)."""
+    f = mass * ca.DM(g)
+    return ca.vertcat(ca.cross(point, f), f)
+
+
+def sp_loads_and_jacobians(
+    config: AssemblerConfig, plates: list[Pose], payload_mass, payload_point
+) -> tuple[list[ca.SX], list[ca.SX]]:
+    """Per SP: the carried wrench W_i (6, 1) and Jt_i (6, 6), as in :mod:`statics`.
+
+    Args:
+        plates: N + 1 plate poses, base first.
+        payload_mass: kg (a number or a symbol); payload_point: (3, 1) m, end-effector frame.
+    Returns:
+        (W, Jt): leg forces tau_i solve Jt_i tau_i = -W_i (compression positive).
+    """
+    n, g = config.num_sps, config.gravity
+    legs = [sp_legs(config.sp(i), plates[i], plates[i + 1]) for i in range(n)]
+    units = [L / ca.repmat(ca.sqrt(ca.sum2(L * L)), 1, 3) for _, L in legs]
+
+    def motors_of(i):
+        b = legs[i][0]
+        return sum(gravity_wrench(config.motor_mass, (b[j, :] + config.motor_cog * units[i][j, :]).T, g)
+                   for j in range(6))
+
+    def shafts_of(i):
+        b, L = legs[i]
+        t = b + L
+        return sum(gravity_wrench(config.shaft_mass, (t[j, :] - config.shaft_cog * units[i][j, :]).T, g)
+                   for j in range(6))
+
+    R_ee, p_ee = plates[n]
+    acc = gravity_wrench(payload_mass, R_ee @ payload_point + p_ee, g)
+    W: list[ca.SX] = [None] * n  # type: ignore[list-item]
+    for i in range(n - 1, -1, -1):
+        acc = acc + gravity_wrench(float(config.plate_masses[i + 1]), plates[i + 1][1], g) + shafts_of(i)
+        if i + 1 < n:
+            acc = acc + motors_of(i + 1)
+        W[i] = acc
+    Jt = []
+    for (b, _), u in zip(legs, units):
+        cols = [ca.vertcat(ca.cross(b[j, :].T, u[j, :].T), u[j, :].T) for j in range(6)]
+        Jt.append(ca.horzcat(*cols))
+    return W, Jt

@@ -1,0 +1,33 @@
+"""The pose benchmark's bookkeeping: Table 2 definitions and a tiny end-to-end run."""
+
+import numpy as np
+
+from assembler_ros.bench import poses
+from assembler_ros.core.evaluation import evaluate
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_small_run_writes_tables_and_plots(config, tmp_path):
+    code = poses.main(config, n=3, seed=5, starts=2, workers=1, literal_n=1, out_dir=tmp_path,
+                      data_dir=None, command="test")
+    assert code == 0
+    text = (tmp_path / "tables.md").read_text()
+    for kind in ("Uniform", "Extreme", "Repeated"):
+        assert f"| {kind} | GEN | 3 |" in text  # GEN stacks are valid by construction
+    assert text.count("| OPT | 3 |") == 3  # OPT valid on every goal
+    for name in ("fig7_max_force.png", "fig8_opt_time.png"):
+        assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
+
+
+def test_table2_definitions(config):
+    """OPT halving every force of a valid SIK pose is a 50 % reduction and an improvement."""
+    rest = config.rest_plates()
+    sik = evaluate(config, rest)
+    # Same plates with half the gravity: every leg force exactly halves (forces are linear in g).
+    opt_report = evaluate(config.replace(gravity=config.gravity * 0.5), rest)
+    fake_opt = type("R", (), {"report": opt_report, "solve_time": 0.01})()
+    run = poses.DatasetRun("uniform", [np.zeros(6)], [sik], [sik], [fake_opt], [fake_opt], [])
+    avg, mx, improved, times = poses.table2_row(run)
+    assert abs(avg - 50.0) < 1e-9 and abs(mx - 50.0) < 1e-9
+    assert improved == 100.0 and times.tolist() == [0.01]
