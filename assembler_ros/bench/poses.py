@@ -183,6 +183,7 @@ def format_tables(runs: list[DatasetRun], config: AssemblerConfig, starts: int) 
 
 def plot(runs: list[DatasetRun], config: AssemblerConfig, out_dir: Path) -> list[Path]:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -201,6 +202,8 @@ def plot(runs: list[DatasetRun], config: AssemblerConfig, out_dir: Path) -> list
         ax.axvline(fmax, color="tab:green", lw=0.8)
         ax.set(xscale="log", yscale="log", title=f"{run.kind}: max |leg force|",
                xlabel="GEN / SIK max force (N)", ylabel="OPT max force (N)")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # log minor labels overlap
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.legend(fontsize=7, markerscale=3)
     fig.tight_layout()
     fig7 = out_dir / "fig7_max_force.png"

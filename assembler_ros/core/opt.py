@@ -44,7 +44,7 @@ from assembler_ros.core.transforms import make_transform, taa_to_transform
 FORCE_SCALE = 100.0  # N per solver unit: forces enter IPOPT as O(1) numbers
 IPOPT_TOL = 1e-8  # scaled KKT tolerance
 IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations in our measurements
-CONSTRAINT_TOL = 1e-9  # m / cosine / scaled N: well inside the 1e-6 validity tolerance
+CONSTRAINT_TOL = 1e-10  # m / cosine / scaled N: keeps solver forces within 1e-6 N of numpy
 
 
 class OptStatus(str, enum.Enum):
