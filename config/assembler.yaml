@@ -39,6 +39,9 @@
         shaft_mass: 0.15             # kg, at the leg top
         shaft_cog: 0.05              # m from the top joint along the leg
         force_max: 889.644           # N (200 lbf), |compression| and |tension|
+        # Actuator limits used to time trajectories (typical small linear actuators).
+        velocity_max: 0.025          # m/s
+        acceleration_max: 0.1        # m/s^2
       plate_rotation_max_deg: 60.0   # R[k,k] >= cos(this), k = x, y, z
       # One mass per plate, base first (num_sps + 1). An interior plate is two
       # 7.235 kg halves.

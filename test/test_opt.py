@@ -13,7 +13,8 @@ from assembler_ros.core import datasets, opt
 from assembler_ros.core.config import ConfigError
 from assembler_ros.core.evaluation import evaluate
 from assembler_ros.core.kinematics import LEG_CONSTRAINTS, ROTATION_CONSTRAINTS, kinematic_violations
-from assembler_ros.core.opt import OptOptions, OptStatus, Step, leg_up_implied, optimise, refine
+from assembler_ros.core.kinematics import leg_up_implied
+from assembler_ros.core.opt import OptOptions, OptStatus, Step, optimise, refine
 from assembler_ros.core.same_sp import same_sp_init
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import rotvec_to_matrix, taa_to_transform
@@ -347,8 +348,8 @@ def test_leg_up_implied(config, angle_deg, implied):
 def test_leg_up_rows_added_when_not_implied(config):
     """With a wide angle limit the reduced model carries eq. 11: one more row per leg."""
     wide = config.replace(angle_max=np.radians(85.0))
-    rows = opt.reduced_model(config).lbg.size
-    assert opt.reduced_model(wide).lbg.size == rows + 6 * config.num_sps
+    rows = opt.reduced_model(config).ubg.size
+    assert opt.reduced_model(wide).ubg.size == rows + 6 * config.num_sps
 
 
 # --- result document ----------------------------------------------------------------------

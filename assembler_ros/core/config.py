@@ -39,7 +39,7 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # eq=False: hash by identity (arrays are unhashable)
 class SPGeometry:
     """One Stewart platform: joint tables and kinematic limits.
 
@@ -88,6 +88,8 @@ class AssemblerConfig:
     shaft_mass: float
     shaft_cog: float
     force_max: float
+    velocity_max: float  # m/s, any leg
+    acceleration_max: float  # m/s^2, any leg
     plate_masses: np.ndarray  # (N + 1,) kg
     payload_mass: float
     payload_point: np.ndarray  # (3,) m, end-effector frame
@@ -152,6 +154,8 @@ _SCHEMA: dict[str, tuple[int | None, Any]] = {
     "leg.shaft_mass": (None, float),
     "leg.shaft_cog": (None, float),
     "leg.force_max": (None, float),
+    "leg.velocity_max": (None, float),
+    "leg.acceleration_max": (None, float),
     "plate_rotation_max_deg": (None, _DEG),
     "plate_masses": (-1, None),  # length checked against num_sps
     "payload.mass": (None, float),
@@ -172,6 +176,8 @@ _FIELD = {
     "leg.shaft_mass": "shaft_mass",
     "leg.shaft_cog": "shaft_cog",
     "leg.force_max": "force_max",
+    "leg.velocity_max": "velocity_max",
+    "leg.acceleration_max": "acceleration_max",
     "plate_rotation_max_deg": "rotation_max",
     "plate_masses": "plate_masses",
     "payload.mass": "payload_mass",
@@ -243,7 +249,8 @@ def _validate(c: AssemblerConfig) -> None:
     if isinstance(c.num_sps, bool) or not isinstance(c.num_sps, int):
         raise ConfigError(f"assembler.num_sps: expected an integer, got {c.num_sps!r}")
     scalars = ("odd_sp_rotation", "length_min", "length_max", "angle_max", "rotation_max", "motor_mass",
-               "motor_cog", "shaft_mass", "shaft_cog", "force_max", "payload_mass")
+               "motor_cog", "shaft_mass", "shaft_cog", "force_max", "velocity_max", "acceleration_max",
+               "payload_mass")
     for name in scalars:
         v = getattr(c, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -284,8 +291,10 @@ def _validate(c: AssemblerConfig) -> None:
             raise ConfigError(f"assembler.{key}: must be finite and >= 0, got {v}")
     if c.motor_cog + c.shaft_cog > c.length_max:
         raise ConfigError("assembler.leg.motor_cog: motor_cog + shaft_cog exceeds length_max")
-    if not c.force_max > 0:
-        raise ConfigError(f"assembler.leg.force_max: must be > 0, got {c.force_max}")
+    for key, v in (("leg.force_max", c.force_max), ("leg.velocity_max", c.velocity_max),
+                   ("leg.acceleration_max", c.acceleration_max)):
+        if not v > 0:
+            raise ConfigError(f"assembler.{key}: must be > 0, got {v}")
     if np.any(c.plate_masses < 0):
         raise ConfigError(f"assembler.plate_masses: negative mass in {list(c.plate_masses)}")
     for key, a in (("payload.point", c.payload_point), ("gravity", c.gravity)):

@@ -16,7 +16,7 @@ from scipy.optimize import least_squares
 
 from assembler_ros.core.config import SPGeometry
 from assembler_ros.core.kinematics import leg_lengths, leg_vectors
-from assembler_ros.core.transforms import make_transform, matrix_to_rotvec, rotvec_to_matrix
+from assembler_ros.core.transforms import cross, make_transform, matrix_to_rotvec, rotvec_to_matrix
 
 FK_TOL = 1e-12  # m, largest leg-length residual accepted as converged
 MAX_NEWTON_STEPS = 30
@@ -56,7 +56,7 @@ def length_jacobian(sp: SPGeometry, T_bottom_top: np.ndarray) -> np.ndarray:
     L = leg_vectors(sp, T_bottom_top)
     u = L / np.linalg.norm(L, axis=1, keepdims=True)
     arm = sp.joints_top @ T_bottom_top[:3, :3].T
-    return np.concatenate([u, np.cross(arm, u)], axis=1)
+    return np.concatenate([u, cross(arm, u)], axis=1)
 
 
 def _newton(sp: SPGeometry, target: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, int, float]:

@@ -23,6 +23,18 @@ LEG_CONSTRAINTS = ("leg_length_min", "leg_length_max", "bottom_angle", "top_angl
 ROTATION_CONSTRAINTS = ("plate_rotation_x", "plate_rotation_y", "plate_rotation_z")
 
 
+def leg_up_implied(sp: SPGeometry) -> bool:
+    """True when the bottom-angle constraint already keeps every leg pointing up.
+
+    A leg within angle_max of its rest direction, itself alpha from vertical, is at most
+    angle_max + alpha from vertical; below 90 deg its z component is positive, so the
+    optimiser need not carry eq. 11 (the numpy check still does).
+    """
+    rest = sp.rest_legs
+    alpha = np.arccos(rest[:, 2] / np.linalg.norm(rest, axis=1))
+    return bool(np.all(sp.angle_max + alpha < np.pi / 2))
+
+
 def leg_vectors(sp: SPGeometry, T_bottom_top: np.ndarray) -> np.ndarray:
     """Leg vectors L_j = T <> p_LT_j - p_LB_j (eqs. 6-7).
 

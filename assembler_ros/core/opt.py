@@ -37,7 +37,6 @@ from assembler_ros.core import symbolic
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.pose_document import to_document
-from assembler_ros.core.kinematics import ROTATION_CONSTRAINTS
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import make_transform, taa_to_transform
 
@@ -59,6 +58,7 @@ class OptOptions:
     """Solver settings (defaults from the paper, 3.4.4)."""
 
     enforce_force_max: bool = False  # M18: t <= f_max as a constraint
+    angle_margin: float = 0.0  # cosine kept clear of the leg-angle bounds (trajectories use a little)
     max_iterations: int = 2500
     refine_every: int = 500  # k
     max_retries: int = 5
@@ -104,18 +104,6 @@ class OptResult:
         }
 
 
-def leg_up_implied(sp) -> bool:
-    """True when the bottom-angle constraint already keeps every leg pointing up.
-
-    A leg within angle_max of its rest direction, itself alpha from vertical, is at most
-    angle_max + alpha from vertical; below 90 deg its z component is positive, so the
-    optimiser need not carry eq. 11 (the numpy check still does).
-    """
-    rest = sp.rest_legs
-    alpha = np.arccos(rest[:, 2] / np.linalg.norm(rest, axis=1))
-    return bool(np.all(sp.angle_max + alpha < np.pi / 2))
-
-
 def reach_bound(config: AssemblerConfig) -> float:
     """m: no SP can move its top plate origin further than this from its bottom origin.
 
@@ -148,44 +136,22 @@ class ReducedModel:
             p, g = w[6 * k:6 * k + 3], w[6 * k + 3:6 * k + 6]
             plates.append((anchors[k] @ symbolic.cayley(g), p))
         plates.append((goal_R, goal_p))
-        margins, lbg, ubg = [], [], []
-
-        def add(expr: ca.SX, lb: float, ub: float = np.inf) -> None:
-            margins.append(expr)
-            lbg.append(np.full(expr.numel(), lb))
-            ubg.append(np.full(expr.numel(), ub))
-
-        for i in range(n):
-            sp = config.sp(i)
-            cons = symbolic.sp_constraints(sp, plates[i], plates[i + 1])
-            _, L = symbolic.sp_legs(sp, plates[i], plates[i + 1])
-            add(ca.sum2(L * L), sp.length_min**2, sp.length_max**2)  # M10, one two-sided row per leg
-            for name in ("bottom_angle", "top_angle", *ROTATION_CONSTRAINTS):
-                add(cons[name], 0.0)
-            if not leg_up_implied(sp):
-                add(cons["leg_up"], 0.0)
-        W, Jt = symbolic.sp_loads_and_jacobians(config, plates, payload_mass, payload_point)
-        balance = [(Jt[i] @ tau[6 * i:6 * i + 6] * FORCE_SCALE + W[i]) / FORCE_SCALE for i in range(n)]
-        g = ca.vertcat(*margins, *balance, t - tau, t + tau)
+        self.rows = symbolic.validity_rows(config, plates)
+        balance = symbolic.equilibrium_rows(config, plates, tau, FORCE_SCALE, payload_mass, payload_point)
+        g = ca.vertcat(self.rows.g, balance, t - tau, t + tau)
         x = ca.vertcat(w, tau, t)
         params = ca.vertcat(ca.vec(goal_R), goal_p, *[ca.vec(a) for a in anchors], payload_mass, payload_point)
         self.nlp = {"x": x, "p": params, "f": t, "g": g}
-        self.lbg = np.concatenate([*lbg, np.zeros(6 * n), np.zeros(12 * n)])
-        self.ubg = np.concatenate([*ubg, np.zeros(6 * n), np.full(12 * n, np.inf)])
+        self._tail_lb = np.zeros(18 * n)  # equilibrium (= 0), then t -+ tau >= 0
+        self.ubg = np.concatenate([self.rows.ub, np.zeros(6 * n), np.full(12 * n, np.inf)])
         self.nx = int(x.numel())
 
     @functools.lru_cache(maxsize=8)
     def solver(self, max_iter: int) -> ca.Function:
-        opts = {
-            "print_time": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": max_iter,
-            "ipopt.tol": IPOPT_TOL,
-            "ipopt.constr_viol_tol": CONSTRAINT_TOL,
-            "ipopt.mu_init": IPOPT_MU_INIT,
-        }
-        return ca.nlpsol("opt_reduced", "ipopt", self.nlp, opts)
+        return symbolic.ipopt("opt_reduced", self.nlp, max_iter, IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
+
+    def lbg(self, options: OptOptions) -> np.ndarray:
+        return np.concatenate([self.rows.lower(options.angle_margin), self._tail_lb])
 
     # numpy <-> solver vector
     def pack(self, plates: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -345,11 +311,12 @@ def _reduced_solver(config: AssemblerConfig, T_goal: np.ndarray, options: OptOpt
     model = reduced_model(config)
     model.solver(min(options.refine_every, options.max_iterations))  # build before the clock starts
     lbx, ubx = model.bounds(options)
+    lbg = model.lbg(options)
 
     def solve_once(plates: np.ndarray, max_iter: int) -> Step:
         x0, anchors = model.pack(plates, _initial_forces(config, plates))
         solver = model.solver(max_iter)
-        sol = solver(x0=x0, p=model.params(T_goal, anchors), lbx=lbx, ubx=ubx, lbg=model.lbg, ubg=model.ubg)
+        sol = solver(x0=x0, p=model.params(T_goal, anchors), lbx=lbx, ubx=ubx, lbg=lbg, ubg=model.ubg)
         stats = solver.stats()
         x = np.asarray(sol["x"]).ravel()
         status, its = stats.get("return_status", "Unknown"), int(stats.get("iter_count", 0))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 
+from assembler_ros.core import symbolic
 from assembler_ros.core._casadi import ca
 import numpy as np
 
@@ -180,9 +181,7 @@ class LiteralModel:
 
     @functools.lru_cache(maxsize=8)
     def solver(self, max_iter: int) -> ca.Function:
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-                "ipopt.tol": IPOPT_TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL, "ipopt.mu_init": IPOPT_MU_INIT}
-        return ca.nlpsol("opt_literal", "ipopt", self.nlp, opts)
+        return symbolic.ipopt("opt_literal", self.nlp, max_iter, IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
 
     def initial_x(self, plates: np.ndarray, forces: np.ndarray) -> np.ndarray:
         R = plates[:, :3, :3]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from assembler_ros.core.config import AssemblerConfig
-from assembler_ros.core.transforms import apply
+from assembler_ros.core.transforms import apply, cross
 
 
 def gravity_wrench(mass: float | np.ndarray, point: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -25,7 +25,7 @@ def gravity_wrench(mass: float | np.ndarray, point: np.ndarray, g: np.ndarray) -
         (6,) or (K, 6) wrench [moment; force].
     """
     f = np.multiply.outer(np.asarray(mass, dtype=float), g)
-    return np.concatenate([np.cross(point, f), f * np.ones_like(point)], axis=-1)
+    return np.concatenate([cross(point, f), f * np.ones_like(point)], axis=-1)
 
 
 def leg_joints(config: AssemblerConfig, T_base_plate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,11 +68,14 @@ def sp_wrenches(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray
     W = np.empty((n, 6))
     payload_at = apply(T_base_plate[n], config.payload_point)
     acc = gravity_wrench(config.payload_mass, payload_at, g)
+    # Six equal masses at c_j weigh as one of 6 m at their centroid: sum_j c_j x m g = (sum_j c_j) x m g.
+    shaft_sets = 6 * config.shaft_mass, shafts.mean(axis=1)
+    motor_sets = 6 * config.motor_mass, motors.mean(axis=1)
     for i in range(n - 1, -1, -1):
         acc = acc + gravity_wrench(config.plate_masses[i + 1], T_base_plate[i + 1][:3, 3], g)
-        acc = acc + gravity_wrench(config.shaft_mass, shafts[i], g).sum(axis=0)
+        acc = acc + gravity_wrench(shaft_sets[0], shaft_sets[1][i], g)
         if i + 1 < n:
-            acc = acc + gravity_wrench(config.motor_mass, motors[i + 1], g).sum(axis=0)
+            acc = acc + gravity_wrench(motor_sets[0], motor_sets[1][i + 1], g)
         W[i] = acc
     return W
 
@@ -87,7 +90,7 @@ def leg_jacobian(bottom: np.ndarray, top: np.ndarray) -> np.ndarray:
     """
     u = top - bottom
     u = u / np.linalg.norm(u, axis=1, keepdims=True)
-    return np.concatenate([np.cross(bottom, u), u], axis=1).T
+    return np.concatenate([cross(bottom, u), u], axis=1).T
 
 
 def leg_forces(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray:

@@ -8,10 +8,13 @@ a (3, 1) position, both base frame. Wrench order [moment; force], as in :mod:`st
 
 from __future__ import annotations
 
-from assembler_ros.core._casadi import ca
+import dataclasses
+
 import numpy as np
 
+from assembler_ros.core._casadi import ca
 from assembler_ros.core.config import AssemblerConfig, SPGeometry
+from assembler_ros.core.kinematics import ROTATION_CONSTRAINTS, leg_up_implied
 
 Pose = tuple[ca.SX, ca.SX]  # (R (3, 3), p (3, 1)) in the base frame
 
@@ -111,3 +114,60 @@ def sp_loads_and_jacobians(
         cols = [ca.vertcat(ca.cross(b[j, :].T, u[j, :].T), u[j, :].T) for j in range(6)]
         Jt.append(ca.horzcat(*cols))
     return W, Jt
+
+
+@dataclasses.dataclass(frozen=True)
+class Rows:
+    """NLP constraint rows lb <= g <= ub; angle: mask of the leg-angle rows (eqs. 9-10),
+    whose lower bound a caller may raise to keep a safety margin."""
+
+    g: ca.SX
+    lb: np.ndarray
+    ub: np.ndarray
+    angle: np.ndarray
+
+    def lower(self, angle_margin: float = 0.0) -> np.ndarray:
+        """lb with the angle rows raised by ``angle_margin`` (cosine)."""
+        return np.where(self.angle, self.lb + angle_margin, self.lb)
+
+
+def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
+    """Every SP's validity constraints as optimiser rows: one two-sided bound on each
+    squared leg length (M10), both leg angles, the plate rotations, and leg-up only where
+    the bottom-angle bound does not already imply it (:func:`kinematics.leg_up_implied`)."""
+    g, lb, ub, angle = [], [], [], []
+
+    def add(expr: ca.SX, low: float, high: float = np.inf, is_angle: bool = False) -> None:
+        g.append(expr)
+        lb.append(np.full(expr.numel(), low))
+        ub.append(np.full(expr.numel(), high))
+        angle.append(np.full(expr.numel(), is_angle))
+
+    for i in range(config.num_sps):
+        sp = config.sp(i)
+        cons = sp_constraints(sp, plates[i], plates[i + 1])
+        _, L = sp_legs(sp, plates[i], plates[i + 1])
+        add(ca.sum2(L * L), sp.length_min**2, sp.length_max**2)
+        add(cons["bottom_angle"], 0.0, is_angle=True)
+        add(cons["top_angle"], 0.0, is_angle=True)
+        for name in ROTATION_CONSTRAINTS:
+            add(cons[name], 0.0)
+        if not leg_up_implied(sp):
+            add(cons["leg_up"], 0.0)
+    return Rows(ca.vertcat(*g), np.concatenate(lb), np.concatenate(ub), np.concatenate(angle))
+
+
+def equilibrium_rows(config: AssemblerConfig, plates: list[Pose], tau: ca.SX, force_scale: float,
+                     payload_mass, payload_point) -> ca.SX:
+    """(6N,) rows that are zero in equilibrium: (Jt_i tau_i + W_i) / force_scale per SP,
+    with tau the leg forces divided by force_scale."""
+    W, Jt = sp_loads_and_jacobians(config, plates, payload_mass, payload_point)
+    return ca.vertcat(*[(Jt[i] @ tau[6 * i:6 * i + 6] * force_scale + W[i]) / force_scale
+                        for i in range(config.num_sps)])
+
+
+def ipopt(name: str, nlp: dict, max_iter: int, tol: float, constraint_tol: float, mu_init: float) -> ca.Function:
+    """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``)."""
+    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol, "ipopt.constr_viol_tol": constraint_tol, "ipopt.mu_init": mu_init}
+    return ca.nlpsol(name, "ipopt", nlp, opts)
