@@ -202,15 +202,55 @@ def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
     return 0
 
 
-def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
-    from assembler_ros.bench import poses
+def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.core.plan_document import to_trajectory_document
+    from assembler_ros.core.planner import PlanSettings, plan
 
+    try:
+        start = parse_goal(list(args.start), "--start")
+        goal = parse_goal(list(args.goal), "--goal")
+    except DocumentError as e:
+        raise UsageError(str(e)) from None
+    result = plan(config, goal, start, PlanSettings(method=args.method))
+    doc = to_trajectory_document(result, start, goal)
+    out = _open_out(args.output)
+    try:
+        json.dump(doc, out)
+        out.write("\n")
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    m = result.metrics
+    summary = f"{result.method}: {result.status.value} ({result.reason}) in {result.planning_time:.2f} s"
+    if m is not None:
+        summary += (f"; max force {m.max_force:.1f} N (ends {m.max_force_ends:.1f} N), behaved {m.behaved}, "
+                    f"force-valid {m.force_valid}, energy {m.energy:.1f} J")
+    if result.timing is not None:
+        summary += f", duration {result.timing.duration:.1f} s"
+    print(summary, file=sys.stderr)
+    if args.plot:
+        if result.path is None:
+            raise UsageError(f"--plot: no path to plot ({result.status.value}: {result.reason})")
+        from assembler_ros.plotting import plot_trajectory
+
+        print(f"plot: {plot_trajectory(config, result, args.plot)}", file=sys.stderr)
+    return 0 if result.status.value == "ok" else 1
+
+
+def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
     for name in ("n", "starts", "workers"):
-        if getattr(args, name) < 1:
+        if getattr(args, name, 1) < 1:
             raise UsageError(f"--{name}: need at least 1, got {getattr(args, name)}")
-    command = "assembler " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("assembler") else "assembler bench poses"
-    return poses.main(config, args.n, args.seed, args.starts, args.workers, args.literal_n,
-                      Path(args.out), Path(args.datasets) if args.datasets else None, command)
+    command = "assembler " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("assembler") else f"assembler bench {args.bench}"
+    data_dir = Path(args.datasets) if args.datasets else None
+    if args.bench == "poses":
+        from assembler_ros.bench import poses
+
+        return poses.main(config, args.n, args.seed, args.starts, args.workers, args.literal_n,
+                          Path(args.out), data_dir, command)
+    from assembler_ros.bench import trajectories
+
+    return trajectories.main(config, args.n, args.seed, args.workers, Path(args.out), data_dir, command)
 
 
 def _print_report(name: str, report: PoseReport, config: AssemblerConfig, note: str) -> None:
@@ -260,6 +300,12 @@ def cmd_demo(args: argparse.Namespace, config: AssemblerConfig) -> int:
 
 # --- parser ------------------------------------------------------------------
 
+def _goal_options(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_mutually_exclusive_group(required=True)
+    g.add_argument("--goal", nargs=6, type=float, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+    g.add_argument("--goals", metavar="FILE", help="JSON Lines, each record with a 'goal' key")
+
+
 def _parser() -> argparse.ArgumentParser:
     # SUPPRESS: the options may stand before or after the command without the
     # subcommand's defaults overwriting a value given before it.
@@ -275,9 +321,7 @@ def _parser() -> argparse.ArgumentParser:
     c.set_defaults(run=cmd_check)
 
     i = sub.add_parser("init", parents=[common], help="an initialiser's pose for a goal")
-    g = i.add_mutually_exclusive_group(required=True)
-    g.add_argument("--goal", nargs=6, type=float, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
-    g.add_argument("--goals", metavar="FILE", help="JSON Lines, each record with a 'goal' key")
+    _goal_options(i)
     i.add_argument("--method", choices=sorted(INITIALISERS), default="same")
     i.add_argument("-o", "--output", metavar="FILE")
     i.set_defaults(run=cmd_init)
@@ -290,9 +334,7 @@ def _parser() -> argparse.ArgumentParser:
     d.set_defaults(run=cmd_dataset)
 
     o = sub.add_parser("pose", parents=[common], help="force-optimal pose (OPT) for goals")
-    g = o.add_mutually_exclusive_group(required=True)
-    g.add_argument("--goal", nargs=6, type=float, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
-    g.add_argument("--goals", metavar="FILE", help="JSON Lines, each record with a 'goal' key")
+    _goal_options(o)
     o.add_argument("--init", choices=sorted(INITIALISERS), default="same", help="the first start")
     o.add_argument("--starts", type=int, default=1, metavar="K",
                    help="starts in all: init, the other same-SP reflection, SIK, random perturbations")
@@ -303,17 +345,32 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument("-o", "--output", metavar="FILE")
     o.set_defaults(run=cmd_pose)
 
+    t = sub.add_parser("trajectory", parents=[common], help="plan a trajectory between two end-effector poses")
+    t.add_argument("--start", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+    t.add_argument("--goal", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+    t.add_argument("--method", choices=["naive", "trust", "auto"], default="auto")
+    t.add_argument("--plot", metavar="FILE.png", help="max leg force and distance to the goal along the path")
+    t.add_argument("-o", "--output", metavar="FILE", help="the trajectory document (default: stdout)")
+    t.set_defaults(run=cmd_trajectory)
+
     b = sub.add_parser("bench", parents=[common], help="benchmarks that reproduce the paper's tables")
     bsub = b.add_subparsers(dest="bench", required=True, metavar="BENCH")
-    bp = bsub.add_parser("poses", parents=[common], help="Tables 1-2, Figures 7-8: GEN, SIK and OPT on the datasets")
-    bp.add_argument("-n", type=int, default=1000, help="goals per dataset")
-    bp.add_argument("--seed", type=int, default=1, help="dataset seed")
-    bp.add_argument("--starts", type=int, default=4, help="multi-start size for goals one start leaves over f_max")
-    bp.add_argument("--literal-n", type=int, default=100, help="goals per dataset solved with both formulations")
-    bp.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    bp.add_argument("--datasets", metavar="DIR", help="read <kind>.jsonl from DIR instead of generating")
-    bp.add_argument("--out", metavar="DIR", default="bench/results/poses")
-    bp.set_defaults(run=cmd_bench)
+    benches = {
+        "poses": ("Tables 1-2, Figures 7-8: GEN, SIK and OPT on the datasets", "goals per dataset"),
+        "trajectories": ("Table 3, Figures 10-11: trust region vs naive on consecutive dataset poses",
+                         "poses (= start/goal pairs) per dataset"),
+    }
+    for name, (text, n_help) in benches.items():
+        bp = bsub.add_parser(name, parents=[common], help=text)
+        bp.add_argument("-n", type=int, default=1000, help=n_help)
+        bp.add_argument("--seed", type=int, default=1, help="dataset seed")
+        bp.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+        bp.add_argument("--datasets", metavar="DIR", help="read <kind>.jsonl from DIR instead of generating")
+        bp.add_argument("--out", metavar="DIR", default=f"bench/results/{name}")
+        bp.set_defaults(run=cmd_bench)
+        if name == "poses":
+            bp.add_argument("--starts", type=int, default=4, help="multi-start size for goals one start leaves over f_max")
+            bp.add_argument("--literal-n", type=int, default=100, help="goals per dataset solved with both formulations")
 
     m = sub.add_parser("demo", parents=[common], help="the main job: rest and bent-over stacks, checked")
     m.set_defaults(run=cmd_demo)

@@ -60,7 +60,8 @@ def _bar(total: int, desc: str):
     return tqdm(total=total, desc=desc, file=sys.stderr, leave=False)
 
 
-def _load_or_generate(config: AssemblerConfig, kind: str, n: int, seed: int, data_dir: Path | None):
+def load_or_generate(config: AssemblerConfig, kind: str, n: int, seed: int, data_dir: Path | None):
+    """(goals, GEN reports): the first n records of <data_dir>/<kind>.jsonl, else generated."""
     path = data_dir / f"{kind}.jsonl" if data_dir else None
     if path and path.is_file():
         goals, gen = [], []
@@ -77,7 +78,7 @@ def _load_or_generate(config: AssemblerConfig, kind: str, n: int, seed: int, dat
 
 def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, starts: int, workers: int,
                 literal_n: int, data_dir: Path | None) -> DatasetRun:
-    goals, gen = _load_or_generate(config, kind, n, seed, data_dir)
+    goals, gen = load_or_generate(config, kind, n, seed, data_dir)
     sik = []
     for g in tqdm(goals, desc=f"{kind} SIK", file=sys.stderr, leave=False):
         sik.append(evaluate(config, sik_init(config, g).T_base_plate, taa_to_transform(g)))

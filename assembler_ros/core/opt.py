@@ -58,7 +58,7 @@ class OptOptions:
     """Solver settings (defaults from the paper, 3.4.4)."""
 
     enforce_force_max: bool = False  # M18: t <= f_max as a constraint
-    angle_margin: float = 0.0  # cosine kept clear of the leg-angle bounds (trajectories use a little)
+    cosine_margin: float = 0.0  # kept clear of the leg-angle and plate-rotation bounds (trajectories use a little)
     max_iterations: int = 2500
     refine_every: int = 500  # k
     max_retries: int = 5
@@ -151,7 +151,7 @@ class ReducedModel:
         return symbolic.ipopt("opt_reduced", self.nlp, max_iter, IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
 
     def lbg(self, options: OptOptions) -> np.ndarray:
-        return np.concatenate([self.rows.lower(options.angle_margin), self._tail_lb])
+        return np.concatenate([self.rows.lower(options.cosine_margin), self._tail_lb])
 
     # numpy <-> solver vector
     def pack(self, plates: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:

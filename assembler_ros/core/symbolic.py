@@ -118,43 +118,44 @@ def sp_loads_and_jacobians(
 
 @dataclasses.dataclass(frozen=True)
 class Rows:
-    """NLP constraint rows lb <= g <= ub; angle: mask of the leg-angle rows (eqs. 9-10),
-    whose lower bound a caller may raise to keep a safety margin."""
+    """NLP constraint rows lb <= g <= ub; cosine: mask of the rows measured in cosines (leg
+    angles, eqs. 9-10, and plate rotations, eq. 12), whose lower bound a caller may raise
+    to keep a safety margin from those curved bounds."""
 
     g: ca.SX
     lb: np.ndarray
     ub: np.ndarray
-    angle: np.ndarray
+    cosine: np.ndarray
 
-    def lower(self, angle_margin: float = 0.0) -> np.ndarray:
-        """lb with the angle rows raised by ``angle_margin`` (cosine)."""
-        return np.where(self.angle, self.lb + angle_margin, self.lb)
+    def lower(self, cosine_margin: float = 0.0) -> np.ndarray:
+        """lb with the cosine rows raised by ``cosine_margin``."""
+        return np.where(self.cosine, self.lb + cosine_margin, self.lb)
 
 
 def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
     """Every SP's validity constraints as optimiser rows: one two-sided bound on each
     squared leg length (M10), both leg angles, the plate rotations, and leg-up only where
     the bottom-angle bound does not already imply it (:func:`kinematics.leg_up_implied`)."""
-    g, lb, ub, angle = [], [], [], []
+    g, lb, ub, cosine = [], [], [], []
 
-    def add(expr: ca.SX, low: float, high: float = np.inf, is_angle: bool = False) -> None:
+    def add(expr: ca.SX, low: float, high: float = np.inf, is_cosine: bool = False) -> None:
         g.append(expr)
         lb.append(np.full(expr.numel(), low))
         ub.append(np.full(expr.numel(), high))
-        angle.append(np.full(expr.numel(), is_angle))
+        cosine.append(np.full(expr.numel(), is_cosine))
 
     for i in range(config.num_sps):
         sp = config.sp(i)
         cons = sp_constraints(sp, plates[i], plates[i + 1])
         _, L = sp_legs(sp, plates[i], plates[i + 1])
         add(ca.sum2(L * L), sp.length_min**2, sp.length_max**2)
-        add(cons["bottom_angle"], 0.0, is_angle=True)
-        add(cons["top_angle"], 0.0, is_angle=True)
+        add(cons["bottom_angle"], 0.0, is_cosine=True)
+        add(cons["top_angle"], 0.0, is_cosine=True)
         for name in ROTATION_CONSTRAINTS:
-            add(cons[name], 0.0)
+            add(cons[name], 0.0, is_cosine=True)
         if not leg_up_implied(sp):
             add(cons["leg_up"], 0.0)
-    return Rows(ca.vertcat(*g), np.concatenate(lb), np.concatenate(ub), np.concatenate(angle))
+    return Rows(ca.vertcat(*g), np.concatenate(lb), np.concatenate(ub), np.concatenate(cosine))
 
 
 def equilibrium_rows(config: AssemblerConfig, plates: list[Pose], tau: ca.SX, force_scale: float,

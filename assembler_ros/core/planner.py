@@ -1,0 +1,169 @@
+"""Trajectory planning front end: naive, trust region, or auto (Section 4).
+
+- ``naive`` (4.1): OPT at the start and goal, then the 24 leg lengths interpolated
+  linearly between them, FK at every waypoint, every waypoint checked.
+- ``trust`` (4.2): the trust-region iteration of :mod:`trust_region` from the OPT start
+  to the OPT goal, densified the same way between its iterates.
+- ``auto``: the paper's recommendation: naive first; trust region when the naive path is
+  not valid, not force-valid or not behaved.
+
+Every result is timed (:mod:`timing`) for the actuator limits of the config and carries
+the paper's metrics. A failure is a status with a reason, never an exception.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import time
+
+import numpy as np
+
+from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.evaluation import evaluate
+from assembler_ros.core.multistart import PoseRequest, solve
+from assembler_ros.core.opt import OptOptions, OptResult
+from assembler_ros.core.timing import Timing, time_parameterise
+from assembler_ros.core.trajectory import (
+    WAYPOINT_SPACING,
+    Path,
+    PathMetrics,
+    interpolate_legs,
+    interpolate_sp_poses,
+    path_metrics,
+    path_through,
+)
+from assembler_ros.core.transforms import taa_to_transform
+from assembler_ros.core.trust_region import TrustRegionSettings, trust_region_path
+
+METHODS = ("naive", "trust", "auto")
+
+
+class PlanStatus(str, enum.Enum):
+    OK = "ok"  # a valid path (it may still be over f_max: see the metrics)
+    START_INFEASIBLE = "start_infeasible"  # no valid start pose
+    GOAL_INFEASIBLE = "goal_infeasible"  # no valid goal pose
+    INVALID_WAYPOINT = "invalid_waypoint"  # a waypoint is not a valid pose (naive: FK or validity)
+    NO_CONVERGENCE = "no_convergence"  # trust region: not at the goal within its iteration budget
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanResult:
+    """status and reason; method: the method that produced the path ("auto:trust", ...).
+
+    path: every waypoint the robot passes (dense: at most ``spacing`` of leg motion apart);
+    metrics: the paper's metrics over those waypoints, what the robot will see;
+    planned_metrics: the same over the planner's own poses, as the paper counts them (the
+    naive waypoints, or the trust-region iterates); timing: waypoint times and velocities.
+    path/timing/metrics are None when no path was made; planning_time: s, wall clock.
+    """
+
+    status: PlanStatus
+    reason: str
+    method: str
+    path: Path | None
+    timing: Timing | None
+    metrics: PathMetrics | None
+    planned_metrics: PathMetrics | None
+    planning_time: float
+    trust_iterations: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanSettings:
+    method: str = "auto"
+    spacing: float = WAYPOINT_SPACING  # m, max leg change between waypoints
+    trust: TrustRegionSettings = TrustRegionSettings()
+
+
+def _endpoint(config: AssemblerConfig, goal: np.ndarray, settings: PlanSettings) -> OptResult:
+    """OPT at a path end, with the trust region's angle margin so paths can leave it."""
+    return solve(config, PoseRequest(goal, options=OptOptions(cosine_margin=settings.trust.cosine_margin)))
+
+
+def plan(
+    config: AssemblerConfig,
+    goal: np.ndarray,
+    start: np.ndarray,
+    settings: PlanSettings = PlanSettings(),
+    goal_plates: np.ndarray | None = None,
+) -> PlanResult:
+    """A trajectory from ``start`` to the end-effector ``goal``.
+
+    Args:
+        goal: (6,) end-effector goal, TAA [m, rad], base frame.
+        start: (6,) an end-effector start (optimised with OPT first), or (N + 1, 4, 4)
+            the current plate poses (e.g. measured), used as they are and checked.
+        goal_plates: (N + 1, 4, 4) a goal stack already optimised (checked against the
+            goal); None optimises the goal with OPT.
+    """
+    t0 = time.perf_counter()
+    if settings.method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {settings.method!r}")
+    goal = np.asarray(goal, dtype=float)
+    start = np.asarray(start, dtype=float)
+    if start.shape == (6,):
+        start_opt = _endpoint(config, start, settings)
+        start_report, start_status = start_opt.report, f"{start_opt.status.value}: {', '.join(start_opt.binding)}"
+    elif start.shape == (config.num_sps + 1, 4, 4):
+        start_report, start_status = evaluate(config, start), "given"
+    else:
+        raise ValueError(f"start must be a TAA goal (6,) or {config.num_sps + 1} plate poses, got {start.shape}")
+    if not np.all(np.isfinite(goal)) or goal.shape != (6,):
+        raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal.tolist()}")
+
+    def failed(status: PlanStatus, reason: str, method: str) -> PlanResult:
+        return PlanResult(status, reason, method, None, None, None, None, time.perf_counter() - t0)
+
+    if not start_report.valid:
+        names = sorted({v.constraint for v in start_report.violations if v.constraint != "leg_force"})
+        return failed(PlanStatus.START_INFEASIBLE, f"start pose not valid ({start_status}): {', '.join(names)}",
+                      settings.method)
+    T_goal_ee = taa_to_transform(goal)
+    if goal_plates is None:
+        goal_opt = _endpoint(config, goal, settings)
+        goal_report, goal_status = goal_opt.report, f"{goal_opt.status.value}: {', '.join(goal_opt.binding)}"
+    else:
+        goal_report, goal_status = evaluate(config, np.asarray(goal_plates, dtype=float), T_goal_ee), "given"
+    if not goal_report.valid:
+        names = ", ".join(sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"}))
+        return failed(PlanStatus.GOAL_INFEASIBLE, f"goal pose not valid ({goal_status}): {names}", settings.method)
+    T_start, T_goal = start_report.T_base_plate, goal_report.T_base_plate
+    methods = ["naive", "trust"] if settings.method == "auto" else [settings.method]
+    result = None
+    for method in methods:
+        label = f"auto:{method}" if settings.method == "auto" else method
+        result = _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0)
+        m = result.planned_metrics
+        if result.status is PlanStatus.OK and m.valid and m.force_valid and m.behaved:
+            break
+    return result
+
+
+def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0) -> PlanResult:
+    iterations = 0
+    if method == "naive":
+        poses = [T_start, T_goal]
+    else:
+        tr = trust_region_path(config, T_start, T_goal, settings.trust)
+        iterations = tr.iterations
+        if not tr.converged:
+            return PlanResult(PlanStatus.NO_CONVERGENCE, tr.reason, label, None, None, None, None,
+                              time.perf_counter() - t0, iterations)
+        poses = tr.poses
+    interpolators = (interpolate_legs,) if method == "naive" else (interpolate_legs, interpolate_sp_poses)
+    path, fallbacks, broken = path_through(config, poses, T_goal_ee, settings.spacing, interpolators)
+    metrics = path_metrics(config, path)
+    planned = metrics if method == "naive" else path_metrics(
+        config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)))
+    if broken is not None or not path.valid:
+        k = path.first_invalid()
+        where = f"waypoint {k}" if k is not None else f"between poses {broken - 1} and {broken}"
+        names = sorted({v.constraint for v in path.reports[k].violations}) if k is not None else ["no FK solution"]
+        return PlanResult(PlanStatus.INVALID_WAYPOINT, f"{where}: {', '.join(names)}", label, path, None, metrics,
+                          planned, time.perf_counter() - t0, iterations)
+    lengths = path.leg_lengths.reshape(len(path.reports), -1)
+    timing = time_parameterise(lengths, config.velocity_max, config.acceleration_max)
+    reason = f"{len(path.reports)} waypoints, {fallbacks} placed by N1"
+    return PlanResult(PlanStatus.OK, reason, label, path, timing, metrics, planned, time.perf_counter() - t0,
+                      iterations)

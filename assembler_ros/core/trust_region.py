@@ -1,0 +1,240 @@
+"""Trust-region trajectory planning (Section 4.2, Algorithm 1, with NOTES.md).
+
+Each step solves (T1)-(T5) from the current pose: every plate above the base may move at
+most eps_pos (m) and rotate at most eps_rot (an angle, converted to the Frobenius
+distance 2 sqrt(2) sin(eps_rot / 2) as NOTES.md says) from where it is; the end effector
+is free and its payload wrench follows it (T2); the objective trades force terms
+(max force above the endpoints' f_max_ends, the average |force| weighted by lambda_avg,
+1000 x the excess over f_max) against the SP-frame distance to the goal pose
+(E_pos + E_rot / 4), with lambda_force + lambda_pose = 1.
+
+Readings where the paper is silent or loose: a step stagnates when no plate moved more
+than eps_pos / 100 in position *and* eps_rot_F / 100 in rotation (the paper's "one of"
+would call every pure translation stagnant); stagnation is blamed on the average-force
+term only when tau_max is 1 mN below the force bound that binds, min(f_max_ends, f_max)
+(4.2.4 names f_max_ends); tau_viol counts the excess over max(f_max, f_max_ends), since
+a path to an endpoint over f_max must exceed f_max near it (the paper's force-valid
+definition accepts exactly that), and weighting that excess by 1000 would stall every
+step next to such an endpoint; a step goes "the wrong way" when
+both distance terms of the objective, E_pos and E_rot (T4), grew by 1e-4 or more: the
+paper's rationale ("the position-related terms in the objective function have
+worsened"), where its global max-distance measure (26) would reject the detours a chain
+must make (swinging from one bent-over pose to the other it first rises, away from
+both). Convergence uses (26) as the paper does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from assembler_ros.core import symbolic
+from assembler_ros.core._casadi import ca
+from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.opt import CONSTRAINT_TOL, FORCE_SCALE, IPOPT_MU_INIT, IPOPT_TOL, _cayley
+from assembler_ros.core.statics import leg_forces
+from assembler_ros.core.trajectory import plate_distance
+from assembler_ros.core.transforms import inverse, make_transform
+
+VIOLATION_WEIGHT = 1000.0  # tau_viol weight (NOTES.md)
+ROTATION_WEIGHT = 0.25  # E_rot / 4 (T5)
+AVG_CULPRIT_MARGIN = 1e-3  # N: stagnation blamed on the average term below f_max_ends - 1 mN
+WRONG_WAY = 1e-4  # m^2 and squared Frobenius: a step "moves away" from the goal by at least this
+
+
+def frobenius_of_angle(angle: float) -> float:
+    """||R - I||_F of a rotation by ``angle`` rad: 2 sqrt(2) sin(angle / 2) (NOTES.md)."""
+    return 2.0 * math.sqrt(2.0) * math.sin(angle / 2.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrustRegionSettings:
+    """Defaults: the paper's Table 3 settings; iteration budget and restarts as in 4.2.4."""
+
+    eps_pos: float = 0.1  # m
+    eps_rot: float = math.pi / 6  # rad
+    lambda_force: float = 0.04
+    lambda_avg: float = 0.05
+    max_steps: int = 100  # k_max
+    max_stagnations: int = 10  # n_max_stag
+    restarts: int = 5  # backtracking: lambda_force / 4 each time
+    try_reverse: bool = True
+    # Kept clear of the leg-angle and plate-rotation bounds (cosines) by every iterate and
+    # the OPT endpoints, so interpolating between two poses does not bulge past a curved
+    # bound that both touch.
+    cosine_margin: float = 1e-3  # ~0.1 deg at the 55 deg limit
+
+
+@dataclasses.dataclass(frozen=True)
+class TrustRegionPath:
+    """poses: the iterates, start first and (when converged) the goal last, each (N + 1, 4, 4).
+    iterations: step problems solved over all restarts; reason: why it stopped."""
+
+    poses: list[np.ndarray]
+    converged: bool
+    iterations: int
+    reason: str
+    mid_force: float  # N, max |force| over the interior iterates
+
+
+class StepModel:
+    """The trust-region step NLP of one Assembler, built once; settings enter as parameters."""
+
+    def __init__(self, config: AssemblerConfig):
+        self.config = config
+        n = config.num_sps
+        w = ca.SX.sym("w", 6 * n)  # plates 1..N: p (3), Gibbs vector (3) about the init rotation
+        tau = ca.SX.sym("tau", 6 * n)  # scaled leg forces
+        tau_abs = ca.SX.sym("tau_abs", 6 * n)
+        t, t_viol, t_ends = ca.SX.sym("t"), ca.SX.sym("t_viol"), ca.SX.sym("t_ends")
+        R_init = [ca.SX.sym(f"R_init{k}", 3, 3) for k in range(1, n + 1)]
+        p_init = [ca.SX.sym(f"p_init{k}", 3) for k in range(1, n + 1)]
+        R_goal = [ca.SX.sym(f"R_goal{i}", 3, 3) for i in range(n)]  # SP-frame goal rotations
+        p_goal = [ca.SX.sym(f"p_goal{i}", 3) for i in range(n)]
+        lam_force, lam_avg, f_ends = ca.SX.sym("lam_force"), ca.SX.sym("lam_avg"), ca.SX.sym("f_ends")
+        eps_pos, eps_rot_f = ca.SX.sym("eps_pos"), ca.SX.sym("eps_rot_f")
+        payload_mass, payload_point = ca.SX.sym("payload_mass"), ca.SX.sym("payload_point", 3)
+
+        plates: list[symbolic.Pose] = [(ca.SX.eye(3), ca.SX.zeros(3, 1))]
+        for k in range(n):
+            plates.append((R_init[k] @ symbolic.cayley(w[6 * k + 3:6 * k + 6]), w[6 * k:6 * k + 3]))
+        rows = symbolic.validity_rows(config, plates)
+        e_pos = e_rot = 0
+        for i in range(n):  # (T4), in each SP's frame
+            (Rb, pb), (Rt, pt) = plates[i], plates[i + 1]
+            e_pos += ca.sumsqr(Rb.T @ (pt - pb) - p_goal[i])
+            e_rot += ca.sumsqr(Rb.T @ Rt - R_goal[i])
+        limits = []  # (T1): motion limits of plates 1..N, each <= 0
+        for k in range(n):
+            R, p = plates[k + 1]
+            limits += [ca.sumsqr(R - R_init[k]) - eps_rot_f**2, ca.sumsqr(p - p_init[k]) - eps_pos**2]
+        balance = symbolic.equilibrium_rows(config, plates, tau, FORCE_SCALE, payload_mass, payload_point)  # (T2)
+        epigraphs = ca.vertcat(t - tau, t + tau, tau_abs - tau, tau_abs + tau,
+                               t_viol - t + ca.fmax(config.force_max, f_ends) / FORCE_SCALE,
+                               t_ends - t + f_ends / FORCE_SCALE)
+        force_terms = FORCE_SCALE * (t_ends + lam_avg / (6 * n) * ca.sum1(tau_abs) + VIOLATION_WEIGHT * t_viol)
+        objective = lam_force * force_terms + (1 - lam_force) * (e_pos + ROTATION_WEIGHT * e_rot)  # (T5)
+        x = ca.vertcat(w, tau, tau_abs, t, t_viol, t_ends)
+        params = ca.vertcat(*[ca.vec(a) for a in R_init], *p_init, *[ca.vec(a) for a in R_goal], *p_goal,
+                            lam_force, lam_avg, f_ends, eps_pos, eps_rot_f, payload_mass, payload_point)
+        g = ca.vertcat(rows.g, *limits, balance, epigraphs)
+        self.solver = symbolic.ipopt("trust_step", {"x": x, "p": params, "f": objective, "g": g}, 500,
+                                     IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
+        self.rows = rows
+        self._tail = (np.concatenate([np.full(2 * n, -np.inf), np.zeros(6 * n), np.zeros(int(epigraphs.numel()))]),
+                      np.concatenate([np.zeros(2 * n), np.zeros(6 * n), np.full(int(epigraphs.numel()), np.inf)]))
+        self.nx = int(x.numel())
+        self.lbx = np.full(self.nx, -np.inf)
+        self.lbx[-3:] = 0.0  # t, t_viol, t_ends >= 0
+
+    def step(self, init: np.ndarray, goal_rel: np.ndarray, lam_force: float, lam_avg: float, f_ends: float,
+             settings: TrustRegionSettings) -> tuple[np.ndarray, float, bool]:
+        """One step from ``init`` (N + 1, 4, 4). Returns (plates, tau_max N, success)."""
+        c, n = self.config, self.config.num_sps
+        try:
+            f0 = leg_forces(c, init).ravel() / FORCE_SCALE
+        except np.linalg.LinAlgError:
+            f0 = np.zeros(6 * n)
+        x0 = np.concatenate([np.concatenate([np.r_[init[k][:3, 3], np.zeros(3)] for k in range(1, n + 1)]),
+                             f0, np.abs(f0), [np.abs(f0).max(), 0.0, 0.0]])
+        p = np.concatenate([*[init[k][:3, :3].ravel(order="F") for k in range(1, n + 1)],
+                            *[init[k][:3, 3] for k in range(1, n + 1)],
+                            *[g[:3, :3].ravel(order="F") for g in goal_rel], *[g[:3, 3] for g in goal_rel],
+                            [lam_force, lam_avg, f_ends, settings.eps_pos, frobenius_of_angle(settings.eps_rot),
+                             c.payload_mass], c.payload_point])
+        lbg = np.concatenate([self.rows.lower(settings.cosine_margin), self._tail[0]])
+        ubg = np.concatenate([self.rows.ub, self._tail[1]])
+        sol = self.solver(x0=x0, p=p, lbx=self.lbx, lbg=lbg, ubg=ubg)
+        x = np.asarray(sol["x"]).ravel()
+        ok = bool(self.solver.stats()["success"]) and bool(np.all(np.isfinite(x)))
+        plates = [np.eye(4)]
+        for k in range(n):
+            plates.append(make_transform(init[k + 1][:3, :3] @ _cayley(x[6 * k + 3:6 * k + 6]), x[6 * k:6 * k + 3]))
+        return np.array(plates), float(x[-3]) * FORCE_SCALE, ok
+
+
+@functools.lru_cache(maxsize=4)
+def step_model(config: AssemblerConfig) -> StepModel:
+    return StepModel(config)
+
+
+def sp_frame_distance(plates: np.ndarray, goal_rel: list[np.ndarray]) -> tuple[float, float]:
+    """(T4): E_pos = sum_i |p_i^BP - p_i^BP,goal|^2 (m^2), E_rot = sum_i ||R_i^BP - R_i^BP,goal||_F^2."""
+    rel = [inverse(a) @ b for a, b in zip(plates[:-1], plates[1:])]
+    e_pos = sum(float(np.sum((r[:3, 3] - g[:3, 3]) ** 2)) for r, g in zip(rel, goal_rel))
+    e_rot = sum(float(np.sum((r[:3, :3] - g[:3, :3]) ** 2)) for r, g in zip(rel, goal_rel))
+    return e_pos, e_rot
+
+
+def _max_force(config: AssemblerConfig, plates: np.ndarray) -> float:
+    try:
+        return float(np.max(np.abs(leg_forces(config, plates))))
+    except np.linalg.LinAlgError:
+        return float("inf")
+
+
+def algorithm1(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray, lam_force: float,
+               settings: TrustRegionSettings) -> tuple[list[np.ndarray], bool, int, str]:
+    """Algorithm 1 from one lambda_force. Returns (poses, converged, steps solved, reason)."""
+    model = step_model(config)
+    goal_rel = [inverse(a) @ b for a, b in zip(T_goal[:-1], T_goal[1:])]
+    f_ends = max(_max_force(config, T_start), _max_force(config, T_goal))
+    eps_rot_f = frobenius_of_angle(settings.eps_rot)
+    lam_avg = settings.lambda_avg
+    poses = [T_start]
+    prev_ends = 0.0  # tau_ends of the last accepted pose
+    n_stag = solved = 0
+    while n_stag < settings.max_stagnations and len(poses) <= settings.max_steps:
+        init = poses[-1]
+        dp, dr = plate_distance(init, T_goal)
+        if dp <= settings.eps_pos and dr <= eps_rot_f:  # (26): the goal is one step away
+            return poses + [T_goal], True, solved, f"converged in {len(poses)} steps"
+        plates, tau_max, ok = model.step(init, goal_rel, lam_force, lam_avg, f_ends, settings)
+        solved += 1
+        if not ok:
+            n_stag += 1
+            lam_force /= 2
+            continue
+        moved_p, moved_r = plate_distance(plates, init)
+        stagnated = moved_p <= settings.eps_pos / 100 and moved_r <= eps_rot_f / 100  # (27)
+        e_pos, e_rot = sp_frame_distance(init, goal_rel)
+        e_pos_new, e_rot_new = sp_frame_distance(plates, goal_rel)
+        wrong_way = e_pos_new >= e_pos + WRONG_WAY and e_rot_new >= e_rot + WRONG_WAY
+        if stagnated or (wrong_way and prev_ends == 0.0):
+            if wrong_way or tau_max <= min(f_ends, config.force_max) - AVG_CULPRIT_MARGIN:
+                lam_avg /= 4
+            else:
+                lam_force /= 2
+            n_stag += 1
+            continue
+        poses.append(plates)
+        prev_ends = max(0.0, tau_max - f_ends)
+    why = "stagnated" if n_stag >= settings.max_stagnations else "step budget spent"
+    return poses, False, solved, f"{why} after {len(poses) - 1} steps"
+
+
+def trust_region_path(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray,
+                      settings: TrustRegionSettings = TrustRegionSettings()) -> TrustRegionPath:
+    """Algorithm 1 with the backtracking restarts and the reversed try of 4.2.4."""
+    lam = settings.lambda_force
+    total = 0
+    for _ in range(settings.restarts + 1):
+        poses, converged, solved, reason = algorithm1(config, T_start, T_goal, lam, settings)
+        total += solved
+        if converged:
+            break
+        lam /= 4
+    if not converged:
+        return TrustRegionPath(poses, False, total, f"{reason}; {settings.restarts} restarts", float("nan"))
+    mid = max((_max_force(config, p) for p in poses[1:-1]), default=0.0)
+    ends = max(_max_force(config, T_start), _max_force(config, T_goal))
+    if settings.try_reverse and mid > ends:
+        back, ok, solved, _ = algorithm1(config, T_goal, T_start, lam, settings)
+        total += solved
+        back_mid = max((_max_force(config, p) for p in back[1:-1]), default=0.0)
+        if ok and back_mid < mid:
+            return TrustRegionPath(back[::-1], True, total, f"{reason}; reversed run kept", back_mid)
+    return TrustRegionPath(poses, True, total, reason, mid)

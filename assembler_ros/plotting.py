@@ -1,0 +1,45 @@
+"""Plots of plans (matplotlib, written to PNG): the paper's Figure 9 for one trajectory."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.planner import PlanResult
+from assembler_ros.core.trajectory import plate_distance
+
+
+def plot_trajectory(config: AssemblerConfig, result: PlanResult, path: str | Path, title: str = "") -> Path:
+    """Max |leg force| and the largest plate distance to the goal stack along the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if result.path is None:
+        raise ValueError(f"nothing to plot: {result.status.value} ({result.reason})")
+    reports = result.path.reports
+    x = result.timing.times if result.timing is not None else np.arange(len(reports))
+    goal = reports[-1].T_base_plate
+    force = [r.max_force for r in reports]
+    dist = [plate_distance(r.T_base_plate, goal)[0] for r in reports]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(x, force, color="tab:red", label="max |leg force|")
+    ax.axhline(config.force_max, color="tab:red", ls=":", lw=0.8, label="f_max")
+    ax.set_xlabel("time (s)" if result.timing is not None else "waypoint")
+    ax.set_ylabel("force (N)", color="tab:red")
+    ax2 = ax.twinx()
+    ax2.plot(x, dist, color="tab:blue", label="max plate distance to goal")
+    ax2.set_ylabel("distance (m)", color="tab:blue")
+    m, p = result.metrics, result.planned_metrics
+    ax.set_title(title or f"{result.method}: max {m.max_force:.0f} N, energy {m.energy:.0f} J; behaved "
+                          f"{p.behaved} as planned, {m.behaved} along every waypoint", fontsize=10)
+    lines = ax.get_lines() + ax2.get_lines()
+    ax.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="upper center")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
