@@ -50,6 +50,11 @@ setup(
     entry_points={
         'console_scripts': [
             'assembler = assembler_ros.cli:main',
+            'leg_driver = assembler_ros.nodes.leg_driver:main',
+            'planner = assembler_ros.nodes.planner:main',
+            'state = assembler_ros.nodes.state:main',
+            'assembler_sim = assembler_ros.nodes.sim:main',
+            'assembler_client = assembler_ros.client:main',
         ],
     },
 )

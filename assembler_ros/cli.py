@@ -371,6 +371,9 @@ def _parser() -> argparse.ArgumentParser:
         if name == "poses":
             bp.add_argument("--starts", type=int, default=4, help="multi-start size for goals one start leaves over f_max")
             bp.add_argument("--literal-n", type=int, default=100, help="goals per dataset solved with both formulations")
+    # listed for --help; main() hands `bench driver ...` to bench.driver before parsing
+    bsub.add_parser("driver", help="leg driver + simulator cycle timing at 100 and 200 Hz "
+                                   "(options: assembler bench driver --help)")
 
     m = sub.add_parser("demo", parents=[common], help="the main job: rest and bent-over stacks, checked")
     m.set_defaults(run=cmd_demo)
@@ -388,6 +391,11 @@ def _config(args: argparse.Namespace) -> AssemblerConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:2] == ["bench", "driver"]:  # its own options (argparse's REMAINDER drops a leading one)
+        from assembler_ros.bench import driver
+
+        return driver.main(argv[2:])
     args = _parser().parse_args(argv)
     try:
         return args.run(args, _config(args))

@@ -43,3 +43,33 @@ def plot_trajectory(config: AssemblerConfig, result: PlanResult, path: str | Pat
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_execution(times: np.ndarray, measured: np.ndarray, predicted: np.ndarray, force_max: float,
+                   path: str | Path, title: str = "") -> Path:
+    """Measured (load cells) against predicted (planner's statics) leg forces along an executed motion.
+
+    Args:
+        times: (K,) s since execute.
+        measured, predicted: (K, 24) leg forces, N, compression positive.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, height_ratios=(2, 1))
+    top.plot(times, np.abs(measured).max(axis=1), color="tab:red", label="max |leg force|, measured")
+    top.plot(times, np.abs(predicted).max(axis=1), color="black", ls="--", lw=1.0, label="max |leg force|, predicted")
+    top.axhline(force_max, color="tab:red", ls=":", lw=0.8, label="f_max")
+    top.set_ylabel("force (N)")
+    top.legend(fontsize=8)
+    top.set_title(title, fontsize=10)
+    bottom.plot(times, np.abs(measured - predicted).max(axis=1), color="tab:blue")
+    bottom.set_ylabel("max |measured - predicted| (N)", fontsize=8)
+    bottom.set_xlabel("time since execute (s)")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -58,3 +58,61 @@ def random_valid_stack(config):
         return make_random_valid_stack(rng, config if cfg is None else cfg)
 
     return make
+
+
+# --- leg bus tests (driver, simulator, nodes): bounded waits and a leak check ----------
+
+@pytest.fixture
+def leak_check():
+    """Fail a test that leaves threads running or python-can virtual channels open
+    (python-can's own tests check buses the same way)."""
+    import threading
+    import time
+
+    import can.interfaces.virtual as virtual
+
+    threads, channels = set(threading.enumerate()), set(virtual.channels)
+    yield
+    deadline = time.monotonic() + 2.0
+    while True:
+        extra = [t.name for t in threading.enumerate() if t not in threads and t.is_alive()]
+        opened = sorted(set(virtual.channels) - channels)
+        if (not extra and not opened) or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not extra, f"threads left running: {extra}"
+    assert not opened, f"virtual CAN channels left open: {opened}"
+
+
+@pytest.fixture
+def wait_until():
+    """``wait_until(predicate, timeout, what)``: poll every 10 ms; fail naming ``what``
+    after ``timeout`` s. Returns the predicate's last (truthy) value."""
+    import time
+
+    def wait(predicate, timeout: float, what: str):
+        deadline = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            time.sleep(0.01)
+
+    return wait
+
+
+@pytest.fixture
+def leg_motion():
+    """``leg_motion(start, goal, velocity_max, fraction=0.6)`` -> (duration s, points):
+    a linear two-point trajectory (driver.trajectory.TrajectoryPoint, flat leg order)
+    from ``start`` to ``goal`` (24,) m whose speed is ``fraction`` of velocity_max."""
+    from assembler_ros.driver.trajectory import TrajectoryPoint
+
+    def make(start, goal, velocity_max, fraction=0.6):
+        start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+        duration = max(float(np.max(np.abs(goal - start))) / (fraction * velocity_max), 0.1)
+        return duration, [TrajectoryPoint(0.0, start.tolist()), TrajectoryPoint(duration, goal.tolist())]
+
+    return make

@@ -14,6 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PKG = 'assembler_ros'
 VENV_BIN = Path(sys.executable).parent
+# setup.py's console scripts: the CLIs and the four nodes (``ros2 run assembler_ros <name>``)
+EXECUTABLES = ('assembler', 'leg_driver', 'planner', 'state', 'assembler_sim', 'assembler_client')
 
 # What the nodes import at top level, plus the Python libraries the core
 # uses; each must be declared so rosdep installs it on an apt ROS machine.
@@ -101,10 +103,16 @@ def test_colcon_build_installs_ros_layout(tmp_path):
         f'\n--- stderr ---\n{_tail(out.stderr)}')
 
     install = ws / 'install'
+    for name in EXECUTABLES:
+        exe = install / 'lib' / PKG / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f'{exe} missing or not executable'
     script = install / 'lib' / PKG / 'assembler'
-    assert script.is_file() and os.access(script, os.X_OK), f'{script} missing or not executable'
     for rel in (f'share/{PKG}/package.xml',
-                f'share/{PKG}/config/assembler.yaml',
+                *(f'share/{PKG}/config/{n}.yaml' for n in ('assembler', 'leg_driver', 'planner', 'state')),
+                f'share/{PKG}/config/assembler_can.dbc',
+                f'share/{PKG}/launch/sim.py',
+                f'share/{PKG}/launch/hardware.py',
+                f'share/{PKG}/msg_docs/README.md',
                 f'share/ament_index/resource_index/packages/{PKG}'):
         assert (install / rel).is_file(), f'install/{rel} missing'
 

@@ -1,0 +1,339 @@
+"""A small client for the stack's services and topics (no ``ros2`` CLI here).
+
+:class:`StackClient` wraps one rclpy node spun on a background thread: the planner's
+services, the leg driver's trajectory, execute / stop / enable, and the latest measured
+state. Every wait is bounded and a failure raises :class:`StackError` with the reason the
+stack gave (the planner's and leg driver's reasons come on /diagnostics).
+
+``assembler_client`` is its command line (msg_docs/client.md), e.g.::
+
+    assembler_client plan-pose --goal 0.2104 -1.1687 0.4985 3.1416 0 0
+    assembler_client plan-trajectory --goal 0.2104 -1.1687 0.4985 3.1416 0 0   # from the measured pose
+    assembler_client enable && assembler_client send && assembler_client execute
+    assembler_client echo state/end_effector --count 3
+
+Where ROS is installed from apt the same calls work with ``ros2 service call`` (see
+msg_docs/client.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import threading
+import time
+import uuid
+from typing import Any, Callable
+
+import numpy as np
+import rclpy
+from action_msgs.msg import GoalStatusArray
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.srv import GetPlan
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from assembler_ros.core.transforms import taa_to_transform, transform_to_taa
+from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS
+from assembler_ros.nodes.conversions import BASE_FRAME, pose_stamped_to_transform, transforms_to_poses
+
+SERVICE_TIMEOUT = 120.0  # s: a trust-region plan can take a few seconds, a busy machine more
+READY_TIMEOUT = 30.0  # s for every node to come up
+REASON_WAIT = 2.0  # s for the /diagnostics report that explains a result
+
+
+class StackError(RuntimeError):
+    """The stack refused, failed or did not answer; the text says which and why."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A planner answer: (K, 4, 4) end-effector poses in base_link, and the planner's report
+    (its /diagnostics message and key/values: status, max_force_N, solve or planning time)."""
+
+    T_base_ee: np.ndarray
+    message: str
+    values: dict[str, str]
+    round_trip: float  # s, request to response
+
+
+class _Latest:
+    """The last message of a topic and when it arrived (time.monotonic)."""
+
+    def __init__(self) -> None:
+        self.msg: Any = None
+        self.stamp = -math.inf
+        self.count = 0
+        self._cv = threading.Condition()
+
+    def __call__(self, msg: Any) -> None:
+        with self._cv:
+            self.msg, self.stamp, self.count = msg, time.monotonic(), self.count + 1
+            self._cv.notify_all()
+
+    def wait(self, after: float, timeout: float, what: str, predicate: Callable[[Any], bool] = lambda m: True) -> Any:
+        """The first message that arrived after ``after`` and satisfies ``predicate``."""
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while not (self.stamp > after and predicate(self.msg)):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise StackError(f"no {what} within {timeout:g} s")
+                self._cv.wait(left)
+            return self.msg
+
+
+class StackClient:
+    """Client of the planner (``/planner/...``), leg driver (``/leg_driver/...``) and state node."""
+
+    def __init__(self, name: str = "assembler_client", context: rclpy.Context | None = None) -> None:
+        self.context = context or rclpy.Context()
+        if not self.context.ok():
+            # no rclpy signal handlers: Ctrl-C stays a KeyboardInterrupt for the caller
+            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node(name, context=self.context)
+        n = self.node
+        self.joint_states, self.plates, self.end_effector = _Latest(), _Latest(), _Latest()
+        self.planned_plates, self.planned_trajectory, self.driver_status = _Latest(), _Latest(), _Latest()
+        self._diagnostics: dict[str, _Latest] = {}
+        self._diag_lock = threading.Lock()
+        n.create_subscription(JointState, "/joint_states", self.joint_states, STATE_QOS)
+        n.create_subscription(PoseArray, "/state/plates", self.plates, STATE_QOS)
+        n.create_subscription(PoseStamped, "/state/end_effector", self.end_effector, STATE_QOS)
+        n.create_subscription(PoseArray, "/planner/plates", self.planned_plates, LATCHED_QOS)
+        n.create_subscription(JointTrajectory, "/planner/joint_trajectory", self.planned_trajectory, LATCHED_QOS)
+        n.create_subscription(GoalStatusArray, "/leg_driver/status", self.driver_status, LATCHED_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATE_QOS)
+        self._trajectory_pub = n.create_publisher(JointTrajectory, "/leg_driver/trajectory", STATE_QOS)
+        self._plan_pose = n.create_client(GetPlan, "/planner/plan_pose")
+        self._plan_trajectory = n.create_client(GetPlan, "/planner/plan_trajectory")
+        self._execute = n.create_client(Trigger, "/leg_driver/execute")
+        self._stop = n.create_client(Trigger, "/leg_driver/stop")
+        self._enable = n.create_client(SetBool, "/leg_driver/enable")
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(n)
+        self._thread = threading.Thread(target=self._executor.spin, name="assembler_client", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(2.0)
+
+    def __enter__(self) -> "StackClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- diagnostics: the reasons --
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            with self._diag_lock:
+                latest = self._diagnostics.setdefault(status.name, _Latest())
+            latest(status)
+
+    def diagnostic(self, name: str) -> _Latest:
+        with self._diag_lock:
+            return self._diagnostics.setdefault(name, _Latest())
+
+    # -- readiness --
+
+    def wait_ready(self, timeout: float = READY_TIMEOUT, need_state: bool = True) -> None:
+        """Every service answers and (``need_state``) a measured pose arrives."""
+        deadline = time.monotonic() + timeout
+        for c in (self._plan_pose, self._plan_trajectory, self._execute, self._stop, self._enable):
+            if not c.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
+                raise StackError(f"service {c.srv_name} not available within {timeout:g} s")
+        if need_state:
+            self.plates.wait(-math.inf, max(0.0, deadline - time.monotonic()), "/state/plates (is the state node up?)")
+
+    # -- planner --
+
+    def plan_pose(self, goal: np.ndarray, timeout: float = SERVICE_TIMEOUT) -> Plan:
+        """OPT for the (6,) TAA end-effector goal (m, rad, base_link)."""
+        return self.request("plan_pose", GetPlan.Request(goal=_pose_stamped(goal)), timeout)
+
+    def plan_trajectory(self, goal: np.ndarray, start: np.ndarray | None = None,
+                        timeout: float = SERVICE_TIMEOUT) -> tuple[Plan, JointTrajectory]:
+        """A trajectory from ``start`` ((6,) TAA; None = the measured pose) to ``goal``, and the
+        24-leg JointTrajectory the planner latched for it."""
+        sent = time.monotonic()
+        plan = self.request("plan_trajectory", GetPlan.Request(goal=_pose_stamped(goal), start=_pose_stamped(start)),
+                            timeout)
+        return plan, self.planned_trajectory.wait(sent, REASON_WAIT, "/planner/joint_trajectory")
+
+    def request(self, service: str, request: GetPlan.Request, timeout: float = SERVICE_TIMEOUT) -> Plan:
+        """Send a GetPlan request as it is to ``/planner/<service>``; StackError with the
+        planner's reason if the answer is an empty path."""
+        client = {"plan_pose": self._plan_pose, "plan_trajectory": self._plan_trajectory}[service]
+        sent = time.monotonic()
+        response = self._call(client, request, timeout)
+        round_trip = time.monotonic() - sent
+        report = self.diagnostic(f"planner: {service}")
+        try:
+            status = report.wait(sent, REASON_WAIT, f"planner report of {service}")
+            message, values = status.message, {kv.key: kv.value for kv in status.values}
+        except StackError:
+            message, values = "(no report on /diagnostics)", {}
+        if not response.plan.poses:
+            raise StackError(f"{service} failed: {message}")
+        T = np.array([pose_stamped_to_transform(p, f"{service} response") for p in response.plan.poses])
+        return Plan(T, message, values, round_trip)
+
+    # -- leg driver --
+
+    def enable(self, on: bool = True, timeout: float = 10.0) -> str:
+        return self._trigger(self._enable, SetBool.Request(data=on), "enable" if on else "disable", timeout)
+
+    def execute(self, timeout: float = 10.0) -> str:
+        return self._trigger(self._execute, Trigger.Request(), "execute", timeout)
+
+    def stop(self, timeout: float = 10.0) -> str:
+        return self._trigger(self._stop, Trigger.Request(), "stop", timeout)
+
+    def send_trajectory(self, trajectory: JointTrajectory, timeout: float = 5.0) -> str:
+        """Publish to the leg driver and wait until it accepts (a new goal) or rejects it."""
+        before = self.driver_status.msg
+        known = {_goal_id(s) for s in before.status_list} if before else set()
+        sent = time.monotonic()
+        self._trajectory_pub.publish(trajectory)
+        report = self.diagnostic("leg_driver: trajectory")
+        deadline = sent + timeout
+        while time.monotonic() < deadline:
+            status = self.driver_status.msg
+            new = [s for s in (status.status_list if status else []) if _goal_id(s) not in known]
+            if new:
+                return f"accepted as goal {_goal_id(new[-1])}"
+            if report.stamp > sent and "rejected" in report.msg.message:
+                raise StackError(f"leg driver: {report.msg.message}")
+            time.sleep(0.02)
+        raise StackError(f"leg driver neither accepted nor rejected the trajectory within {timeout:g} s "
+                         "(is /leg_driver/trajectory subscribed?)")
+
+    def _trigger(self, client, request, what: str, timeout: float) -> str:
+        response = self._call(client, request, timeout)
+        if not response.success:
+            raise StackError(f"{what}: {response.message}")
+        return response.message
+
+    def _call(self, client, request, timeout: float):
+        if not client.wait_for_service(timeout_sec=min(timeout, READY_TIMEOUT)):
+            raise StackError(f"service {client.srv_name} not available")
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            client.remove_pending_request(future)
+            raise StackError(f"{client.srv_name}: no answer within {timeout:g} s")
+        return future.result()
+
+
+def _goal_id(status) -> str:
+    return str(uuid.UUID(bytes=bytes(status.goal_info.goal_id.uuid)))
+
+
+def _pose_stamped(taa: np.ndarray | None) -> PoseStamped:
+    """PoseStamped in base_link of a (6,) TAA pose; an empty frame_id for None (= measured)."""
+    if taa is None:
+        return PoseStamped()
+    return PoseStamped(header=Header(frame_id=BASE_FRAME), pose=transforms_to_poses(taa_to_transform(taa)[None])[0])
+
+
+# -- command line --
+
+def _goal(values: list[float]) -> np.ndarray:
+    goal = np.array(values, dtype=float)
+    if not np.all(np.isfinite(goal)):
+        raise StackError(f"--goal: need 6 finite numbers (x y z m, rx ry rz rad), got {values}")
+    return goal
+
+
+ECHO = {"joint_states": "joint_states", "state/plates": "plates", "state/end_effector": "end_effector",
+        "planner/plates": "planned_plates", "planner/joint_trajectory": "planned_trajectory",
+        "leg_driver/status": "driver_status"}
+LATCHED = ("planner/plates", "planner/joint_trajectory", "leg_driver/status")
+
+
+def _print_plan(plan: Plan) -> None:
+    print(f"{plan.message} (round trip {1e3 * plan.round_trip:.0f} ms)")
+    for key, value in plan.values.items():
+        print(f"  {key}: {value}")
+    print(f"  end effector (x y z m, rx ry rz rad): {np.round(transform_to_taa(plan.T_base_ee[-1]), 5).tolist()}")
+
+
+def run(args: argparse.Namespace, client: StackClient) -> None:
+    client.wait_ready(args.timeout, need_state=args.command == "plan-trajectory" and args.start is None)
+    if args.command == "plan-pose":
+        _print_plan(client.plan_pose(_goal(args.goal)))
+    elif args.command == "plan-trajectory":
+        plan, trajectory = client.plan_trajectory(_goal(args.goal), None if args.start is None else _goal(args.start))
+        _print_plan(plan)
+        print(f"  {len(trajectory.points)} waypoints on /planner/joint_trajectory (send with: assembler_client send)")
+    elif args.command == "send":
+        trajectory = client.planned_trajectory.wait(-math.inf, args.timeout, "/planner/joint_trajectory")
+        print(client.send_trajectory(trajectory))
+    elif args.command in ("execute", "stop"):
+        print(getattr(client, args.command)())
+    elif args.command in ("enable", "disable"):
+        print(client.enable(args.command == "enable"))
+    else:
+        latest = getattr(client, ECHO[args.topic])
+        after = -math.inf if args.topic in LATCHED else time.monotonic()
+        for _ in range(args.count):
+            msg = latest.wait(after, args.timeout, f"/{args.topic}")
+            after = latest.stamp
+            print(msg)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="assembler_client", description="Call the Assembler stack's services and "
+                                "read its topics (run inside the stack's network namespace).")
+    p.add_argument("--timeout", type=float, default=READY_TIMEOUT, help="s to wait for the nodes (default 30)")
+    p.set_defaults(start=None)
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, text in (("plan-pose", "force-optimal pose for a goal (/planner/plan_pose)"),
+                       ("plan-trajectory", "trajectory to a goal (/planner/plan_trajectory)")):
+        s = sub.add_parser(name, help=text)
+        s.add_argument("--goal", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+        if name == "plan-trajectory":
+            s.add_argument("--start", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                           help="end-effector start (default: the measured pose)")
+    sub.add_parser("send", help="send the planner's latched trajectory to the leg driver")
+    for name in ("execute", "stop", "enable", "disable"):
+        sub.add_parser(name, help=f"/leg_driver/{'enable' if name == 'disable' else name}")
+    e = sub.add_parser("echo", help="print messages of a topic")
+    e.add_argument("topic", choices=sorted(ECHO))
+    e.add_argument("--count", type=int, default=1)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    client = None
+    try:
+        client = StackClient()
+        run(args, client)
+        return 0
+    except StackError as e:
+        print(f"assembler_client: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if client is not None:
+            client.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

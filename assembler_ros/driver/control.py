@@ -1,0 +1,761 @@
+"""The leg driver: a control-loop thread that streams the 24 setpoints over CAN.
+
+Every cycle (``rate_hz``, on its own thread, deadlines on the monotonic clock) the loop
+serves the queued requests, runs the safety monitor, computes the setpoints of its mode
+(hold, the interpolated trajectory, or the braking ramp), passes them through the guard,
+sends the 8 HostSetpoint frames, any pending HostCommand and the HostHeartbeat, and
+publishes an immutable :class:`Snapshot`. Between deadlines it receives and decodes
+frames. All driver state is owned by this thread: the public methods queue a request and
+wait (bounded) for the loop's answer, so callers (ROS callbacks) never touch it.
+
+Requests: :meth:`LegDriver.submit` (validate and load a trajectory; one at a time: a
+trajectory that arrives while one executes is rejected, one that is loaded but not
+started is replaced), :meth:`execute`, :meth:`stop`, :meth:`enable`,
+:meth:`reconfigure`, :meth:`safe_stop`. Each returns a :class:`Result` with a reason.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import dataclasses
+import enum
+import gc
+import logging
+import os
+import queue
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Sequence
+
+import can
+import numpy as np
+
+from assembler_ros.can.bus_load import BusLoad
+from assembler_ros.can.legs import NUM_LEGS, names_of
+from assembler_ros.can.protocol import (
+    ActuatorState,
+    Command,
+    ErrorFrame,
+    FeedbackFrame,
+    LoadCellFrame,
+    Protocol,
+    ProtocolError,
+    StatusFrame,
+)
+from assembler_ros.driver.config import DriverConfig, packaged_protocol
+from assembler_ros.driver.measurements import Measurements
+from assembler_ros.driver.safety import TRACKING, Action, Condition, Execution, Level, Mode, monitor
+from assembler_ros.driver.setpoints import brake, setpoint_violation
+from assembler_ros.driver.timing import CycleTimer, TimingStats
+from assembler_ros.driver.trajectory import Plan, Trajectory, TrajectoryError, TrajectoryPoint, validate
+
+log = logging.getLogger(__name__)
+
+NOTICE_HOLD = 2.0  # s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
+GOAL_HISTORY = 10  # goals kept in the status list
+PENDING = object()  # a request answered later by the loop (enable)
+SWITCH_INTERVAL = 0.0005  # s, longest GIL hold another thread gets before yielding to the loop
+DRAIN_LIMIT = 100  # frames handled after a late cycle's deadline (4 cycles of the 25-frame layout)
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    ok: bool
+    message: str
+
+
+class GoalState(enum.IntEnum):
+    """action_msgs/GoalStatus status codes."""
+
+    ACCEPTED = 1
+    EXECUTING = 2
+    SUCCEEDED = 4
+    CANCELED = 5
+    ABORTED = 6
+
+
+@dataclasses.dataclass(frozen=True)
+class Goal:
+    """One trajectory's fate: 16-byte id, state, wall-clock acceptance time (s), reason."""
+
+    goal_id: bytes
+    state: GoalState
+    stamp: float
+    text: str
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Snapshot:
+    """The driver's state after a cycle. Arrays are (24,) copies, SI units.
+
+    feedback_stamp: epoch s CAN receive time of the oldest of the 24 legs' latest feedback
+    and load-cell frames (0 until every leg has both): it advances only when every leg
+    has reported again, so a silent leg never passes for a current one. setpoint_stamp:
+    epoch s of the last setpoint send (0 before any). revision grows whenever the mode,
+    latch, goals or last rejection change.
+    """
+
+    mode: Mode
+    latch: Condition | None
+    conditions: tuple[Condition, ...]
+    positions: np.ndarray
+    velocities: np.ndarray
+    forces: np.ndarray
+    states: np.ndarray
+    feedback_stamp: float
+    setpoints: np.ndarray | None
+    setpoint_velocities: np.ndarray | None
+    setpoint_stamp: float
+    goals: tuple[Goal, ...]
+    loaded: bool
+    last_rejection: str
+    counters: dict
+    revision: int
+
+    @property
+    def level(self) -> Level:
+        levels = [c.level for c in self.conditions] + ([self.latch.level] if self.latch else [])
+        return max(levels, default=Level.OK)
+
+    @property
+    def message(self) -> str:
+        """One line: the latched cause, else the worst active condition, else the mode."""
+        if self.latch is not None:
+            return f"{self.mode.value}: {self.latch.text} (latched: enable to re-arm)"
+        worst = max(self.conditions, key=lambda c: c.level, default=None)
+        if worst is not None and worst.level > Level.OK:
+            return f"{self.mode.value}: {worst.text}"
+        return self.mode.value
+
+
+@dataclasses.dataclass
+class _PendingCommand:
+    """A HostCommand resent every status period until every actuator confirms it."""
+
+    command: Command
+    first: float | None = None
+    last: float | None = None
+
+
+class LegDriver:
+    """The control loop on a python-can bus.
+
+    Args:
+        config: validated settings.
+        bus: the leg bus; shut down by :meth:`close` only if ``owns_bus``.
+        protocol: the DBC protocol (the packaged one if None).
+        timing_window: cycles the timing statistics cover.
+    """
+
+    def __init__(self, config: DriverConfig, bus: can.BusABC, protocol: Protocol | None = None,
+                 owns_bus: bool = False, timing_window: int = 2000):
+        self.config = config
+        self.bus = bus
+        self.protocol = protocol or packaged_protocol()
+        self._owns_bus = owns_bus
+        self._status_period = self.protocol.db.get_message_by_name("ActuatorStatus0").cycle_time / 1000.0
+        self._requests: queue.SimpleQueue = queue.SimpleQueue()
+        self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._timer = CycleTimer(config.period, timing_window)
+        self._events: collections.deque[tuple[int, Level, str]] = collections.deque(maxlen=200)
+        self._event_seq = 0
+        self._events_lock = threading.Lock()
+        # -- owned by the control thread --
+        self._meas = Measurements()
+        self._mode = Mode.DISABLED
+        self._latch: Condition | None = None
+        self._conditions: list[Condition] = []
+        self._hold: np.ndarray | None = None
+        self._sent: np.ndarray | None = None
+        self._sent_v = np.zeros(NUM_LEGS)
+        self._sent_t = 0.0
+        self._sent_stamp = 0.0
+        self._plan: Plan | None = None
+        self._t0 = 0.0
+        self._goal_id: bytes | None = None
+        self._loaded: tuple[Trajectory, bytes] | None = None
+        self._goals: collections.OrderedDict[bytes, Goal] = collections.OrderedDict()
+        self._last_rejection = ""
+        self._command: _PendingCommand | None = None
+        self._enable_future: concurrent.futures.Future | None = None
+        self._answers: list[tuple[concurrent.futures.Future, Result]] = []
+        self._bus_faults: list[str] = []
+        self._notices: dict[str, tuple[float, str, Level]] = {}
+        self._tx_failed = False
+        self._tx_failed_cycles = 0
+        self._tx_error = ""
+        self._heartbeat = 0
+        self._counters = collections.Counter()
+        self._revision = 0
+        self._snapshot = self._make_snapshot()
+
+    # == life cycle ===================================================================
+
+    def start(self) -> "LegDriver":
+        """Start the control thread, after two process-wide settings a Python control loop needs:
+
+        - the interpreter's thread switch interval drops to SWITCH_INTERVAL (CPython: 5 ms), so
+          no other Python thread of the process (ROS executor, an in-process simulator) keeps
+          the GIL from the loop for longer;
+        - the heap is collected once and frozen (``gc.freeze``): a full collection holds the
+          GIL while it walks every object, tens of ms in a large process, so later ones walk
+          only the objects made since.
+        """
+        if self._thread is not None:
+            raise RuntimeError("driver already started")
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
+        gc.collect()
+        gc.freeze()
+        self._thread = threading.Thread(target=self._run, name="leg-driver-control", daemon=True)
+        self._thread.start()
+        return self
+
+    @property
+    def native_thread_id(self) -> int | None:
+        """The control thread's OS thread id (for CPU accounting), None before start."""
+        return None if self._thread is None else self._thread.native_id
+
+    def reset_timing(self) -> None:
+        """Start the timing statistics afresh (e.g. after a warm-up)."""
+        self._timer.reset(self.config.period)
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and not self._closing.is_set()
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop the loop thread (no safe stop: call :meth:`safe_stop` first) and close an owned bus."""
+        self._closing.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                raise RuntimeError(f"control thread did not stop within {timeout} s")
+        if self._owns_bus:
+            self.bus.shutdown()
+
+    def __enter__(self) -> "LegDriver":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # == public requests (any thread) ==================================================
+
+    def snapshot(self) -> Snapshot:
+        return self._snapshot
+
+    def timing(self) -> TimingStats:
+        return self._timer.stats()
+
+    @property
+    def bus_load(self) -> BusLoad:
+        return self.config.bus_load
+
+    def events_since(self, seq: int) -> list[tuple[int, Level, str]]:
+        """Log-worthy events (faults, state changes) with a sequence number above ``seq``."""
+        with self._events_lock:
+            return [e for e in self._events if e[0] > seq]
+
+    def submit(self, joint_names: Sequence[str], points: Sequence[TrajectoryPoint]) -> Result:
+        """Validate a trajectory (in the caller's thread) and load it for :meth:`execute`."""
+        try:
+            trajectory = validate(joint_names, points, self.config)
+        except TrajectoryError as e:
+            return self.reject(f"trajectory rejected: {e}")
+        return self._call(self._h_load, trajectory)
+
+    def reject(self, reason: str) -> Result:
+        """Record (for the diagnostics) a trajectory rejected for ``reason``; returns the failure."""
+        self._call(self._h_reject, reason)
+        return Result(False, reason)
+
+    def execute(self) -> Result:
+        """Start the loaded trajectory from the held setpoint (planned in the caller's thread)."""
+        loaded, hold = self._loaded, self._hold  # references to immutable data: safe to read
+        if loaded is None:
+            return Result(False, "no trajectory loaded: publish one first" +
+                          (f" (last rejected: {self._last_rejection})" if self._last_rejection else ""))
+        if hold is None:
+            return Result(False, f"not enabled (mode {self._mode.value}): call enable first")
+        try:
+            plan = Plan(loaded[0], hold)
+            plan.check(self.config)
+        except TrajectoryError as e:
+            return self.reject(f"trajectory rejected at execute: {e}")
+        return self._call(self._h_execute, plan, hold, loaded)
+
+    def stop(self, reason: str = "stopped by request") -> Result:
+        """Abort any execution, brake to rest at acceleration_max and hold; latches."""
+        return self._call(self._h_stop, reason)
+
+    def enable(self, on: bool) -> Result:
+        """Enable (waits for all 24 actuators to confirm, up to command_timeout) or disable."""
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        return self._call(self._h_enable, bool(on), fut, fut=fut, timeout=self.config.command_timeout + 1.0)
+
+    def reconfigure(self, config: DriverConfig) -> Result:
+        """Apply new settings (not while enabling, executing or stopping; bus settings need a restart)."""
+        return self._call(self._h_reconfigure, config)
+
+    def safe_stop(self, timeout: float = 3.0) -> str:
+        """Brake any motion to rest, then disable the actuators (self-locking, they hold).
+
+        Bounded by ``timeout`` s; returns what was done, for the log."""
+        deadline = time.monotonic() + timeout
+        before = self._snapshot.mode
+        if not self.running:
+            return "safe stop: the control loop is not running; the actuators quick-stop on heartbeat loss"
+        if before in TRACKING or before is Mode.ENABLING:
+            self.stop("driver shutting down")
+            while self._snapshot.mode is Mode.STOPPING and time.monotonic() < deadline:
+                time.sleep(self.config.period)
+        result = self.enable(False)
+        while time.monotonic() < deadline:
+            snap = self._snapshot
+            if np.all(snap.states == ActuatorState.DISABLED):
+                return f"safe stop from {before.value}: at rest, actuators disabled (they hold unpowered)"
+            time.sleep(self.config.period)
+        return (f"safe stop from {before.value}: {result.message}; not every actuator confirmed DISABLED "
+                f"within {timeout} s (they quick-stop on heartbeat loss)")
+
+    def _call(self, fn, *args, fut: concurrent.futures.Future | None = None, timeout: float | None = None) -> Result:
+        if not self.running:
+            return Result(False, "the driver's control loop is not running")
+        fut = fut or concurrent.futures.Future()
+        self._requests.put((fn, args, fut))
+        try:
+            return fut.result(timeout or 10 * self.config.period + 0.5)
+        except concurrent.futures.TimeoutError:
+            if fut.cancel():  # never started: it will not run later behind the caller's back
+                return Result(False, "the control loop did not answer in time")
+            return fut.result(self.config.command_timeout + 1.0)
+
+    # == the loop ======================================================================
+
+    def _set_priority(self) -> None:
+        priority = self.config.thread_priority
+        if priority == 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
+        except (OSError, AttributeError) as e:
+            self._event(Level.WARN, f"could not run the control thread at SCHED_FIFO priority {priority} "
+                                    f"({e}): normal scheduling, expect more jitter")
+            self._counters["realtime"] = 0
+        else:
+            self._counters["realtime"] = priority
+
+    def _run(self) -> None:
+        self._set_priority()
+        deadline = time.monotonic()
+        while not self._closing.is_set():
+            self._receive_until(deadline)
+            now = time.monotonic()
+            self._timer.started(now)
+            try:
+                self._cycle(now)
+            except Exception as e:  # the loop must survive anything: report, hold, go on
+                log.exception("control cycle failed")
+                self._internal_error(e)
+            self._timer.finished(time.monotonic())
+            deadline += self.config.period
+            late = time.monotonic() - deadline
+            if late > self.config.period:  # skip the missed cycles rather than bunching them
+                skipped = int(late // self.config.period)
+                deadline += skipped * self.config.period
+                self._timer.overran(skipped)
+        self._fail_pending("the driver closed")
+
+    def _receive_until(self, deadline: float) -> None:
+        """Handle frames until ``deadline``, then whatever is already queued (bounded): a
+        cycle that starts late must judge the measurements by what has arrived, not call
+        feedback stale that sits unread in the receive queue."""
+        drained = 0
+        while drained < DRAIN_LIMIT:
+            remaining = deadline - time.monotonic()
+            try:
+                msg = self.bus.recv(timeout=max(remaining, 0.0))
+            except can.CanError as e:
+                self._notice("receive", f"CAN receive failed: {e}")
+                self._bus_faults.append(f"receive failed: {e}")
+                self._closing.wait(max(deadline - time.monotonic(), 0.0))
+                return
+            if msg is not None:
+                self._on_frame(msg, time.monotonic())
+            if remaining <= 0:
+                if msg is None:
+                    return
+                drained += 1
+
+    def _on_frame(self, msg: can.Message, now: float) -> None:
+        self._counters["rx_frames"] += 1
+        try:
+            frame = self.protocol.decode(msg)
+        except ProtocolError as e:
+            self._counters["rx_malformed"] += 1
+            self._notice("malformed", f"malformed frame ignored: {e}")
+            return
+        if isinstance(frame, ErrorFrame):
+            if frame.fatal:
+                self._counters["error_frames_fatal"] += 1
+                self._bus_faults.append(frame.description)
+            else:
+                self._counters["error_frames"] += 1
+                self._notice("controller", f"CAN controller reports: {frame.description}")
+        elif isinstance(frame, (FeedbackFrame, LoadCellFrame, StatusFrame)):
+            self._meas.update(frame, now)
+        else:  # a host frame we did not send: another host drives the legs
+            self._counters["rx_foreign_host"] += 1
+            self._notice("foreign", f"another host transmits on the leg bus ({type(frame).__name__} "
+                                    f"0x{msg.arbitration_id:x}): the actuators may follow it", Level.ERROR)
+
+    def _notice(self, key: str, text: str, level: Level = Level.WARN) -> None:
+        if key not in self._notices:
+            self._event(level, text)
+        self._notices[key] = (time.monotonic(), text, level)
+
+    def _cycle(self, now: float) -> None:
+        self._serve_requests(now)
+        execution = None
+        if self._mode is Mode.EXECUTING:
+            execution = Execution(now - self._t0, self._plan.duration, self._sent)
+        self._conditions = monitor(self._meas, now, self.config, self._status_period, self._mode,
+                                   self._bus_faults, self._tx_failed_cycles, self._tx_error, execution)
+        self._bus_faults = []
+        for key, (t, text, level) in list(self._notices.items()):
+            if now - t > NOTICE_HOLD:
+                del self._notices[key]
+            else:
+                self._conditions.append(Condition(level, Action.NONE, text))
+        self._react(now)
+        target = self._setpoints(now)
+        if target is not None:
+            self._send_setpoints(*target, now)
+        self._send_command(now)
+        self._heartbeat = (self._heartbeat + 1) % 256
+        self._send(self.protocol.heartbeat(self._heartbeat))
+        self._tx_failed_cycles = self._tx_failed_cycles + 1 if self._tx_failed else 0
+        self._tx_failed = False
+        self._snapshot = self._make_snapshot()
+        answers, self._answers = self._answers, []
+        for fut, result in answers:  # after the snapshot, so a caller sees what it was told
+            fut.set_result(result)
+
+    def _serve_requests(self, now: float) -> None:
+        while True:
+            try:
+                fn, args, fut = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                result = fn(now, *args)
+            except Exception as e:
+                log.exception("request %s failed", fn.__name__)
+                result = Result(False, f"internal error: {e!r}")
+            if result is not PENDING:
+                self._answers.append((fut, result))
+
+    # -- safety reactions --
+
+    def _react(self, now: float) -> None:
+        for c in self._conditions:
+            if c.action is Action.QUICK_STOP and self._mode in TRACKING + (Mode.ENABLING,):
+                self._quick_stop(c)
+            elif c.action is Action.HOLD and self._mode in TRACKING + (Mode.ENABLING,):
+                self._fault(c)
+
+    def _latch_on(self, c: Condition) -> None:
+        if self._latch is None or c.level > self._latch.level:
+            self._latch = c
+            self._changed()
+            self._event(c.level, c.text)
+
+    def _fault(self, c: Condition) -> None:
+        """Abort, brake to rest and hold (or give up enabling), and latch ``c``."""
+        if self._mode is Mode.EXECUTING:
+            self._finish_goal(GoalState.ABORTED, c.text)
+            self._set_mode(Mode.STOPPING)
+        elif self._mode is Mode.ENABLING:
+            self._fail_enable(c.text)
+        self._latch_on(c)
+
+    def _quick_stop(self, c: Condition) -> None:
+        if self._mode is Mode.EXECUTING:
+            self._finish_goal(GoalState.ABORTED, c.text)
+        elif self._mode is Mode.ENABLING:
+            self._fail_enable(c.text)
+        self._set_mode(Mode.QUICK_STOPPED)
+        self._command = _PendingCommand(Command.QUICK_STOP)
+        self._hold = None
+        self._latch_on(c)
+
+    def _internal_error(self, e: Exception) -> None:
+        try:
+            self._fault(Condition(Level.ERROR, Action.HOLD, f"internal error in the control loop: {e!r}"))
+        except Exception:  # noqa: BLE001 - already failing; the log has the first traceback
+            log.exception("could not hold after an internal error")
+
+    # -- setpoints --
+
+    def _setpoints(self, now: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """This cycle's (setpoints, velocities) by mode, or None to send none."""
+        zero = np.zeros(NUM_LEGS)
+        if self._mode is Mode.ENABLING:
+            self._progress_enable(now)
+            return (self._hold, zero) if self._hold is not None else None
+        if self._mode is Mode.HOLD:
+            return self._hold, zero
+        if self._mode is Mode.EXECUTING:
+            elapsed = now - self._t0
+            p, v = self._plan.sample(elapsed)
+            if elapsed >= self._plan.duration:
+                error = np.abs(self._meas.positions - self._plan.final)
+                if np.all(error <= self.config.goal_tolerance):
+                    self._hold = self._plan.final.copy()
+                    self._finish_goal(GoalState.SUCCEEDED, f"reached the goal within "
+                                      f"{1e3 * float(np.max(error)):.3f} mm in {elapsed:.2f} s")
+                    self._set_mode(Mode.HOLD)
+                    return self._hold, zero
+            return p, v
+        if self._mode is Mode.STOPPING:
+            p, v = brake(self._sent, self._sent_v, now - self._sent_t, self.config.acceleration_max)
+            if not np.any(v):
+                self._hold = p
+                self._set_mode(Mode.HOLD)
+            return p, v
+        return None
+
+    def _send_setpoints(self, p: np.ndarray, v: np.ndarray, now: float) -> None:
+        reason = setpoint_violation(p, self._sent, now - self._sent_t, self.config)
+        if reason is not None:
+            self._fault(Condition(Level.ERROR, Action.HOLD, f"setpoint guard refused to send: {reason}"))
+            if self._sent is None:
+                return
+            p, v = self._sent, np.zeros(NUM_LEGS)  # hold what was last sent, which passed
+            self._hold = p
+            if self._mode is Mode.STOPPING:
+                self._set_mode(Mode.HOLD)
+        self._sent, self._sent_v, self._sent_t, self._sent_stamp = p, v, now, time.time()
+        for msg in self.protocol.setpoints(p):
+            self._send(msg)
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg, timeout=0)
+            self._counters["tx_frames"] += 1
+        except can.CanError as e:  # SocketCAN: ENOBUFS when the transmit queue is full
+            self._counters["tx_failed"] += 1
+            self._tx_failed = True
+            self._tx_error = str(e)
+
+    # -- commands and enabling --
+
+    def _send_command(self, now: float) -> None:
+        pc = self._command
+        if pc is None:
+            return
+        if pc.first is not None and pc.command is not Command.ENABLE and self._confirmed(pc):
+            self._command = None
+            return
+        if pc.last is None or now - pc.last >= self._status_period:
+            self._send(self.protocol.command(pc.command))
+            pc.first = now if pc.first is None else pc.first
+            pc.last = now
+
+    def _confirmed(self, pc: _PendingCommand) -> bool:
+        seen = np.all(self._meas.received["status"] > pc.first)
+        if pc.command is Command.DISABLE:
+            return bool(seen and np.all(self._meas.states == ActuatorState.DISABLED))
+        return bool(seen and not np.any(self._meas.states == ActuatorState.ENABLED))
+
+    def _progress_enable(self, now: float) -> None:
+        pc = self._command
+        if pc is None or pc.first is None:
+            return
+        if self._meas.all_in_state(ActuatorState.ENABLED, pc.first):
+            self._command = None
+            self._latch = None
+            self._set_mode(Mode.HOLD)
+            self._event(Level.OK, "enabled: holding the measured lengths")
+            self._resolve_enable(Result(True, "enabled: all 24 actuators confirm, holding the measured lengths"))
+        elif now - pc.first > self.config.command_timeout:
+            late = np.flatnonzero(self._meas.states != ActuatorState.ENABLED)
+            self._fail_enable(f"enable not confirmed within {self.config.command_timeout} s by "
+                              f"{names_of(late)} ({self._meas.describe_leg_state(late[0])})")
+
+    def _resolve_enable(self, result: Result) -> None:
+        if self._enable_future is not None:
+            self._answers.append((self._enable_future, result))
+            self._enable_future = None
+
+    def _fail_enable(self, reason: str) -> None:
+        self._set_mode(Mode.DISABLED)
+        self._command = _PendingCommand(Command.DISABLE)
+        self._hold = None
+        self._latch_on(Condition(Level.ERROR, Action.NONE, reason))
+        self._resolve_enable(Result(False, reason))
+
+    def _fail_pending(self, reason: str) -> None:
+        self._resolve_enable(Result(False, reason))
+        for fut, result in self._answers:
+            fut.set_result(result)
+        self._answers = []
+        while True:
+            try:
+                _, _, fut = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            if fut.set_running_or_notify_cancel():
+                fut.set_result(Result(False, reason))
+
+    # -- request handlers (control thread; ``now`` first) --
+
+    def _h_reject(self, now: float, reason: str) -> Result:
+        self._last_rejection = reason
+        self._changed()
+        self._event(Level.WARN, reason)
+        return Result(False, reason)
+
+    def _h_load(self, now: float, trajectory: Trajectory) -> Result:
+        if self._mode is Mode.EXECUTING:
+            left = self._plan.duration - (now - self._t0)
+            return self._h_reject(now, f"trajectory rejected: busy executing another ({max(left, 0):.2f} s "
+                                       f"left); stop it first or wait (one trajectory at a time)")
+        if self._loaded is not None:
+            self._set_goal(self._loaded[1], GoalState.CANCELED, "replaced by a newer trajectory before execute")
+        goal_id = uuid.uuid4().bytes
+        n, duration = len(trajectory.times), trajectory.duration
+        self._loaded = (trajectory, goal_id)
+        self._last_rejection = ""
+        self._set_goal(goal_id, GoalState.ACCEPTED, f"{n} points, {duration:.3f} s: waiting for execute")
+        return Result(True, f"trajectory accepted: {n} points, {duration:.3f} s; call execute to start it")
+
+    def _h_execute(self, now: float, plan: Plan, start: np.ndarray, loaded) -> Result:
+        if self._loaded is not loaded:
+            return Result(False, "the loaded trajectory changed meanwhile: execute again")
+        if self._mode is not Mode.HOLD:
+            return Result(False, f"cannot execute in mode {self._mode.value}" +
+                          (": call enable first" if self._mode is not Mode.EXECUTING else ": one trajectory at a time"))
+        if self._latch is not None:
+            return Result(False, f"latched after '{self._latch.text}': call enable to re-arm")
+        if self._hold is not start:
+            return Result(False, "the held setpoint changed meanwhile: execute again")
+        blocking = [c.text for c in self._conditions if c.action is not Action.NONE]
+        if blocking:
+            return Result(False, "unsafe to start: " + "; ".join(blocking))
+        error = np.abs(loaded[0].positions[0] - self._meas.positions)
+        k = int(np.argmax(error))
+        if error[k] > self.config.start_tolerance:
+            reason = (f"trajectory rejected at execute: its start is {1e3 * error[k]:.3f} mm from the measured "
+                      f"length of {names_of([k])} (start_tolerance {1e3 * self.config.start_tolerance:g} mm)")
+            return self._h_reject(now, reason)
+        self._plan, self._t0 = plan, now
+        self._goal_id = loaded[1]
+        self._loaded = None  # a trajectory runs once
+        self._set_goal(self._goal_id, GoalState.EXECUTING, f"executing {plan.duration:.3f} s")
+        self._set_mode(Mode.EXECUTING)
+        return Result(True, f"executing {len(plan.trajectory.times)} points over {plan.duration:.3f} s")
+
+    def _h_stop(self, now: float, reason: str) -> Result:
+        mode = self._mode
+        if mode is Mode.EXECUTING:
+            self._finish_goal(GoalState.CANCELED, reason)
+            self._set_mode(Mode.STOPPING)
+        elif mode is Mode.ENABLING:
+            self._fail_enable(f"enable interrupted: {reason}")
+            return Result(True, f"{reason}: enable interrupted, disabling")
+        elif mode is Mode.DISABLED:
+            return Result(True, "disabled: nothing moves")
+        elif mode is Mode.QUICK_STOPPED:
+            return Result(True, "quick-stopped: the actuators hold")
+        self._latch_on(Condition(Level.OK, Action.NONE, reason))
+        speed = float(np.max(np.abs(self._sent_v)))
+        return Result(True, f"{reason}: braking from {speed:.4f} m/s at {self.config.acceleration_max} m/s^2, "
+                            f"then holding; enable to re-arm")
+
+    def _h_enable(self, now: float, on: bool, fut: concurrent.futures.Future):
+        if not on:
+            if self._mode is Mode.EXECUTING:
+                self._finish_goal(GoalState.ABORTED, "disabled during execution")
+            if self._mode is Mode.ENABLING:
+                self._resolve_enable(Result(False, "disabled while enabling"))
+            self._set_mode(Mode.DISABLED)
+            self._command = _PendingCommand(Command.DISABLE)
+            self._hold = None
+            return Result(True, "disabling: the actuators stop and hold unpowered")
+        if self._mode in (Mode.EXECUTING, Mode.ENABLING):
+            return Result(False, f"cannot enable while {self._mode.value}")
+        blocking = [c.text for c in self._conditions if c.level is Level.ERROR]
+        if blocking:
+            return Result(False, "cannot enable: " + "; ".join(blocking))
+        hold = self._meas.positions.copy()
+        reason = setpoint_violation(hold, None, 0.0, self.config)
+        if reason is not None:
+            return Result(False, f"cannot enable: cannot hold the measured lengths: {reason}")
+        self._hold, self._sent = hold, None  # holding where the legs are is never a jump
+        self._command = _PendingCommand(Command.ENABLE)
+        self._enable_future = fut
+        self._set_mode(Mode.ENABLING)
+        return PENDING
+
+    def _h_reconfigure(self, now: float, config: DriverConfig) -> Result:
+        if self._mode in (Mode.ENABLING, Mode.EXECUTING, Mode.STOPPING):
+            return Result(False, f"cannot change parameters while {self._mode.value}")
+        fixed = [n for n in ("interface", "channel", "bitrate", "thread_priority") if getattr(config, n) != getattr(self.config, n)]
+        if fixed:
+            return Result(False, f"{fixed[0]} cannot change while running: restart the driver")
+        if config.period != self.config.period:
+            self._timer.reset(config.period)
+        self.config = config
+        self._changed()
+        return Result(True, "parameters applied")
+
+    # -- bookkeeping --
+
+    def _set_mode(self, mode: Mode) -> None:
+        if mode is not self._mode:
+            self._mode = mode
+            self._changed()
+
+    def _set_goal(self, goal_id: bytes, state: GoalState, text: str) -> None:
+        stamp = self._goals[goal_id].stamp if goal_id in self._goals else time.time()
+        self._goals[goal_id] = Goal(goal_id, state, stamp, text)
+        self._goals.move_to_end(goal_id)
+        while len(self._goals) > GOAL_HISTORY:
+            self._goals.popitem(last=False)
+        self._changed()
+        self._event(Level.ERROR if state is GoalState.ABORTED else Level.OK,
+                    f"trajectory {uuid.UUID(bytes=goal_id)}: {state.name.lower()}: {text}")
+
+    def _finish_goal(self, state: GoalState, text: str) -> None:
+        if self._goal_id is not None:
+            self._set_goal(self._goal_id, state, text)
+            self._goal_id = None
+        self._plan = None
+
+    def _changed(self) -> None:
+        self._revision += 1
+
+    def _event(self, level: Level, text: str) -> None:
+        with self._events_lock:
+            self._event_seq += 1
+            self._events.append((self._event_seq, level, text))
+
+    def _make_snapshot(self) -> Snapshot:
+        m = self._meas
+        return Snapshot(
+            mode=self._mode, latch=self._latch, conditions=tuple(self._conditions),
+            positions=m.positions.copy(), velocities=m.velocities.copy(), forces=m.forces.copy(),
+            states=m.states.copy(), feedback_stamp=float(min(np.min(m.stamps["feedback"]), np.min(m.stamps["load_cell"]))),
+            setpoints=None if self._sent is None else self._sent.copy(),
+            setpoint_velocities=None if self._sent is None else self._sent_v.copy(),
+            setpoint_stamp=self._sent_stamp, goals=tuple(self._goals.values()),
+            loaded=self._loaded is not None, last_rejection=self._last_rejection,
+            counters=dict(self._counters), revision=self._revision,
+        )

@@ -1,0 +1,218 @@
+"""README command 1: the simulated Assembler planning and executing a real motion.
+
+1. starts the simulated stack (``launch.stack("sim")``: leg driver with the simulator in
+   its process, state node, planner; one process each, output to ``<out>/nodes.log``);
+2. asks the planner for the force-optimal pose of the goal (``/planner/plan_pose``);
+3. enables the legs and asks for a trust-region trajectory from the measured pose to the
+   goal (``/planner/plan_trajectory``);
+4. sends it to the leg driver and executes it on the simulated hardware, printing the
+   progress (time, waypoint, measured and predicted max leg force, distance to the goal);
+5. prints a summary (final plates vs planned, end effector vs goal, load cells vs the
+   planned forces) and writes ``<out>/forces.png``; stops the stack (the safe stop holds
+   the legs) and exits 0 if the motion ended at the goal, 1 otherwise.
+
+``python -m assembler_ros.main_job [--goal X Y Z RX RY RZ] [--method trust] [--out DIR]``,
+inside a private network namespace (``bash scripts/main.sh`` does both).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from assembler_ros import launch
+from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.cli import BENT_OVER_GOAL
+from assembler_ros.client import StackClient, StackError
+from assembler_ros.core.config import load_config
+from assembler_ros.core.transforms import rotation_angle, taa_to_transform, transform_to_taa
+from assembler_ros.nodes.common import STATE_QOS
+from assembler_ros.nodes.conversions import pose_array_to_plates
+from assembler_ros.plotting import plot_execution
+
+POSITION_TOL = 1e-3  # m: final plates vs planned (issue 6)
+ANGLE_TOL = math.radians(0.1)  # rad
+PROGRESS_PERIOD = 1.0  # s between progress lines
+SETTLE = 1.0  # s after the goal is reached, for the state node to publish the final pose
+TERMINAL = {4: "SUCCEEDED", 5: "CANCELED", 6: "ABORTED"}  # action_msgs/GoalStatus
+
+
+class Recorder:
+    """Every /joint_states message during the motion: receipt time, lengths (m), efforts (N)."""
+
+    def __init__(self) -> None:
+        self.t0 = math.inf
+        self._lock = threading.Lock()
+        self.times: list[float] = []
+        self.lengths: list[list[float]] = []
+        self.efforts: list[list[float]] = []
+
+    def __call__(self, msg: JointState) -> None:
+        now = time.monotonic()
+        if now < self.t0 or len(msg.effort) != len(LEG_NAMES) or list(msg.name) != list(LEG_NAMES):
+            return
+        with self._lock:
+            self.times.append(now - self.t0)
+            self.lengths.append(list(msg.position))
+            self.efforts.append(list(msg.effort))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        with self._lock:
+            return np.array(self.times), np.array(self.lengths), np.array(self.efforts)
+
+
+def _points(trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K,) s, (K, 24) m, (K, 24) N of a JointTrajectory."""
+    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in trajectory.points])
+    return t, np.array([p.positions for p in trajectory.points]), np.array([p.effort for p in trajectory.points])
+
+
+def _interp(t: np.ndarray, times: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(len(t), 24) per-leg linear interpolation of (K, 24) values at (K,) times, held after the end."""
+    return np.stack([np.interp(t, times, values[:, k]) for k in range(values.shape[1])], axis=1)
+
+
+def _pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """(m, rad) position and rotation difference of (..., 4, 4) poses, the largest over the stack."""
+    dp = np.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
+    R = np.swapaxes(T_a[..., :3, :3], -1, -2) @ T_b[..., :3, :3]
+    da = [rotation_angle(r) for r in R.reshape(-1, 3, 3)]
+    return float(np.max(dp)), float(np.max(da))
+
+
+def say(text: str) -> None:
+    print(text, flush=True)
+
+
+def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: float, out: Path) -> bool:
+    """Steps 2-5 against a running stack; True if the motion ended at the planned goal."""
+    client.wait_ready()
+    T_goal = taa_to_transform(goal)
+    say(f"[1/5] stack up: planner, leg driver + simulator, state node; goal {np.round(goal, 4).tolist()}")
+
+    pose = client.plan_pose(goal)
+    say(f"[2/5] plan_pose: {pose.message} (round trip {1e3 * pose.round_trip:.0f} ms)")
+
+    say(f"[3/5] enable: {client.enable(True)}")
+    plan, trajectory = client.plan_trajectory(goal)
+    t_plan, L_plan, F_plan = _points(trajectory)
+    planned_plates = pose_array_to_plates(client.planned_plates.wait(-math.inf, 5.0, "/planner/plates"),
+                                          num_sps, "/planner/plates")
+    say(f"      plan_trajectory: {plan.message}")
+    say(f"      {len(t_plan)} waypoints over {t_plan[-1]:.1f} s, predicted max |force| "
+        f"{np.abs(F_plan).max():.1f} N (f_max {force_max:.1f} N)")
+
+    recorder = Recorder()
+    client.node.create_subscription(JointState, "/joint_states", recorder, STATE_QOS)
+    say(f"[4/5] trajectory: {client.send_trajectory(trajectory)}")
+    recorder.t0 = time.monotonic()
+    say(f"      execute: {client.execute()}")
+    deadline = recorder.t0 + 1.1 * t_plan[-1] + 10.0
+    next_line, outcome = recorder.t0, None
+    while outcome is None:
+        time.sleep(0.05)
+        now = time.monotonic()
+        status = client.driver_status.msg
+        ours = status.status_list[-1].status if status and status.status_list else 0
+        if ours in TERMINAL and now - recorder.t0 > 0.2:
+            outcome = TERMINAL[ours]
+        elif now > deadline:
+            outcome = "TIMED OUT"
+        if now >= next_line or outcome is not None:
+            next_line += PROGRESS_PERIOD
+            js, ee = client.joint_states.msg, client.end_effector.msg
+            t = now - recorder.t0
+            k = min(int(np.searchsorted(t_plan, t)), len(t_plan) - 1)
+            measured = max(abs(f) for f in js.effort) if js is not None and js.effort else math.nan
+            predicted = np.abs(_interp(np.array([t]), t_plan, F_plan)).max()
+            dist = (np.linalg.norm(np.array([ee.pose.position.x, ee.pose.position.y, ee.pose.position.z]) -
+                                   T_goal[:3, 3]) if ee is not None else math.nan)
+            say(f"      t {t:5.1f}/{t_plan[-1]:.1f} s  waypoint {k + 1:3d}/{len(t_plan)}  max |force| measured "
+                f"{measured:6.1f} N, predicted {predicted:6.1f} N  end effector {1e3 * dist:6.1f} mm from goal")
+    say(f"      execution: {outcome}")
+
+    time.sleep(SETTLE)
+    measured_plates = pose_array_to_plates(client.plates.wait(time.monotonic() - SETTLE, 5.0, "/state/plates"),
+                                           num_sps, "/state/plates")
+    times, lengths, efforts = recorder.arrays()
+    predicted = _interp(times, t_plan, F_plan)
+    dp, da = _pose_error(measured_plates, planned_plates)
+    ep, ea = _pose_error(measured_plates[-1], T_goal)
+    leg_err = np.abs(lengths[-1] - L_plan[-1]).max()
+    force_gap = np.abs(efforts - predicted)
+    end_gap = np.abs(efforts[-1] - F_plan[-1]).max()
+    reached = outcome == "SUCCEEDED" and dp <= POSITION_TOL and da <= ANGLE_TOL
+    say("[5/5] summary")
+    say(f"      execution {outcome} after {times[-1]:.1f} s (planned {t_plan[-1]:.1f} s); "
+        f"{len(times)} joint states recorded")
+    say(f"      final plates vs planned: {1e3 * dp:.3f} mm, {math.degrees(da):.4f} deg "
+        f"(tolerance {1e3 * POSITION_TOL:g} mm, {math.degrees(ANGLE_TOL):g} deg)")
+    say(f"      end effector vs goal: {1e3 * ep:.3f} mm, {math.degrees(ea):.4f} deg; legs vs planned: "
+        f"{1e6 * leg_err:.1f} um; end pose {np.round(transform_to_taa(measured_plates[-1]), 4).tolist()}")
+    say(f"      max |leg force|: measured {np.abs(efforts).max():.1f} N, predicted {np.abs(F_plan).max():.1f} N; "
+        f"load cells vs planned forces: at the goal {end_gap:.2f} N, along the motion "
+        f"median {np.median(force_gap.max(axis=1)):.2f} N, max {force_gap.max():.1f} N (the actuators lag the plan)")
+    png = plot_execution(times, efforts, predicted, force_max, out / "forces.png",
+                         f"{outcome}: measured vs predicted leg forces ({len(t_plan)} waypoints, {t_plan[-1]:.1f} s)")
+    say(f"      plot: {png}")
+    say(f"      {'GOAL REACHED' if reached else 'GOAL NOT REACHED'}")
+    return reached
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m assembler_ros.main_job", description=__doc__.splitlines()[0])
+    p.add_argument("--goal", type=float, nargs=6, default=list(BENT_OVER_GOAL),
+                   metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="end-effector goal (default: bent over)")
+    p.add_argument("--method", choices=("naive", "trust", "auto"), default="trust")
+    p.add_argument("--out", type=Path, default=Path("main_job"), help="folder for forces.png and nodes.log")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    goal = np.array(args.goal, dtype=float)
+    if not np.all(np.isfinite(goal)):
+        print(f"main_job: error: --goal needs 6 finite numbers, got {args.goal}", file=sys.stderr)
+        return 2
+    config = load_config()
+    args.out.mkdir(parents=True, exist_ok=True)
+    specs = [dataclasses.replace(s, overrides=s.overrides + (("method", args.method),)) if s.name == "planner" else s
+             for s in launch.stack("sim", launch.packaged_config_dir())]
+    log = open(args.out / "nodes.log", "w")
+    stack = launch.Launch(specs, out=log)
+    client = None
+    ok = False
+    try:
+        say(f"starting the simulated Assembler (node output: {args.out / 'nodes.log'})")
+        stack.start()
+        client = StackClient("main_job")
+        ok = run_job(client, goal, config.num_sps, config.force_max, args.out)
+    except StackError as e:
+        say(f"main_job: error: {e}")
+    except KeyboardInterrupt:
+        say("main_job: interrupted")
+    finally:
+        if client is not None:
+            client.close()
+        codes = stack.stop()
+        log.close()
+        say(f"stack stopped: {', '.join(f'{n} exit {rc}' for n, rc in codes.items())}; "
+            f"{_safe_stop_line(args.out / 'nodes.log')}")
+    return 0 if ok else 1
+
+
+def _safe_stop_line(log: Path) -> str:
+    lines = [ln for ln in log.read_text().splitlines() if "safe stop" in ln]
+    return lines[-1].split("] ", 1)[-1] if lines else "no safe-stop report from the leg driver"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""ROS 2 nodes: thin rclpy shells (messages <-> numpy) around the driver and the simulator."""

@@ -1,0 +1,285 @@
+"""``leg_driver``: the ROS 2 node around ``driver.control.LegDriver`` (msg_docs/leg_driver.md).
+
+Thin on purpose: messages <-> numpy, parameters <-> ``DriverConfig``, and a publishing
+timer that reads the driver's latest snapshot, decoupled from the control loop (which
+runs on its own thread). Interfaces (relative names, node ``leg_driver``):
+
+- sub ``~/trajectory`` trajectory_msgs/JointTrajectory: validated and loaded (or rejected
+  with the reason on /diagnostics and in the log);
+- srv ``~/execute``, ``~/stop`` (std_srvs/Trigger), ``~/enable`` (std_srvs/SetBool);
+- pub ``joint_states`` sensor_msgs/JointState (measured length m, velocity m/s, load-cell
+  effort N; stamped at CAN receive time), ``~/setpoints`` sensor_msgs/JointState (the
+  commanded setpoints), ``~/status`` action_msgs/GoalStatusArray, ``/diagnostics``.
+
+``python -m assembler_ros.nodes.leg_driver --ros-args --params-file config/leg_driver.yaml``.
+On SIGINT/SIGTERM the safe stop (brake to rest, disable the actuators) runs in ``finally``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import uuid
+
+import can
+import numpy as np
+from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+from unique_identifier_msgs.msg import UUID
+
+from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.can.protocol import ProtocolError
+from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
+from assembler_ros.driver.config import PARAMETERS, DriverConfig, driver_config
+from assembler_ros.driver.control import LegDriver, Snapshot
+from assembler_ros.driver.safety import Level
+from assembler_ros.driver.trajectory import TrajectoryPoint
+from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, run_node
+from assembler_ros.sim.simulator import Simulator
+
+#: Node-only parameters (the driver's own are DriverConfig's fields).
+NODE_DEFAULTS = {
+    "assembler_config": "",  # path of the robot description; "" = the packaged config/assembler.yaml
+    "publish_rate_hz": 50.0,  # joint_states / setpoints publishing
+    "diagnostics_period": 1.0,  # s between periodic /diagnostics and status (plus one on every change)
+    "simulate": False,  # run the simulator in this process on the same virtual channel
+}
+EXECUTOR_PRIORITY_DROP = 10  # the executor thread's SCHED_FIFO priority below thread_priority
+RESTART_ONLY = ("interface", "channel", "bitrate", "thread_priority", "assembler_config", "simulate")
+
+
+
+def _stamp(t: float) -> Time:
+    sec = int(t)
+    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+
+
+class LegDriverNode(Node):
+    """The leg driver node. ``bus`` replaces the bus the parameters describe (tests inject a
+    ``sim.faulty_bus.FaultyBus``); other keyword arguments go to rclpy's Node."""
+
+    def __init__(self, bus: can.BusABC | None = None, **node_kwargs):
+        super().__init__("leg_driver", **node_kwargs)
+        self.driver: LegDriver | None = None
+        self.sim: Simulator | None = None
+        defaults = DriverConfig()
+        self._defaults = {**{n: getattr(defaults, n) for n in PARAMETERS}, **NODE_DEFAULTS}
+        self._assembler: AssemblerConfig | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.declare_parameters("", list(self._defaults.items()))
+        values = {n: self.get_parameter(n).value for n in self._defaults}
+        self._assembler = load_config(values["assembler_config"] or None)
+        config = driver_config({n: values[n] for n in PARAMETERS}, self._assembler)
+        bus = bus or can.Bus(interface=config.interface, channel=config.channel)
+        try:
+            if values["simulate"]:  # after the bus, so the driver hears the simulator's first status
+                self.sim = Simulator.open("virtual", config.channel, self._assembler)
+            # the driver's start collects and freezes the heap (tens of ms holding the GIL):
+            # before the simulator runs, or its first answers would come late and look stale
+            self.driver = LegDriver(config, bus, owns_bus=True).start()
+            if self.sim is not None:
+                self.sim.start()
+        except Exception:
+            if self.sim is not None:
+                self.sim.close()
+            bus.shutdown()
+            raise
+        self._last_feedback = 0.0
+        self._last_setpoint = 0.0
+        self._last_revision = -1
+        self._last_diagnostics = 0.0
+        self._event_seq = 0
+        self._joint_pub = self.create_publisher(JointState, "joint_states", STATE_QOS)
+        self._setpoint_pub = self.create_publisher(JointState, "~/setpoints", STATE_QOS)
+        self._status_pub = self.create_publisher(GoalStatusArray, "~/status", LATCHED_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        self.create_subscription(JointTrajectory, "~/trajectory", self._on_trajectory, STATE_QOS)
+        self.create_service(Trigger, "~/execute", self._on_execute)
+        self.create_service(Trigger, "~/stop", self._on_stop)
+        self.create_service(SetBool, "~/enable", self._on_enable)
+        self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish)
+        self.get_logger().info(f"leg driver on {config.interface}:{config.channel} at {config.rate_hz:g} Hz; "
+                               f"{config.bus_load.describe()}" + ("; simulator in process" if self.sim else ""))
+
+    # -- parameters --
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        try:
+            if self.driver is not None:
+                fixed = [n for n in changes if n in RESTART_ONLY]
+                if fixed:
+                    raise ConfigError(f"{fixed[0]}: cannot change while running, restart the node")
+            merged = {n: (self.get_parameter(n).value if self.has_parameter(n) else d)
+                      for n, d in self._defaults.items()}
+            merged.update(changes)
+            if not merged["publish_rate_hz"] > 0 or not merged["diagnostics_period"] > 0:
+                raise ConfigError("publish_rate_hz and diagnostics_period must be > 0")
+            if merged["simulate"] and merged["interface"] != "virtual":
+                raise ConfigError(f"simulate: the in-process simulator needs interface 'virtual', "
+                                  f"got {merged['interface']!r}")
+            assembler = self._assembler or load_config(merged["assembler_config"] or None)
+            config = driver_config({n: merged[n] for n in PARAMETERS}, assembler)
+        except ConfigError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        if self.driver is not None:
+            result = self.driver.reconfigure(config)
+            if not result.ok:
+                return SetParametersResult(successful=False, reason=result.message)
+            if "publish_rate_hz" in changes:
+                self._timer.timer_period_ns = int(1e9 / changes["publish_rate_hz"])
+        return SetParametersResult(successful=True)
+
+    # -- requests --
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        bad = [k for k, p in enumerate(msg.points) if p.time_from_start.nanosec >= 1_000_000_000]
+        if bad:
+            result = self.driver.reject(f"trajectory rejected: point {bad[0]}: time_from_start.nanosec "
+                                        f"{msg.points[bad[0]].time_from_start.nanosec} is not below 1e9")
+        else:
+            points = [TrajectoryPoint(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
+                                      list(p.positions), list(p.velocities), list(p.accelerations))
+                      for p in msg.points]
+            result = self.driver.submit(list(msg.joint_names), points)
+        self._log(Level.OK if result.ok else Level.ERROR, result.message)
+
+    def _log(self, level: Level, text: str) -> None:
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if level is Level.OK:
+            self.get_logger().info(text)
+        elif level is Level.WARN:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().error(text)
+
+    def _on_execute(self, request, response):
+        result = self.driver.execute()
+        response.success, response.message = result.ok, result.message
+        return response
+
+    def _on_stop(self, request, response):
+        result = self.driver.stop()
+        response.success, response.message = result.ok, result.message
+        return response
+
+    def _on_enable(self, request, response):
+        result = self.driver.enable(request.data)
+        response.success, response.message = result.ok, result.message
+        return response
+
+    # -- publishing (decoupled from the control loop) --
+
+    def _publish(self) -> None:
+        snap = self.driver.snapshot()
+        complete = np.all(np.isfinite(snap.positions)) and np.all(np.isfinite(snap.forces))
+        if snap.feedback_stamp > self._last_feedback and complete:  # never a stale or partial state
+            self._last_feedback = snap.feedback_stamp
+            self._joint_pub.publish(self._joint_state(snap.feedback_stamp, snap.positions, snap.velocities,
+                                                      snap.forces))
+        if snap.setpoints is not None and snap.setpoint_stamp > self._last_setpoint:
+            self._last_setpoint = snap.setpoint_stamp
+            self._setpoint_pub.publish(self._joint_state(snap.setpoint_stamp, snap.setpoints,
+                                                         snap.setpoint_velocities, None))
+        for seq, level, text in self.driver.events_since(self._event_seq):
+            self._log(level, text)
+            self._event_seq = seq
+        now = time.monotonic()
+        if snap.revision != self._last_revision or now - self._last_diagnostics >= self.get_parameter(
+                "diagnostics_period").value:
+            self._last_revision, self._last_diagnostics = snap.revision, now
+            self._status_pub.publish(self._status(snap))
+            self._diag_pub.publish(self._diagnostics(snap))
+
+    def _joint_state(self, t: float, positions, velocities, efforts) -> JointState:
+        msg = JointState()
+        msg.header.stamp = _stamp(t)
+        msg.name = list(LEG_NAMES)
+        msg.position = positions.tolist()
+        msg.velocity = velocities.tolist()
+        msg.effort = [] if efforts is None else efforts.tolist()
+        return msg
+
+    def _status(self, snap: Snapshot) -> GoalStatusArray:
+        msg = GoalStatusArray()
+        msg.status_list = [GoalStatus(goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=_stamp(g.stamp)),
+                                      status=int(g.state)) for g in snap.goals]
+        return msg
+
+    def _diagnostics(self, snap: Snapshot) -> DiagnosticArray:
+        d = self.driver
+        hardware = f"{d.config.interface}:{d.config.channel}"
+        timing = d.timing()
+        safety = DiagnosticStatus(level=bytes([int(snap.level)]), name="leg_driver: safety", message=snap.message,
+                                  hardware_id=hardware)
+        safety.values = [KeyValue(key="mode", value=snap.mode.value),
+                         KeyValue(key="latched", value=snap.latch.text if snap.latch else "")]
+        safety.values += [KeyValue(key=f"condition {k}", value=f"{c.level.name} {c.action.value}: {c.text}")
+                          for k, c in enumerate(snap.conditions)]
+        rejected = snap.last_rejection
+        trajectory = DiagnosticStatus(level=bytes([int(Level.WARN if rejected else Level.OK)]),
+                                      name="leg_driver: trajectory", hardware_id=hardware,
+                                      message=rejected or ("loaded, waiting for execute" if snap.loaded else
+                                                           (snap.goals[-1].text if snap.goals else "none received")))
+        trajectory.values = [KeyValue(key=str(uuid.UUID(bytes=g.goal_id)), value=f"{g.state.name}: {g.text}")
+                             for g in snap.goals]
+        load = d.bus_load
+        bus = DiagnosticStatus(level=bytes([int(Level.OK)]), name="leg_driver: can bus", hardware_id=hardware,
+                               message=load.describe())
+        bus.values = [KeyValue(key="bus_load_percent", value=f"{100 * load.load:.2f}"),
+                      KeyValue(key="frames_per_s_planned", value=f"{load.frames_per_s:.0f}"),
+                      KeyValue(key="kbit_per_s_planned", value=f"{load.bits_per_s / 1e3:.1f}"),
+                      KeyValue(key="max_rate_hz", value=f"{load.max_rate_hz:.1f}"),
+                      KeyValue(key="rate_hz_achieved", value=f"{timing.rate_hz:.2f}"),
+                      KeyValue(key="jitter_p50_ms", value=f"{1e3 * timing.jitter_p50:.3f}"),
+                      KeyValue(key="jitter_p99_ms", value=f"{1e3 * timing.jitter_p99:.3f}"),
+                      KeyValue(key="overruns", value=str(timing.overruns))]
+        bus.values += [KeyValue(key=k, value=str(v)) for k, v in sorted(snap.counters.items())]
+        msg = DiagnosticArray(status=[safety, trajectory, bus])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        return msg
+
+    # -- shutdown --
+
+    def shutdown(self) -> str:
+        """The safe stop, then close the driver (and the in-process simulator)."""
+        summary = self.driver.safe_stop() if self.driver is not None else "safe stop: no driver"
+        if self.driver is not None:
+            self.driver.close()
+        if self.sim is not None:
+            self.sim.close()
+        return summary
+
+
+def _make_node() -> LegDriverNode:
+    """The node, and this (its executor's) thread at SCHED_FIFO EXECUTOR_PRIORITY_DROP below the
+    control loop: a normal-priority thread preempted while holding the GIL would stall the
+    control loop (and the in-process simulator) behind every busy process on the machine."""
+    node = LegDriverNode()
+    priority = node.driver.config.thread_priority
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, priority - EXECUTOR_PRIORITY_DROP)))
+        except (OSError, AttributeError) as e:
+            node.get_logger().warning(f"executor thread at normal scheduling ({e}): expect control-loop jitter "
+                                      "when the machine is busy")
+    return node
+
+
+def main(args: list[str] | None = None) -> int:
+    # one thread: rclpy's multi-threaded executor contends for the GIL with the control
+    # loop (tens of ms under load); the driver answers every request within a cycle or
+    # two, enable within command_timeout
+    return run_node(_make_node, "leg_driver", args, threads=1,
+                    errors=(ProtocolError, can.CanError, ValueError, OSError))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,341 @@
+"""``planner``: the ROS 2 node around OPT and the trajectory planners (msg_docs/planner.md).
+
+Thin on purpose: messages <-> numpy, parameters <-> :class:`PlannerSettings`, and the core
+does the work (``core.multistart`` for poses, ``core.planner`` for trajectories).
+Interfaces (relative names, node ``planner``):
+
+- srv ``~/plan_pose``, ``~/plan_trajectory`` (nav_msgs/srv/GetPlan, poses in ``base_link``):
+  the response Path holds the end-effector poses; an empty Path is a failure whose reason
+  is logged and published on /diagnostics;
+- sub ``state/plates`` geometry_msgs/PoseArray: the measured plates (state node), the
+  start of plan_trajectory when ``start.header.frame_id`` is empty;
+- pub, latched: ``~/plates`` PoseArray, ``~/joint_trajectory`` JointTrajectory,
+  ``~/plate_trajectory`` MultiDOFJointTrajectory, ``~/markers`` MarkerArray;
+- pub ``/diagnostics``: every result, and the status (idle / busy) every diagnostics_period.
+
+One plan at a time: both services share a reentrant callback group and a non-blocking
+lock, so a request that arrives during a solve is answered at once, rejected as busy,
+rather than waiting unseen in the executor's queue. Parameters, the measured-pose
+subscription and the status timer have their own groups and keep running during a solve.
+
+``python -m assembler_ros.nodes.planner --ros-args --params-file config/planner.yaml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+import traceback
+from typing import Any, Callable
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from assembler_ros.core import multistart
+from assembler_ros.core.config import AssemblerConfig, ConfigError
+from assembler_ros.core.opt import OptOptions, OptStatus
+from assembler_ros.core.plan_document import joint_trajectory
+from assembler_ros.core.planner import METHODS, PlanSettings, PlanStatus, plan
+from assembler_ros.core.trajectory import WAYPOINT_SPACING
+from assembler_ros.core.transforms import transform_to_taa
+from assembler_ros.core.trust_region import TrustRegionSettings
+from assembler_ros.nodes.common import (
+    LATCHED_QOS,
+    STATE_QOS,
+    ValidatedParameters,
+    diagnostic_array,
+    diagnostic_status,
+    run_node,
+)
+from assembler_ros.nodes.conversions import (
+    ConversionError,
+    joint_trajectory_msg,
+    markers_msg,
+    path_msg,
+    plate_trajectory_msg,
+    plates_to_pose_array,
+    pose_array_to_plates,
+    pose_stamped_to_transform,
+)
+
+_TRUST = TrustRegionSettings()
+_OPT = OptOptions()
+
+#: The node's parameters and defaults (payload.mass / payload.point: ValidatedParameters).
+NODE_DEFAULTS: dict[str, Any] = {
+    "method": "auto",  # plan_trajectory: naive | trust | auto
+    "enforce_force_max": _OPT.enforce_force_max,  # plan_pose: |force| <= f_max as a constraint
+    "opt.starts": 1,  # plan_pose: OPT starts (multistart)
+    "opt.max_iterations": _OPT.max_iterations,  # plan_pose: IPOPT iterations over all refinement runs
+    "trust.eps_pos": _TRUST.eps_pos,  # m
+    "trust.eps_rot": _TRUST.eps_rot,  # rad
+    "trust.lambda_force": _TRUST.lambda_force,
+    "trust.lambda_avg": _TRUST.lambda_avg,
+    "trust.max_steps": _TRUST.max_steps,
+    "waypoint_spacing": WAYPOINT_SPACING,  # m of leg motion between waypoints
+    "measured_pose_timeout": 0.5,  # s: an older measured pose is not "current"
+    "diagnostics_period": 1.0,  # s between status reports
+}
+
+PLAN_RGBA = (0.3, 0.5, 0.9, 0.6)  # planned plates: translucent blue
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerSettings:
+    """A consistent snapshot of the parameters, taken once per request.
+
+    config: the robot with the payload parameters applied; opt, starts: plan_pose's OPT;
+    plan: plan_trajectory's method, spacing and trust-region settings; s for the rest.
+    """
+
+    config: AssemblerConfig
+    opt: OptOptions
+    starts: int
+    plan: PlanSettings
+    measured_pose_timeout: float
+    diagnostics_period: float
+
+
+def _integer(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> PlannerSettings:
+    """Settings from parameter values; ConfigError naming the first bad parameter."""
+    rules: list[tuple[str, Callable[[Any], bool], str]] = [
+        ("method", lambda v: v in METHODS, f"must be one of {', '.join(METHODS)}"),
+        ("enforce_force_max", lambda v: isinstance(v, bool), "must be true or false"),
+        ("opt.starts", lambda v: _integer(v) and v >= 1, "must be an integer >= 1"),
+        ("opt.max_iterations", lambda v: _integer(v) and v > 0, "must be an integer > 0"),
+        ("trust.eps_pos", lambda v: _number(v) and v > 0, "must be a finite number > 0 (m)"),
+        ("trust.eps_rot", lambda v: _number(v) and 0 < v <= math.pi, "must lie in (0, pi] (rad)"),
+        ("trust.lambda_force", lambda v: _number(v) and 0 < v <= 1, "must lie in (0, 1]"),
+        ("trust.lambda_avg", lambda v: _number(v) and v >= 0, "must be a finite number >= 0"),
+        ("trust.max_steps", lambda v: _integer(v) and v > 0, "must be an integer > 0"),
+        ("waypoint_spacing", lambda v: _number(v) and v > 0, "must be a finite number > 0 (m)"),
+        ("measured_pose_timeout", lambda v: _number(v) and v > 0, "must be a finite number > 0 (s)"),
+        ("diagnostics_period", lambda v: _number(v) and v > 0, "must be a finite number > 0 (s)"),
+    ]
+    for name, ok, rule in rules:
+        if not ok(values[name]):
+            raise ConfigError(f"{name}: {rule}, got {values[name]!r}")
+    trust = dataclasses.replace(_TRUST, eps_pos=float(values["trust.eps_pos"]), eps_rot=float(values["trust.eps_rot"]),
+                                lambda_force=float(values["trust.lambda_force"]),
+                                lambda_avg=float(values["trust.lambda_avg"]), max_steps=values["trust.max_steps"])
+    return PlannerSettings(
+        config=config,
+        opt=dataclasses.replace(_OPT, enforce_force_max=values["enforce_force_max"],
+                                max_iterations=values["opt.max_iterations"]),
+        starts=values["opt.starts"],
+        plan=PlanSettings(method=values["method"], spacing=float(values["waypoint_spacing"]), trust=trust),
+        measured_pose_timeout=float(values["measured_pose_timeout"]),
+        diagnostics_period=float(values["diagnostics_period"]),
+    )
+
+
+class RequestFailed(ValueError):
+    """A request that cannot be served; the text says why, ``values`` go to /diagnostics."""
+
+    def __init__(self, reason: str, values: dict[str, Any] | None = None):
+        super().__init__(reason)
+        self.values = values or {}
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """A served request: the response path and its /diagnostics entry."""
+
+    path: Path
+    level: bytes
+    message: str
+    values: dict[str, Any]
+
+
+class PlannerNode(Node):
+    """The planner node; keyword arguments go to rclpy's Node (context, parameter_overrides, ...)."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__("planner", **node_kwargs)
+        self.params: ValidatedParameters[PlannerSettings] = ValidatedParameters(self, NODE_DEFAULTS, planner_settings)
+        self._busy = threading.Lock()
+        self._running: tuple[str, float] | None = None  # (service, monotonic start) of the solve in progress
+        self._measured: tuple[np.ndarray, float] | None = None  # (plates, monotonic receive time)
+        self._stats_lock = threading.Lock()
+        self._counts = {"served": 0, "failed": 0, "rejected_busy": 0}
+        self._last_result = "none"
+        self._plates_pub = self.create_publisher(PoseArray, "~/plates", LATCHED_QOS)
+        self._joint_trajectory_pub = self.create_publisher(JointTrajectory, "~/joint_trajectory", LATCHED_QOS)
+        self._plate_trajectory_pub = self.create_publisher(MultiDOFJointTrajectory, "~/plate_trajectory", LATCHED_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        plans = ReentrantCallbackGroup()  # a request during a solve must run, to be told "busy"
+        self.create_service(GetPlan, "~/plan_pose", self._on_plan_pose, callback_group=plans)
+        self.create_service(GetPlan, "~/plan_trajectory", self._on_plan_trajectory, callback_group=plans)
+        self._measured_sub = self.create_subscription(PoseArray, "state/plates", self._on_measured, STATE_QOS,
+                                                      callback_group=MutuallyExclusiveCallbackGroup())
+        self._timer = self.create_timer(self.params.settings.diagnostics_period, self._publish_status,
+                                        callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(f"ready: {self.params.robot.num_sps} SPs, method "
+                               f"{self.params.settings.plan.method}, measured plates from "
+                               f"{self._measured_sub.topic_name}")
+
+    # -- measured pose --
+
+    def _on_measured(self, msg: PoseArray) -> None:
+        try:
+            plates = pose_array_to_plates(msg, self.params.robot.num_sps, self._measured_sub.topic_name)
+        except ConversionError as e:
+            self.get_logger().warning(f"measured pose ignored: {e}", throttle_duration_sec=1.0)
+            return
+        self._measured = (plates, time.monotonic())
+
+    def _measured_start(self, settings: PlannerSettings) -> np.ndarray:
+        latest, topic = self._measured, self._measured_sub.topic_name
+        if latest is None:
+            raise RequestFailed(f"start: an empty header.frame_id asks for the current measured pose, "
+                                f"but none has arrived on {topic}")
+        age = time.monotonic() - latest[1]
+        if age > settings.measured_pose_timeout:
+            raise RequestFailed(f"start: the latest measured pose on {topic} is {age:.2f} s old "
+                                f"(measured_pose_timeout {settings.measured_pose_timeout:g} s)")
+        return latest[0]
+
+    # -- services --
+
+    def _on_plan_pose(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+        response.plan = self._serve("plan_pose", lambda s: self._plan_pose(s, request))
+        return response
+
+    def _on_plan_trajectory(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+        response.plan = self._serve("plan_trajectory", lambda s: self._plan_trajectory(s, request))
+        return response
+
+    def _serve(self, service: str, work: Callable[[PlannerSettings], Outcome]) -> Path:
+        """Run one request if no other is running; report it; the Path to answer with."""
+        if not self._busy.acquire(blocking=False):
+            running = self._running[0] if self._running else "another request"
+            self._report(service, "rejected_busy", Outcome(Path(), DiagnosticStatus.ERROR,
+                         f"busy: {running} is running (one plan at a time); ask again when it has finished", {}))
+            return Path()
+        try:
+            self._running = (service, time.monotonic())
+            self._publish_status()
+            try:
+                outcome = work(self.params.settings)
+            except RequestFailed as e:
+                outcome = Outcome(Path(), DiagnosticStatus.ERROR, str(e), e.values)
+            except ValueError as e:  # malformed message (ConversionError) or the core refusing its input
+                outcome = Outcome(Path(), DiagnosticStatus.ERROR, str(e), {})
+            except Exception as e:  # a bug must not take the node down: answer, log the traceback, keep serving
+                self.get_logger().error(traceback.format_exc())
+                outcome = Outcome(Path(), DiagnosticStatus.ERROR, f"internal error: {type(e).__name__}: {e}", {})
+        finally:
+            self._running = None
+            self._busy.release()
+        self._report(service, "served" if outcome.path.poses else "failed", outcome)
+        self._publish_status()
+        return outcome.path
+
+    def _plan_pose(self, settings: PlannerSettings, request: GetPlan.Request) -> Outcome:
+        goal = transform_to_taa(pose_stamped_to_transform(request.goal, "goal"))
+        config = settings.config
+        result = multistart.solve(config, multistart.PoseRequest(goal, starts=settings.starts, options=settings.opt))
+        values = {"status": result.status.value, "start": result.start, "max_force_N": f"{result.max_force:.3f}",
+                  "force_max_N": f"{config.force_max:.3f}", "iterations": result.iterations,
+                  "solve_time_s": f"{result.solve_time:.4f}", "goal_taa": np.round(goal, 6).tolist()}
+        over = result.status is OptStatus.OVER_FORCE_MAX
+        if not (result.status is OptStatus.OPTIMAL or (over and not settings.opt.enforce_force_max)):
+            raise RequestFailed(f"goal: {result.status.value}" + (f" ({', '.join(result.binding)})"
+                                                                  if result.binding else ""), values)
+        stamp = self.get_clock().now().to_msg()
+        plates = result.report.T_base_plate
+        self._plates_pub.publish(plates_to_pose_array(plates, stamp))
+        self._markers_pub.publish(markers_msg(config, plates, result.report.leg_forces, stamp, "plan", PLAN_RGBA))
+        message = (f"{result.status.value}: max |force| {result.max_force:.1f} N (f_max {config.force_max:.1f} N), "
+                   f"{1e3 * result.solve_time:.0f} ms")
+        return Outcome(path_msg(plates[-1:], stamp), DiagnosticStatus.WARN if over else DiagnosticStatus.OK,
+                       message, values)
+
+    def _plan_trajectory(self, settings: PlannerSettings, request: GetPlan.Request) -> Outcome:
+        goal = transform_to_taa(pose_stamped_to_transform(request.goal, "goal"))
+        if request.start.header.frame_id == "":
+            start, start_text = self._measured_start(settings), "measured"
+        else:
+            start = transform_to_taa(pose_stamped_to_transform(request.start, "start"))
+            start_text = str(np.round(start, 6).tolist())
+        config = settings.config
+        result = plan(config, goal, start, settings.plan)
+        values = {"status": result.status.value, "method": result.method, "start": start_text,
+                  "goal_taa": np.round(goal, 6).tolist(), "planning_time_s": f"{result.planning_time:.3f}",
+                  "trust_iterations": result.trust_iterations}
+        if result.status is not PlanStatus.OK:
+            raise RequestFailed(f"{result.status.value}: {result.reason}", values)
+        arrays = joint_trajectory(result)
+        m = result.metrics
+        values.update(waypoints=len(arrays.times), duration_s=f"{arrays.times[-1]:.3f}",
+                      max_force_N=f"{m.max_force:.3f}", max_force_ends_N=f"{m.max_force_ends:.3f}",
+                      behaved=m.behaved, force_valid=m.force_valid, energy_J=f"{m.energy:.3f}")
+        stamp = self.get_clock().now().to_msg()
+        plates = result.path.plates
+        self._plates_pub.publish(plates_to_pose_array(plates[-1], stamp))
+        self._markers_pub.publish(markers_msg(config, plates[-1], result.path.reports[-1].leg_forces, stamp, "plan",
+                                              PLAN_RGBA))
+        self._joint_trajectory_pub.publish(joint_trajectory_msg(arrays))
+        self._plate_trajectory_pub.publish(plate_trajectory_msg(plates, arrays.times))
+        message = (f"{result.method}: {result.reason}, {arrays.times[-1]:.1f} s, max |force| {m.max_force:.1f} N, "
+                   f"planned in {result.planning_time:.2f} s")
+        level = DiagnosticStatus.OK if m.force_valid and m.behaved else DiagnosticStatus.WARN
+        return Outcome(path_msg(plates[:, -1], stamp), level, message, values)
+
+    # -- reporting --
+
+    def _report(self, service: str, count: str, outcome: Outcome) -> None:
+        with self._stats_lock:
+            self._counts[count] += 1
+            if count != "rejected_busy":
+                self._last_result = f"{service}: {outcome.message}"
+        text, logger = f"{service}: {outcome.message}", self.get_logger()
+        # One call site per severity: rclpy refuses a second severity from the same call site.
+        if outcome.level == DiagnosticStatus.OK:
+            logger.info(text)
+        elif outcome.level == DiagnosticStatus.WARN:
+            logger.warning(text)
+        else:
+            logger.error(text)
+        status = diagnostic_status(outcome.level, f"{self.get_name()}: {service}", outcome.message, outcome.values)
+        self._diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), status))
+
+    def _publish_status(self) -> None:
+        settings = self.params.settings
+        period_ns = int(settings.diagnostics_period * 1e9)
+        if self._timer.timer_period_ns != period_ns:  # a new diagnostics_period applies from the next tick
+            self._timer.timer_period_ns = period_ns
+        running, measured = self._running, self._measured
+        message = "idle" if running is None else f"busy: {running[0]} for {time.monotonic() - running[1]:.1f} s"
+        with self._stats_lock:
+            values = {**self._counts, "last_result": self._last_result}
+        values.update(method=settings.plan.method, payload_mass_kg=settings.config.payload_mass,
+                      measured_pose_age_s="none" if measured is None else f"{time.monotonic() - measured[1]:.3f}")
+        status = diagnostic_status(DiagnosticStatus.OK, f"{self.get_name()}: status", message, values)
+        self._diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), status))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PlannerNode, "planner", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,324 @@
+"""The simulated leg bus: 24 actuators and load cells answering the driver over CAN.
+
+One thread owns the device side. It integrates the actuators lazily up to each event,
+and on every HostHeartbeat (the sampling sync) sends the 8 ActuatorFeedback and 8 LoadCell
+frames; it sends the 3 ActuatorStatus frames every status period (the DBC's cycle time)
+and at once on any change. Without a heartbeat for ``heartbeat_timeout`` the enabled
+actuators quick-stop, as real ones do when the host dies.
+
+Fault injection (thread-safe methods, also reachable as node parameters in
+``nodes.sim``): silence a leg's feedback or load-cell frame, stick an actuator, spike a
+load cell, latch an actuator fault, drop frames at a rate (both directions), and inject a
+controller error frame such as bus-off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import threading
+import time
+
+import can
+import numpy as np
+
+from assembler_ros.can.legs import NUM_LEGS
+from assembler_ros.can.protocol import (
+    GROUP_LEGS,
+    CommandFrame,
+    Fault,
+    HeartbeatFrame,
+    Protocol,
+    ProtocolError,
+    SetpointFrame,
+    error_frame,
+    load_protocol,
+)
+from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.kinematics import leg_lengths
+from assembler_ros.sim.actuators import ActuatorBank, ActuatorLimits
+from assembler_ros.sim.load_cells import LoadCellError, LoadCells
+
+IDLE_WAKE = 0.02  # s, longest sleep of the device thread with nothing to do
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SimConfig:
+    """Simulator settings (SI).
+
+    velocity_max, acceleration_max: the actuators' own limits (m/s, m/s^2), at least the
+    driver's so they can follow its setpoints. force_noise_std: N; force_offsets: (24,) N
+    or None for zeros. heartbeat_timeout: s. initial_lengths: (24,) m, or None for the rest
+    pose. seed: the noise and drop generator's seed. thread_priority: SCHED_FIFO priority
+    of the device thread (0 = normal scheduling): hardware answers on time, and in one
+    process with the driver a preempted device thread would hold the GIL for both.
+    """
+
+    velocity_max: float = 0.03
+    acceleration_max: float = 0.5
+    force_noise_std: float = 0.2
+    force_offsets: np.ndarray | None = None
+    heartbeat_timeout: float = 0.1
+    initial_lengths: np.ndarray | None = None
+    seed: int = 0
+    thread_priority: int = 40
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.heartbeat_timeout) and self.heartbeat_timeout > 0):
+            raise ValueError(f"heartbeat_timeout must be finite and > 0, got {self.heartbeat_timeout}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimStats:
+    """Frame counters since start; last_error is the latest problem the device side saw."""
+
+    sent: int
+    received: int
+    dropped: int
+    send_errors: int
+    bad_frames: int
+    heartbeats: int
+    last_error: str
+
+
+def rest_lengths(config: AssemblerConfig) -> np.ndarray:
+    """(24,) m, every SP at its rest pose."""
+    return np.concatenate([leg_lengths(config.sp(i), config.sp(i).T_bottom_top_rest) for i in range(config.num_sps)])
+
+
+class Simulator:
+    """Device side of the leg bus on a python-can bus (usually ``virtual``).
+
+    Args:
+        bus: the bus to serve; closed by :meth:`close` only if ``owns_bus``.
+        assembler: robot description (4 SPs): stroke, statics.
+        config: simulator settings.
+        protocol: the DBC protocol (the packaged one if None).
+    """
+
+    def __init__(self, bus: can.BusABC, assembler: AssemblerConfig, config: SimConfig = SimConfig(),
+                 protocol: Protocol | None = None, owns_bus: bool = False):
+        self.bus = bus
+        self.protocol = protocol or load_protocol()
+        self.config = config
+        self._owns_bus = owns_bus
+        initial = rest_lengths(assembler) if config.initial_lengths is None else config.initial_lengths
+        limits = ActuatorLimits(config.velocity_max, config.acceleration_max, assembler.length_min, assembler.length_max)
+        self._bank = ActuatorBank(limits, initial)
+        self._rng = np.random.default_rng(config.seed)
+        offsets = np.zeros(NUM_LEGS) if config.force_offsets is None else config.force_offsets
+        self._cells = LoadCells(assembler, config.force_noise_std, offsets, self._rng,
+                                self.protocol.force_full_scale)
+        self._status_period = self.protocol.db.get_message_by_name("ActuatorStatus0").cycle_time / 1000.0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._silent_feedback = np.zeros(NUM_LEGS, dtype=bool)
+        self._silent_cells = np.zeros(NUM_LEGS, dtype=bool)
+        self._drop_rate = 0.0
+        self._counts = dict(sent=0, received=0, dropped=0, send_errors=0, bad_frames=0, heartbeats=0)
+        self._last_error = ""
+        self._last_counter: int | None = None
+        now = time.monotonic()
+        self._t = now  # the actuators are integrated up to here
+        self._last_heartbeat = now
+        self._next_status = now
+        self._sent_status: tuple | None = None
+
+    @classmethod
+    def open(cls, interface: str, channel: str, assembler: AssemblerConfig, config: SimConfig = SimConfig(),
+             **bus_kwargs) -> "Simulator":
+        """A simulator on its own new python-can bus (closed with the simulator)."""
+        return cls(can.Bus(interface=interface, channel=channel, **bus_kwargs), assembler, config, owns_bus=True)
+
+    # -- life cycle --
+
+    def start(self) -> "Simulator":
+        if self._thread is not None:
+            raise RuntimeError("simulator already started")
+        self._thread = threading.Thread(target=self._run, name="assembler-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    @property
+    def native_thread_id(self) -> int | None:
+        """The device thread's OS thread id (for CPU accounting), None before start."""
+        return None if self._thread is None else self._thread.native_id
+
+    def close(self) -> None:
+        """Stop the device thread (bounded wait) and close the bus if it is ours."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            if self._thread.is_alive():
+                raise RuntimeError("simulator thread did not stop within 2 s")
+        if self._owns_bus:
+            self.bus.shutdown()
+
+    def __enter__(self) -> "Simulator":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- observation (copies, thread-safe) --
+
+    def positions(self) -> np.ndarray:
+        """(24,) m, true actuator lengths now."""
+        with self._lock:
+            self._advance(time.monotonic())
+            return self._bank.positions.copy()
+
+    def states(self) -> tuple[np.ndarray, np.ndarray]:
+        """((24,) ActuatorState values, (24,) Fault values)."""
+        with self._lock:
+            return self._bank.states.copy(), self._bank.faults.copy()
+
+    def true_forces(self) -> np.ndarray:
+        """(24,) N, noise-free statics at the current (wire-rounded) lengths."""
+        with self._lock:
+            return self._cells.true_forces(np.round(self._bank.positions, 6))
+
+    def stats(self) -> SimStats:
+        with self._lock:
+            return SimStats(**self._counts, last_error=self._last_error)
+
+    # -- fault injection --
+
+    def silence_feedback(self, legs, silenced: bool = True) -> None:
+        """Stop (or resume) sending the ActuatorFeedback frame of each leg in ``legs``.
+
+        A frame carries 3 legs, so its two neighbours fall silent with it."""
+        with self._lock:
+            self._silent_feedback[list(legs)] = silenced
+
+    def silence_load_cells(self, legs, silenced: bool = True) -> None:
+        """Stop (or resume) sending the LoadCell frame of each leg in ``legs`` (3 legs a frame)."""
+        with self._lock:
+            self._silent_cells[list(legs)] = silenced
+
+    def stick(self, legs, stuck: bool = True) -> None:
+        """Jam (or free) actuators: they stop dead and report no fault."""
+        with self._lock:
+            self._advance(time.monotonic())
+            idx = list(legs)
+            self._bank.stuck[idx] = stuck
+            self._bank.velocities[idx] = 0.0
+
+    def spike_load_cell(self, legs, force: float) -> None:
+        """Add ``force`` N to the readings of ``legs`` until spiked again with 0."""
+        with self._lock:
+            self._cells.spikes[list(legs)] = force
+
+    def fault_actuator(self, legs, fault: Fault) -> None:
+        """Latch an actuator fault (it holds and reports FAULT until ENABLE)."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self._bank.fault(list(legs), Fault(fault))
+
+    def set_drop_rate(self, rate: float) -> None:
+        """Drop each frame sent or received by the devices with probability ``rate``."""
+        if not 0.0 <= rate <= 1.0:
+            raise ValueError(f"drop rate must lie in [0, 1], got {rate}")
+        with self._lock:
+            self._drop_rate = float(rate)
+
+    def inject_error_frame(self, error_class: int, controller: int = 0) -> None:
+        """Put a controller error frame (protocol.ERR_*, CRTL_*) on the bus, as the host's
+        CAN controller would report it (virtual bus: SocketCAN does not carry error frames)."""
+        with self._lock:
+            self._send(error_frame(error_class, controller))
+
+    # -- device thread --
+
+    def _run(self) -> None:
+        if self.config.thread_priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.config.thread_priority))
+            except OSError as e:
+                self._last_error = f"normal scheduling: SCHED_FIFO {self.config.thread_priority} refused ({e})"
+        while not self._stop.is_set():
+            with self._lock:
+                wake = min(self._next_status, self._last_heartbeat + self.config.heartbeat_timeout)
+            timeout = min(max(wake - time.monotonic(), 0.0), IDLE_WAKE)
+            try:
+                msg = self.bus.recv(timeout=timeout)
+            except can.CanError as e:
+                with self._lock:
+                    self._last_error = f"receive failed: {e}"
+                self._stop.wait(IDLE_WAKE)
+                continue
+            with self._lock:
+                now = time.monotonic()
+                self._advance(now)
+                if msg is not None:
+                    self._handle(msg, now)
+                if now - self._last_heartbeat > self.config.heartbeat_timeout:
+                    self._bank.heartbeat_lost()
+                self._send_status(now)
+
+    def _advance(self, now: float) -> None:
+        self._bank.advance(now - self._t)
+        self._t = now
+
+    def _dropped(self) -> bool:
+        if self._drop_rate > 0 and self._rng.random() < self._drop_rate:
+            self._counts["dropped"] += 1
+            return True
+        return False
+
+    def _handle(self, msg: can.Message, now: float) -> None:
+        if self._dropped():
+            return
+        self._counts["received"] += 1
+        try:
+            frame = self.protocol.decode(msg)
+        except ProtocolError as e:
+            self._counts["bad_frames"] += 1
+            self._last_error = str(e)
+            return
+        if isinstance(frame, SetpointFrame):
+            g = frame.group
+            self._bank.set_targets(slice(g * GROUP_LEGS, (g + 1) * GROUP_LEGS), frame.positions)
+        elif isinstance(frame, CommandFrame):
+            self._bank.command(frame.command)
+        elif isinstance(frame, HeartbeatFrame) and frame.counter != self._last_counter:
+            self._last_counter = frame.counter
+            self._last_heartbeat = now
+            self._counts["heartbeats"] += 1
+            self._sample()
+
+    def _sample(self) -> None:
+        """Answer a heartbeat: feedback and load-cell frames of the wire-rounded lengths."""
+        lengths = np.round(self._bank.positions, 6)
+        feedback = self.protocol.feedback(lengths)
+        try:
+            cells = self.protocol.load_cells(self._cells.read(lengths))
+        except LoadCellError as e:  # no statics: the host sees the load cells go stale
+            self._last_error = str(e)
+            cells = []
+        for g, msg in enumerate(feedback):
+            if not self._silent_feedback[g * GROUP_LEGS:(g + 1) * GROUP_LEGS].any():
+                self._send(msg)
+        for g, msg in enumerate(cells):
+            if not self._silent_cells[g * GROUP_LEGS:(g + 1) * GROUP_LEGS].any():
+                self._send(msg)
+
+    def _send_status(self, now: float) -> None:
+        current = (tuple(self._bank.states), tuple(self._bank.faults))
+        if now < self._next_status and current == self._sent_status:
+            return
+        for msg in self.protocol.status(*current):
+            self._send(msg)
+        self._sent_status = current
+        self._next_status = now + self._status_period
+
+    def _send(self, msg: can.Message) -> None:
+        if self._dropped():
+            return
+        try:
+            self.bus.send(msg, timeout=0)
+            self._counts["sent"] += 1
+        except can.CanError as e:
+            self._counts["send_errors"] += 1
+            self._last_error = f"send failed: {e}"

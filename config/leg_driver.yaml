@@ -1,0 +1,21 @@
+# Parameters of the leg_driver node (msg_docs/leg_driver.md). SI units.
+# ros2 run assembler_ros leg_driver --ros-args --params-file config/leg_driver.yaml
+# The robot's leg limits come from config/assembler.yaml (assembler_config: "" = the
+# packaged one): leg.length_min/max, leg.velocity_max, leg.acceleration_max (stop ramp),
+# and leg.force_max as the load-cell limit.
+leg_driver:
+  ros__parameters:
+    interface: virtual        # python-can interface: socketcan on the robot
+    channel: assembler        # can0 on the robot
+    bitrate: 1000000          # bit/s of the bus (set on the interface: ip link set can0 type can bitrate 1000000)
+    rate_hz: 100.0            # control loop; refused if the worst-case bus load exceeds max_bus_load
+    max_bus_load: 0.7         # share of the bitrate
+    start_tolerance: 0.001    # m, first trajectory point vs measured lengths
+    path_tolerance: 0.005     # m, measured vs commanded while executing
+    goal_tolerance: 0.0001    # m, measured vs final point for success
+    command_timeout: 1.0      # s, for all 24 actuators to confirm an enable
+    thread_priority: 50       # SCHED_FIFO priority of the control thread; 0 = normal scheduling
+    assembler_config: ""      # robot description file; "" = packaged config/assembler.yaml
+    publish_rate_hz: 50.0     # joint_states and setpoints publishing
+    diagnostics_period: 1.0   # s between periodic /diagnostics (plus one on every change)
+    simulate: false           # run the simulator in this process (interface virtual only)

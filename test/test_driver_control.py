@@ -1,0 +1,235 @@
+"""The control loop with the simulator on a virtual bus, no ROS (assembler_ros.driver.control)."""
+
+import time
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from assembler_ros.can import protocol as P
+from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.can.protocol import ActuatorState, load_protocol
+from assembler_ros.core.kinematics import chain_leg_lengths
+from assembler_ros.driver.config import driver_config
+from assembler_ros.driver.control import GoalState, LegDriver
+from assembler_ros.driver.safety import Level, Mode
+from assembler_ros.sim.faulty_bus import FaultyBus
+from assembler_ros.sim.simulator import SimConfig, Simulator
+
+pytestmark = pytest.mark.usefixtures("leak_check")
+PROTO = load_protocol()
+
+
+class Rig:
+    """Simulator + driver (on a FaultyBus) + a sniffer that records every frame on the bus."""
+
+    def __init__(self, assembler, wait_until, **params):
+        self.channel = f"drv-{uuid.uuid4().hex[:8]}"
+        self.config = driver_config({"channel": self.channel, **params}, assembler)
+        self.sim = Simulator.open("virtual", self.channel, assembler, SimConfig(force_noise_std=0.1)).start()
+        self.sniffer = can.Bus(interface="virtual", channel=self.channel)
+        self.bus = FaultyBus(self.channel)
+        self.driver = LegDriver(self.config, self.bus, owns_bus=True).start()
+        self.wait_until = wait_until
+
+    def close(self):
+        self.driver.close()
+        self.sim.close()
+        self.sniffer.shutdown()
+
+    def snap(self):
+        return self.driver.snapshot()
+
+    def ready(self):
+        # measurements in (the snapshot before the first cycle has no conditions at all), none in error
+        self.wait_until(lambda: np.all(np.isfinite(self.snap().positions)) and np.all(np.isfinite(self.snap().forces))
+                        and all(c.level is not Level.ERROR for c in self.snap().conditions), 2.0, "healthy feedback")
+
+    def enable(self):
+        self.ready()
+        result = self.driver.enable(True)
+        assert result.ok, result.message
+        assert self.snap().mode is Mode.HOLD
+
+    def move(self, goal, fraction=0.6, leg_motion=None):
+        duration, points = leg_motion(self.snap().positions, goal, self.config.velocity_max, fraction)
+        assert self.driver.submit(LEG_NAMES, points).ok
+        result = self.driver.execute()
+        assert result.ok, result.message
+        return duration
+
+    def sent_setpoints(self):
+        """(K, 24) m: every complete set of HostSetpoint frames seen on the bus so far."""
+        groups, rows = {}, []
+        while (msg := self.sniffer.recv(timeout=0)) is not None:
+            frame = PROTO.decode(msg)
+            if isinstance(frame, P.SetpointFrame):
+                groups[frame.group] = frame.positions
+                if frame.group == 7 and len(groups) == 8:
+                    rows.append(np.concatenate([groups[g] for g in range(8)]))
+        return np.array(rows)
+
+
+@pytest.fixture
+def rig(config, wait_until):
+    rigs = []
+
+    def make(**params):
+        rigs.append(Rig(config, wait_until, **params))
+        return rigs[-1]
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def test_trajectory_reaches_the_goal_with_statics_forces(rig, config, random_valid_stack, wait_until, leg_motion):
+    r = rig()
+    r.enable()
+    goal = chain_leg_lengths(config, random_valid_stack(np.random.default_rng(5))).reshape(24)
+    duration = r.move(goal, leg_motion=leg_motion)
+    snap = wait_until(lambda: r.snap().mode is Mode.HOLD and r.snap(), duration + 2.0, "the goal")
+    assert snap.goals[-1].state is GoalState.SUCCEEDED, snap.goals[-1].text
+    assert np.max(np.abs(snap.positions - goal)) < 1e-4
+    np.testing.assert_allclose(snap.forces, r.sim.true_forces(), atol=6 * 0.1)
+    sent = r.sent_setpoints()
+    assert np.all((sent >= config.length_min) & (sent <= config.length_max))
+    assert np.max(np.abs(np.diff(sent, axis=0))) <= r.config.velocity_max * 2 * r.config.period
+
+
+def test_one_trajectory_at_a_time_and_a_loaded_one_is_replaced(rig, wait_until, leg_motion):
+    r = rig()
+    r.enable()
+    start = r.snap().positions
+    _, points = leg_motion(start, start + 0.005, r.config.velocity_max)
+    assert r.driver.submit(LEG_NAMES, points).ok
+    assert r.driver.submit(LEG_NAMES, points).ok  # replaces the first, not started
+    assert [g.state for g in r.snap().goals] == [GoalState.CANCELED, GoalState.ACCEPTED]
+    assert r.driver.execute().ok
+    busy = r.driver.submit(LEG_NAMES, points)
+    assert not busy.ok and "busy executing another" in busy.message
+    assert "busy executing another" in r.snap().last_rejection
+    again = r.driver.execute()
+    assert not again.ok and "no trajectory loaded" in again.message
+
+
+def test_stop_brakes_holds_and_latches_until_enable(rig, wait_until, leg_motion):
+    r = rig()
+    r.enable()
+    start = r.snap().positions
+    r.move(start + 0.02, fraction=0.9, leg_motion=leg_motion)
+    wait_until(lambda: np.max(np.abs(r.snap().setpoint_velocities)) > 0.02, 1.0, "full speed")
+    result = r.driver.stop()
+    assert result.ok and "braking from 0.02" in result.message
+    snap = wait_until(lambda: r.snap().mode is Mode.HOLD and r.snap(), 1.0, "hold")
+    assert snap.goals[-1].state is GoalState.CANCELED and snap.latch.text == "stopped by request"
+    wait_until(lambda: np.array_equal(r.snap().setpoints, snap.setpoints) and r.snap().setpoint_stamp >
+               snap.setpoint_stamp + 2 * r.config.period, 1.0, "holding")
+    speeds = np.abs(np.diff(r.sent_setpoints()[:, 0])) / r.config.period
+    assert speeds[-1] == 0.0 and np.max(speeds) <= r.config.velocity_max * 1.01
+    _, points = leg_motion(snap.positions, start, r.config.velocity_max)
+    assert r.driver.submit(LEG_NAMES, points).ok
+    refused = r.driver.execute()
+    assert not refused.ok and "latched after 'stopped by request': call enable to re-arm" in refused.message
+    r.enable()
+    assert r.driver.execute().ok
+
+
+def test_no_automatic_re_enable_after_a_fault_clears(rig, wait_until):
+    r = rig()
+    r.enable()
+    r.sim.silence_feedback([0])
+    snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the stale-feedback fault")
+    assert "feedback of sp0_leg0, sp0_leg1, sp0_leg2 is" in snap.latch.text and snap.level is Level.ERROR
+    refused = r.driver.enable(True)
+    assert not refused.ok and "cannot enable: feedback of sp0_leg0" in refused.message
+    r.sim.silence_feedback([0], False)
+    wait_until(lambda: not r.snap().conditions, 1.0, "fresh feedback")
+    assert r.snap().latch is not None and r.snap().mode is Mode.HOLD  # still latched: nothing re-armed
+    r.enable()
+    assert r.snap().latch is None
+
+
+def test_enable_that_the_actuators_do_not_confirm_fails_and_disables(rig, monkeypatch):
+    r = rig(command_timeout=0.3)
+    r.ready()
+    monkeypatch.setattr(r.sim._bank, "command", lambda command: None)  # firmware that ignores commands
+    result = r.driver.enable(True)
+    assert not result.ok and result.message.startswith("enable not confirmed within 0.3 s by sp0_leg0")
+    assert r.snap().mode is Mode.DISABLED
+
+
+def test_the_guard_never_sends_a_bad_setpoint(rig, wait_until, leg_motion):
+    r = rig()
+    r.enable()
+    r.move(r.snap().positions + 0.005, leg_motion=leg_motion)
+    plan = r.driver._plan
+    real = plan.sample
+    monkey = lambda t: (real(t)[0] + (0.2 if t > 0.1 else 0.0), real(t)[1])  # a broken interpolator
+    plan.sample = monkey
+    snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the guard")
+    assert snap.latch.text.startswith("setpoint guard refused to send: setpoint of sp0_leg0")
+    assert "outside [0.38044, 0.580434] m" in snap.latch.text
+    assert snap.goals[-1].state is GoalState.ABORTED
+    sent = r.sent_setpoints()
+    assert np.all(sent <= r.config.length_max) and np.max(np.abs(np.diff(sent, axis=0))) < 0.001
+
+
+def test_transient_send_failure_warns_persistent_one_holds(rig, wait_until):
+    r = rig()
+    r.enable()
+    r.bus.fill_tx_buffer()
+    snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the transmit fault")
+    assert snap.latch.text.startswith("CAN transmit failed in 3 consecutive cycles (Failed to transmit: "
+                                      "No buffer space available")
+    r.bus.fill_tx_buffer(False)
+    assert snap.counters["tx_failed"] > 0
+
+
+def test_foreign_and_malformed_frames_are_reported(rig, wait_until):
+    r = rig()
+    r.ready()
+    r.sniffer.send(PROTO.setpoints(np.full(24, 0.48))[0])
+    r.sniffer.send(can.Message(arbitration_id=0x555, data=bytes(2), is_extended_id=False))
+    r.sniffer.send(P.error_frame(P.ERR_CRTL, P.CRTL_RX_WARNING))
+    snap = wait_until(lambda: len(r.snap().conditions) == 3 and r.snap(), 1.0, "three notices")
+    texts = sorted(c.text for c in snap.conditions)
+    assert texts[0] == "CAN controller reports: controller; controller: rx warning"
+    assert texts[1].startswith("another host transmits on the leg bus (SetpointFrame 0x100)")
+    assert texts[2] == "malformed frame ignored: frame 0x555: unknown id"
+    assert snap.counters["rx_malformed"] == 1 and snap.counters["error_frames"] == 1
+
+
+def test_reconfigure_and_safe_stop(rig, config, wait_until, leg_motion):
+    r = rig()
+    r.enable()
+    assert r.driver.reconfigure(r.config.replace(rate_hz=200.0)).ok
+    wait_until(lambda: r.driver.timing().window > 50, 2.0, "cycles at 200 Hz")
+    assert r.driver.timing().rate_hz == pytest.approx(200.0, rel=0.05)
+    refused = r.driver.reconfigure(r.config.replace(channel="other"))
+    assert not refused.ok and "channel cannot change while running" in refused.message
+    r.move(r.snap().positions + 0.01, leg_motion=leg_motion)
+    assert not r.driver.reconfigure(r.config).ok
+    summary = r.driver.safe_stop()
+    assert summary == "safe stop from executing: at rest, actuators disabled (they hold unpowered)"
+    states, _ = r.sim.states()
+    assert np.all(states == ActuatorState.DISABLED) and not np.any(r.sim._bank.velocities)
+
+
+def test_a_late_cycle_reads_the_frames_already_queued(config):
+    # A cycle that starts after its deadline (a descheduled thread) must not judge feedback
+    # that sits unread in the receive queue as stale.
+    channel = f"late-{uuid.uuid4().hex[:8]}"
+    driver = LegDriver(driver_config({"channel": channel}, config), can.Bus(interface="virtual", channel=channel),
+                       owns_bus=True)
+    device = can.Bus(interface="virtual", channel=channel)
+    try:
+        lengths = np.linspace(0.40, 0.56, 24)
+        for msg in PROTO.feedback(lengths):
+            device.send(msg)
+        driver._receive_until(time.monotonic() - 1.0)
+        np.testing.assert_allclose(driver._meas.positions, lengths, atol=1e-6)
+    finally:
+        device.shutdown()
+        driver.close()

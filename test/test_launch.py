@@ -1,0 +1,178 @@
+"""The plain-Python launcher (assembler_ros.launch) and the launch scripts.
+
+The Launch tests run stand-in node processes (a tiny module written to tmp_path) so stop
+order, escalation and the exit policy are checked without ROS; the script tests start the
+real simulated stack (separate processes over DDS, in scripts/test.sh's namespace).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from assembler_ros import launch
+from assembler_ros.client import StackClient
+
+ROOT = Path(__file__).resolve().parents[1]
+READY = 90.0  # s for the stack to come up on a loaded 2-core machine
+FAKE_NODE = textwrap.dedent('''
+    """Stand-in node: -p behaviour:=normal|stubborn|crash (after the --ros-args of NodeSpec)."""
+    import signal, sys, time
+    behaviour = next(a.split(":=")[1] for a in sys.argv if a.startswith("behaviour:="))
+    name = next(a.split(":=")[1] for a in sys.argv if a.startswith("name:="))
+    if behaviour == "stubborn":
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print(f"{name} up", flush=True)
+    try:
+        time.sleep(0.3 if behaviour == "crash" else 60)
+        sys.exit(3)
+    except KeyboardInterrupt:
+        print(f"{name} got SIGINT", flush=True)
+''')
+
+
+@pytest.fixture
+def fake(tmp_path, monkeypatch):
+    (tmp_path / "fake_node.py").write_text(FAKE_NODE)
+    (tmp_path / "params.yaml").write_text("{}\n")
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+    def specs(**behaviours):
+        return [launch.NodeSpec(name, "fake_node", tmp_path / "params.yaml",
+                                (("name", name), ("behaviour", behaviours.get(name, "normal"))))
+                for name in ("leg_driver", "state", "planner")]
+
+    return specs
+
+
+class Lines:
+    """A text sink for Launch's relayed output."""
+
+    def __init__(self):
+        self.lines, self._lock = [], threading.Lock()
+
+    def write(self, text):
+        with self._lock:
+            self.lines.append(text)
+
+    def flush(self):
+        pass
+
+    @property
+    def text(self):
+        with self._lock:
+            return "".join(self.lines)
+
+
+def _wait_up(out: Lines, names=("leg_driver", "state", "planner"), timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(f"[{n}] {n} up" in out.text for n in names):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"not every stand-in came up:\n{out.text}")
+
+
+def test_stop_order_is_planner_state_then_the_leg_driver(fake):
+    out = Lines()
+    running = launch.Launch(fake(), out=out).start()
+    _wait_up(out)
+    codes = running.stop()
+    assert codes == {"leg_driver": 0, "state": 0, "planner": 0}, out.text
+    order = [out.text.index(f"[launch] {n} stopped (exit 0)") for n in ("planner", "state", "leg_driver")]
+    assert order == sorted(order), out.text
+    assert "[planner] planner got SIGINT" in out.text
+
+
+def test_a_node_that_ignores_sigint_gets_sigterm(fake):
+    out = Lines()
+    running = launch.Launch(fake(state="stubborn"), out=out).start()
+    _wait_up(out)
+    codes = running.stop(timeout=0.5)
+    assert codes["state"] == -signal.SIGTERM and codes["planner"] == 0 and codes["leg_driver"] == 0
+    assert "[launch] state still running 0.5 s after SIGINT" in out.text
+
+
+def test_a_dead_planner_leaves_the_driver_running(fake):
+    out = Lines()
+    running = launch.Launch(fake(planner="crash"), out=out).start()
+    stop = threading.Event()
+    threading.Timer(2.0, stop.set).start()
+    try:
+        running.wait(stop)  # returns only when stop is set: the planner's exit stops nothing
+        assert stop.is_set()
+        assert "[launch] planner exited with 3; the leg driver runs on" in out.text, out.text
+        assert running.exited() == {"planner": 3}
+    finally:
+        running.stop()
+
+
+def test_a_dead_leg_driver_stops_the_rest(fake):
+    out = Lines()
+    running = launch.Launch(fake(leg_driver="crash"), out=out).start()
+    stop = threading.Event()
+    timer = threading.Timer(20.0, stop.set)
+    timer.start()
+    try:
+        running.wait(stop)
+        assert not stop.is_set(), "wait() should return when the leg driver exits"
+        assert "[launch] leg_driver exited with 3: stopping the rest" in out.text
+    finally:
+        timer.cancel()
+        codes = running.stop()
+    assert codes == {"leg_driver": 3, "state": 0, "planner": 0}
+
+
+def test_stack_variants_and_bad_arguments(tmp_path):
+    config = launch.packaged_config_dir()
+    sim = {s.name: s for s in launch.stack("sim", config)}
+    assert dict(sim["leg_driver"].overrides) == {"interface": "virtual", "channel": "assembler", "simulate": "true"}
+    hardware = {s.name: s for s in launch.stack("hardware", config, channel="can1")}
+    assert dict(hardware["leg_driver"].overrides) == {"interface": "socketcan", "channel": "can1",
+                                                      "simulate": "false"}
+    robot = launch.stack("sim", config, assembler_config=tmp_path / "robot.yaml")
+    assert all(("assembler_config", str(tmp_path / "robot.yaml")) in s.overrides for s in robot)
+    assert hardware["planner"].command()[-2:] == ["--params-file", str(config / "planner.yaml")]
+    with pytest.raises(ValueError, match="variant must be 'sim' or 'hardware'"):
+        launch.stack("gazebo", config)
+    with pytest.raises(FileNotFoundError, match="leg_driver.yaml not found"):
+        launch.stack("sim", tmp_path)
+
+
+def test_a_missing_parameter_file_is_a_clear_error(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "launch" / "sim.py"), "--config-dir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "leg_driver.yaml not found" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_path):
+    log = tmp_path / "launch.log"
+    with log.open("w") as out:
+        script = subprocess.Popen([sys.executable, str(ROOT / "launch" / "sim.py")], stdout=out,
+                                  stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        try:
+            with StackClient("ctrl_c_client") as client:
+                client.wait_ready(READY)
+                assert client.enable(True).startswith("enabled"), log.read_text()
+            script.send_signal(signal.SIGINT)
+            assert script.wait(60.0) == 0, log.read_text()
+        finally:
+            if script.poll() is None:
+                script.kill()
+                script.wait()
+    text = log.read_text()
+    for name in ("planner", "state", "leg_driver"):
+        assert f"[launch] {name} stopped (exit 0)" in text, text
+    assert "leg_driver: safe stop from hold: at rest, actuators disabled" in text, text
+    assert text.index("[launch] planner stopped") < text.index("[launch] leg_driver stopped"), text

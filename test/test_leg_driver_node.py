@@ -1,0 +1,365 @@
+"""The leg_driver node with real rclpy and the simulator in process (private network namespace).
+
+Must-show of the CAN issue: a trajectory streamed to the simulator ends within 0.1 mm of the
+goal with load-cell efforts equal to the core's statics within the simulated noise; every
+safety behaviour, triggered by its fault, ends in hold with the right diagnostic; malformed
+trajectories are rejected with reasons and the node stays alive.
+"""
+
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+import rclpy
+from action_msgs.msg import GoalStatus, GoalStatusArray
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from assembler_ros.can import protocol as P
+from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.can.protocol import ActuatorState, Fault
+from assembler_ros.core.chain import compose
+from assembler_ros.core.fk import forward_kinematics
+from assembler_ros.core.kinematics import chain_leg_lengths
+from assembler_ros.core.statics import leg_forces
+from assembler_ros.nodes.leg_driver import LegDriverNode
+from assembler_ros.sim.faulty_bus import FaultyBus
+from assembler_ros.sim.simulator import SimConfig, Simulator
+
+pytestmark = [pytest.mark.ros, pytest.mark.usefixtures("leak_check")]
+NOISE = 0.2  # N, the simulator's load-cell noise
+
+
+@pytest.fixture(scope="module")
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+class Stack:
+    """Simulator + leg_driver node + a client node, spun by one executor thread."""
+
+    def __init__(self, context, assembler, wait_until, params):
+        self.wait_until = wait_until
+        self.channel = f"node-{uuid.uuid4().hex[:8]}"
+        self.sim = Simulator.open("virtual", self.channel, assembler, SimConfig(force_noise_std=NOISE)).start()
+        self.bus = FaultyBus(self.channel)
+        overrides = [Parameter("channel", value=self.channel), Parameter("publish_rate_hz", value=100.0)]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.node = LegDriverNode(bus=self.bus, context=context, parameter_overrides=overrides)
+        self.client = rclpy.create_node(f"client_{uuid.uuid4().hex[:8]}", context=context)
+        self.joint_states: list[JointState] = []
+        self.setpoints: list[JointState] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        self.status: list[GoalStatusArray] = []
+        c = self.client
+        c.create_subscription(JointState, "/joint_states", self.joint_states.append, 50)
+        c.create_subscription(JointState, "/leg_driver/setpoints", self.setpoints.append, 50)
+        c.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 50)
+        c.create_subscription(GoalStatusArray, "/leg_driver/status", self.status.append,
+                              rclpy.qos.QoSProfile(depth=1, durability=rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL))
+        self.trajectory_pub = c.create_publisher(JointTrajectory, "/leg_driver/trajectory", 10)
+        self.services = {n: c.create_client(t, f"/leg_driver/{n}")
+                         for n, t in (("enable", SetBool), ("execute", Trigger), ("stop", Trigger))}
+        self.executor = SingleThreadedExecutor(context=context)  # as the node's main()
+        self.executor.add_node(self.node)
+        self.executor.add_node(c)
+        self.thread = threading.Thread(target=self.executor.spin, name="test-executor")
+        self.thread.start()
+        wait_until(lambda: all(s.service_is_ready() for s in self.services.values()), 5.0, "the services")
+        wait_until(lambda: self.trajectory_pub.get_subscription_count() > 0, 5.0, "the trajectory subscription")
+
+    def close(self):
+        self.bus.fill_tx_buffer(False)
+        self.node.shutdown()
+        self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self.client.destroy_node()
+        self.sim.close()
+
+    # -- calls --
+
+    def call(self, name, data=None):
+        request = SetBool.Request(data=data) if name == "enable" else Trigger.Request()
+        future = self.services[name].call_async(request)
+        self.wait_until(future.done, 5.0, f"the {name} service")
+        return future.result()
+
+    def diag(self, name="leg_driver: safety"):
+        """The latest DiagnosticStatus of that name, or None."""
+        for array in reversed(self.diagnostics):
+            for status in array.status:
+                if status.name == name:
+                    return status
+        return None
+
+    def value(self, status, key):
+        return next(kv.value for kv in status.values if kv.key == key)
+
+    def wait_diag(self, predicate, what, timeout=3.0, name="leg_driver: safety"):
+        return self.wait_until(lambda: (d := self.diag(name)) is not None and predicate(d) and d, timeout, what)
+
+    def enable(self):
+        self.wait_diag(lambda d: not any(kv.key.startswith("condition") and kv.value.startswith("ERROR")
+                                         for kv in d.values), "no error condition")
+        response = self.call("enable", True)
+        assert response.success, response.message
+
+    def measured(self):
+        return np.array(self.wait_until(lambda: self.joint_states, 2.0, "joint_states")[-1].position)
+
+    def send(self, points, names=LEG_NAMES):
+        """Publish a JointTrajectory of (t, positions[, velocities]) rows."""
+        msg = JointTrajectory(joint_names=list(names))
+        for row in points:
+            sec = int(row[0])
+            point = JointTrajectoryPoint(positions=list(row[1]),
+                                         time_from_start=Duration(sec=sec, nanosec=int(round((row[0] - sec) * 1e9))))
+            if len(row) > 2:
+                point.velocities = list(row[2])
+            msg.points.append(point)
+        self.trajectory_pub.publish(msg)
+
+    def move(self, goal, fraction=0.6):
+        """Load and execute a linear move from the measured lengths to ``goal``; its duration."""
+        start = self.measured()
+        duration = max(float(np.max(np.abs(goal - start))) / (fraction * self.node.driver.config.velocity_max), 0.1)
+        seen = len(self.status)
+        self.send([(0.0, start), (duration, goal)])
+        self.wait_until(lambda: len(self.status) > seen and self.status[-1].status_list and
+                        self.status[-1].status_list[-1].status == GoalStatus.STATUS_ACCEPTED, 3.0, "accepted")
+        response = self.call("execute")
+        assert response.success, response.message
+        return duration
+
+    def start_moving(self, offset, fraction=0.8, after=0.1):
+        """Enable, start a move by ``offset`` (m, scalar or (24,)) and let it run ``after`` s."""
+        self.enable()
+        duration = self.move(self.measured() + offset, fraction=fraction)
+        self.wait_until(lambda: self.goal_state() == GoalStatus.STATUS_EXECUTING, 2.0, "executing")
+        time.sleep(after)
+        return duration
+
+    def goal_state(self):
+        return self.status[-1].status_list[-1].status if self.status and self.status[-1].status_list else None
+
+    def assert_holding(self):
+        """The driver holds: mode hold, the setpoints stream unchanged, the actuators rest."""
+        self.wait_diag(lambda d: self.value(d, "mode") == "hold", "mode hold")
+        seen = len(self.setpoints)
+        self.wait_until(lambda: len(self.setpoints) >= seen + 3, 2.0, "setpoints while holding")
+        last = [np.array(m.position) for m in self.setpoints[-3:]]
+        assert np.array_equal(last[0], last[1]) and np.array_equal(last[1], last[2])
+        self.wait_until(lambda: not np.any(self.sim._bank.velocities), 1.0, "the actuators at rest")
+
+
+@pytest.fixture
+def stack(context, config, wait_until):
+    made = []
+
+    def make(**params):
+        made.append(Stack(context, config, wait_until, params))
+        return made[-1]
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def statics_at(config, lengths):
+    """(24,) N, the core's leg forces at the FK of measured lengths (24,) m."""
+    T = np.array([forward_kinematics(config.sp(i), lengths[6 * i:6 * i + 6]).T_bottom_top for i in range(4)])
+    return leg_forces(config, compose(T)).reshape(24)
+
+
+def test_trajectory_reaches_the_goal_and_efforts_are_the_core_statics(stack, config, random_valid_stack,
+                                                                       wait_until):
+    s = stack()
+    s.enable()
+    goal = chain_leg_lengths(config, random_valid_stack(np.random.default_rng(11))).reshape(24)
+    duration = s.move(goal)
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_SUCCEEDED, duration + 2.0, "SUCCEEDED")
+    assert np.max(np.abs(np.array(s.joint_states[-1].position) - goal)) < 1e-4  # within 0.1 mm at success
+    wait_until(lambda: not np.any(s.joint_states[-1].velocity), 1.0, "the legs settled")
+    seen = len(s.joint_states)
+    wait_until(lambda: len(s.joint_states) >= seen + 20, 2.0, "20 joint states at the goal")
+    final = s.joint_states[-20:]
+    assert list(final[-1].name) == list(LEG_NAMES)
+    for msg in final:
+        assert np.max(np.abs(np.array(msg.position) - goal)) < 1e-4
+        expected = statics_at(config, np.array(msg.position))
+        assert np.max(np.abs(np.array(msg.effort) - expected)) < 5 * NOISE
+    mean_effort = np.mean([m.effort for m in final], axis=0)
+    assert np.max(np.abs(mean_effort - statics_at(config, np.array(final[-1].position)))) < 5 * NOISE / np.sqrt(20) + 1e-3
+    stamp = final[-1].header.stamp.sec + 1e-9 * final[-1].header.stamp.nanosec
+    assert abs(stamp - time.time()) < 1.0  # stamped at CAN receive time, epoch clock
+    bus = s.diag("leg_driver: can bus")
+    assert bus.message.startswith("bus load 33.5% of 1 Mbit/s at 100 Hz") and s.value(bus, "max_rate_hz") == "210.4"
+
+
+def test_a_silent_leg_stops_joint_states_rather_than_repeating_its_last_value(stack, wait_until):
+    s = stack()
+    wait_until(lambda: len(s.joint_states) >= 5, 2.0, "joint_states")
+    s.sim.silence_feedback([3])
+    time.sleep(0.1)  # what was already on its way
+    seen = len(s.joint_states)
+    time.sleep(0.3)
+    assert len(s.joint_states) == seen, "a JointState was published with one leg's feedback gone"
+    s.sim.silence_feedback([3], False)
+    wait_until(lambda: len(s.joint_states) > seen, 2.0, "joint_states again once the leg reports")
+
+
+def _silence_feedback(s):
+    s.sim.silence_feedback([3])
+
+
+def _silence_load_cells(s):
+    s.sim.silence_load_cells([20])
+
+
+def _bus_off(s):
+    s.sim.inject_error_frame(P.ERR_BUSOFF)
+
+
+def _error_passive(s):
+    s.sim.inject_error_frame(P.ERR_CRTL, P.CRTL_TX_PASSIVE)
+
+
+def _tx_full(s):
+    s.bus.fill_tx_buffer()
+
+
+def _actuator_fault(s):
+    s.sim.fault_actuator([9], Fault.OVERCURRENT)
+
+
+def _stick(s):
+    s.sim.stick([14])
+
+
+@pytest.mark.parametrize("inject, params, diagnostic", [
+    (_silence_feedback, {}, "feedback of sp0_leg3, sp0_leg4, sp0_leg5 is"),
+    (_silence_load_cells, {}, "load-cell data of sp3_leg0, sp3_leg1, sp3_leg2 is"),
+    (_bus_off, {}, "CAN controller error: bus-off"),
+    (_error_passive, {}, "CAN controller error: controller; controller: tx error-passive"),
+    (_tx_full, {}, "CAN transmit failed in 3 consecutive cycles (Failed to transmit: No buffer space available"),
+    (_actuator_fault, {}, "actuators sp1_leg3 are fault (overcurrent), expected enabled"),
+    (_stick, {}, "path tolerance: sp2_leg2 is 5."),
+    (_stick, {"path_tolerance": 0.05}, "execution timeout: still short of the goal"),
+], ids=["stale-feedback", "stale-load-cell", "bus-off", "error-passive", "tx-buffer-full", "actuator-fault",
+        "path-tolerance", "execution-timeout"])
+def test_each_fault_aborts_and_holds_with_its_diagnostic(stack, wait_until, inject, params, diagnostic):
+    s = stack(**params)
+    duration = s.start_moving(0.01 * np.where(np.arange(24) % 2, 1, -1), after=0.15)
+    inject(s)
+    d = s.wait_diag(lambda d: diagnostic in d.message, diagnostic, timeout=duration + 2.0)
+    assert d.level == b"\x02" and "(latched: enable to re-arm)" in d.message
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_ABORTED, 2.0, "ABORTED")
+    if inject is _tx_full:  # nothing reaches the bus: the actuators quick-stop on the missing heartbeat
+        wait_until(lambda: np.all(s.sim.states()[1] == Fault.HEARTBEAT_TIMEOUT), 1.0, "device-side quick stop")
+        wait_until(lambda: not np.any(s.sim._bank.velocities), 1.0, "the actuators at rest")
+        s.wait_diag(lambda d: s.value(d, "mode") == "hold", "the driver holding")
+        s.bus.fill_tx_buffer(False)
+    else:
+        s.assert_holding()
+    refused = s.call("execute")
+    assert not refused.success
+
+
+def test_load_cell_overload_quick_stops(stack, wait_until):
+    s = stack()
+    s.start_moving(0.015)
+    s.sim.spike_load_cell([7], 950.0)
+    d = s.wait_diag(lambda d: "quick stop" in d.message, "the quick stop")
+    assert d.level == b"\x02" and "load cell of sp1_leg1 reads" in d.message and "beyond the limit +-889.644 N" in d.message
+    assert s.value(d, "mode") == "quick_stopped"
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_ABORTED, 2.0, "ABORTED")
+    wait_until(lambda: np.all(s.sim.states()[0] == ActuatorState.QUICK_STOP), 1.0, "actuators quick-stopped")
+    wait_until(lambda: not np.any(s.sim._bank.velocities), 1.0, "the actuators at rest")
+    assert not s.call("enable", True).success  # still overloaded: refused with the reason
+    s.sim.spike_load_cell([7], 0.0)
+    wait_until(lambda: s.call("enable", True).success, 2.0, "re-enable once the load is gone")
+
+
+def test_no_automatic_re_enable_after_the_fault_clears(stack, wait_until):
+    s = stack()
+    s.enable()
+    s.sim.silence_feedback([0])
+    s.wait_diag(lambda d: d.level == b"\x02", "the fault")
+    s.sim.silence_feedback([0], False)
+    time.sleep(0.3)  # the feedback is fresh again ...
+    d = s.diag()
+    assert "latched" in d.message and s.value(d, "mode") == "hold"  # ... and the driver still holds
+    s.send([(0.0, s.measured()), (0.5, s.measured() + 0.002)])
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_ACCEPTED, 2.0, "accepted")
+    refused = s.call("execute")
+    assert not refused.success and "call enable to re-arm" in refused.message
+    s.enable()
+    assert s.call("execute").success
+
+
+def test_stop_service_brakes_and_holds_the_measured_position(stack, wait_until):
+    s = stack()
+    s.start_moving(0.02, fraction=0.9, after=0.3)
+    response = s.call("stop")
+    assert response.success and "braking" in response.message
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_CANCELED, 2.0, "CANCELED")
+    s.assert_holding()
+    held = np.array(s.setpoints[-1].position)
+    assert np.max(np.abs(s.measured() - held)) < 1e-5  # holding where the legs are
+
+
+def test_malformed_trajectories_are_rejected_with_reasons_and_the_node_lives(stack, wait_until):
+    s = stack()
+    s.enable()
+    here = s.measured()
+    bad = [
+        ([(0.0, here), (1.0, here)], LEG_NAMES[:23], "joint_names lacks 1 of the 24 legs: sp3_leg5"),
+        ([], LEG_NAMES, "no points"),
+        ([(0.0, here), (0.0, here)], LEG_NAMES, "point 1: time_from_start 0.0 s does not increase strictly"),
+        ([(0.0, here), (1.0, np.where(np.arange(24) == 2, np.nan, here))], LEG_NAMES,
+         "point 1: positions of sp0_leg2 is nan"),
+        ([(0.0, here), (1.0, np.full(24, 0.6))], LEG_NAMES, "point 1: position of sp0_leg0 0.600000 m is outside"),
+        ([(0.0, here), (0.2, here + 0.02)], LEG_NAMES, "moves at 0.1 m/s, above velocity_max 0.025 m/s"),
+        ([(0.0, here, np.zeros(24)), (1.0, here + 0.01, np.full(24, 0.01))], LEG_NAMES, "must end at rest"),
+        ([(0.0, here + 0.003), (1.0, here + 0.005)], LEG_NAMES, "start_tolerance 1 mm"),
+    ]
+    for points, names, reason in bad:
+        s.send(points, names)
+        if reason.startswith("start_tolerance"):  # only the execute call can compare with the legs
+            wait_until(lambda: s.goal_state() == GoalStatus.STATUS_ACCEPTED, 2.0, "accepted")
+            response = s.call("execute")
+            assert not response.success and reason in response.message
+        s.wait_diag(lambda d: reason in d.message and d.level == b"\x01", reason, name="leg_driver: trajectory")
+    msg = JointTrajectory(joint_names=list(LEG_NAMES),
+                          points=[JointTrajectoryPoint(positions=list(here), time_from_start=Duration(nanosec=2_000_000_000))])
+    s.trajectory_pub.publish(msg)
+    s.wait_diag(lambda d: "time_from_start.nanosec 2000000000 is not below 1e9" in d.message, "nanosec",
+                name="leg_driver: trajectory")
+    sent = np.array([m.position for m in s.setpoints])
+    assert np.all((sent > 0.38044) & (sent < 0.580434))  # nothing of the above reached the legs
+    s.move(here + 0.003)  # the node is alive and executes a good trajectory
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_SUCCEEDED, 3.0, "SUCCEEDED")
+
+
+def test_parameters_are_validated_on_declare_and_set(stack, context):
+    s = stack()
+    result = s.node.set_parameters([Parameter("rate_hz", value=250.0)])[0]
+    assert not result.successful and "rate_hz: 250.0 Hz refused: bus load 83.1%" in result.reason
+    result = s.node.set_parameters([Parameter("channel", value="can0")])[0]
+    assert not result.successful and "cannot change while running" in result.reason
+    assert not s.node.set_parameters([Parameter("goal_tolerance", value=-1.0)])[0].successful
+    assert s.node.set_parameters([Parameter("rate_hz", value=200.0)])[0].successful
+    assert s.node.driver.config.rate_hz == 200.0
+    with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match="rate_hz: 400.0 Hz refused"):
+        LegDriverNode(context=context, parameter_overrides=[Parameter("rate_hz", value=400.0)])

@@ -1,0 +1,83 @@
+"""The simulator as a ROS 2 node: settings and fault injection by parameter (assembler_ros.nodes.sim)."""
+
+import re
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+
+from assembler_ros.nodes.sim import SimNode
+
+pytestmark = [pytest.mark.ros, pytest.mark.usefixtures("leak_check")]
+
+
+@pytest.fixture
+def sim_node():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    nodes = []
+
+    def make(**params):
+        overrides = [Parameter("channel", value=f"simnode-{uuid.uuid4().hex[:8]}")]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        nodes.append(SimNode(context=ctx, parameter_overrides=overrides))
+        return nodes[-1]
+
+    yield make
+    for n in nodes:
+        n.shutdown()
+        n.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def test_settings_and_faults_from_parameters(sim_node):
+    node = sim_node(stuck_legs=[2, 3], force_offsets=[1.5] * 24, force_noise_std=0.0, drop_rate=0.25)
+    sim = node.sim
+    assert np.flatnonzero(sim._bank.stuck).tolist() == [2, 3] and sim._drop_rate == 0.25
+    assert np.all(sim._cells.offsets == 1.5) and sim._cells.noise_std == 0.0
+    results = node.set_parameters([Parameter("stuck_legs", value=[5]), Parameter("silenced_feedback", value=[0, 23]),
+                                   Parameter("silenced_load_cells", value=[7]), Parameter("spiked_legs", value=[1]),
+                                   Parameter("spike_force", value=120.0), Parameter("drop_rate", value=0.0)])
+    assert all(r.successful for r in results)
+    assert np.flatnonzero(sim._bank.stuck).tolist() == [5]
+    assert np.flatnonzero(sim._silent_feedback).tolist() == [0, 23]
+    assert np.flatnonzero(sim._silent_cells).tolist() == [7]
+    assert np.flatnonzero(sim._cells.spikes).tolist() == [1] and sim._cells.spikes[1] == 120.0
+    assert node.set_parameters([Parameter("silenced_feedback", Parameter.Type.INTEGER_ARRAY, [])])[0].successful
+    assert not np.any(sim._silent_feedback)
+
+
+@pytest.mark.parametrize("name, value, reason", [
+    ("stuck_legs", [24], r"stuck_legs: leg indices lie in 0..23, got \[24\]"),
+    ("drop_rate", 1.5, r"drop_rate must lie in \[0, 1\]"),
+    ("velocity_max", 0.1, "velocity_max: fixed at start"),
+    ("force_offsets", [1.0, 2.0], "force_offsets: expected 24 values or none"),
+])
+def test_bad_parameters_are_refused_with_a_reason(sim_node, name, value, reason):
+    result = sim_node().set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert re.search(reason, result.reason)
+
+
+def test_the_script_runs_and_stops_on_sigint():
+    proc = subprocess.Popen([sys.executable, "-m", "assembler_ros.nodes.sim", "--ros-args", "-p",
+                             f"channel:=simproc-{uuid.uuid4().hex[:8]}"], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 15
+        line = ""
+        while "simulating 24 actuators" not in line and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+        assert "simulating 24 actuators and load cells on virtual:simproc-" in line
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0

@@ -1,0 +1,135 @@
+"""The simulator on a virtual bus, driven by a bare host bus (assembler_ros.sim.simulator)."""
+
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from assembler_ros.can import protocol as P
+from assembler_ros.can.protocol import ActuatorState, Command, Fault, load_protocol
+from assembler_ros.sim.simulator import SimConfig, Simulator, rest_lengths
+
+pytestmark = pytest.mark.usefixtures("leak_check")
+PROTO = load_protocol()
+
+
+@pytest.fixture
+def rig(config):
+    """(simulator, host bus) on a fresh virtual channel; the simulator has no noise."""
+    channel = f"sim-{uuid.uuid4().hex[:8]}"
+    host = can.Bus(interface="virtual", channel=channel)
+    sim = Simulator.open("virtual", channel, config, SimConfig(force_noise_std=0.0, heartbeat_timeout=0.2)).start()
+    yield sim, host
+    sim.close()
+    host.shutdown()
+
+
+def collect(host, seconds):
+    """Decoded frames received within ``seconds`` (bounded)."""
+    import time
+    out, deadline = [], time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        msg = host.recv(timeout=left)
+        if msg is not None:
+            out.append(PROTO.decode(msg))
+    return out
+
+
+def enable_and_stream(host, target, cycles):
+    """Enable the actuators and stream ``target`` (24,) m with a heartbeat for ``cycles`` x 10 ms."""
+    host.send(PROTO.heartbeat(100))  # alive first, or the enable times out at once
+    host.send(PROTO.command(Command.ENABLE))
+    for k in range(cycles):
+        host.send(PROTO.heartbeat(k))
+        for msg in PROTO.setpoints(target):
+            host.send(msg)
+        collect(host, 0.01)
+
+
+def answer(host, counter, seconds=0.05):
+    host.send(PROTO.heartbeat(counter))
+    return collect(host, seconds)
+
+
+def test_each_heartbeat_is_answered_with_feedback_and_load_cells(rig, config):
+    sim, host = rig
+    frames = answer(host, 1)
+    feedback = sorted((f for f in frames if isinstance(f, P.FeedbackFrame)), key=lambda f: f.group)
+    cells = sorted((f for f in frames if isinstance(f, P.LoadCellFrame)), key=lambda f: f.group)
+    assert [f.group for f in feedback] == list(range(8)) and [f.group for f in cells] == list(range(8))
+    np.testing.assert_allclose(np.concatenate([f.positions for f in feedback]), rest_lengths(config), atol=0.5e-6)
+    np.testing.assert_allclose(np.concatenate([f.forces for f in cells]), sim.true_forces(), atol=0.5e-3)
+    assert not [f for f in answer(host, 1) if isinstance(f, P.FeedbackFrame)]  # same counter: not a new beat
+
+
+def test_status_is_periodic_and_sent_on_change(rig):
+    sim, host = rig
+    statuses = [f for f in collect(host, 0.35) if isinstance(f, P.StatusFrame)]
+    assert len(statuses) >= 6 and {f.group for f in statuses} == {0, 1, 2}  # every 100 ms
+    host.send(PROTO.heartbeat(2))  # alive first, or the enable times out at once
+    host.send(PROTO.command(Command.ENABLE))
+    changed = [f for f in collect(host, 0.05) if isinstance(f, P.StatusFrame)]
+    assert changed and all(s is ActuatorState.ENABLED for f in changed for s in f.states)
+
+
+def test_enabled_actuators_follow_setpoints_and_stop_without_heartbeat(rig, config, wait_until):
+    sim, host = rig
+    target = rest_lengths(config) + 0.002
+    enable_and_stream(host, target, 30)
+    np.testing.assert_allclose(sim.positions(), target, atol=0.5e-6)  # the wire rounds to 1 um
+    wait_until(lambda: np.all(sim.states()[1] == Fault.HEARTBEAT_TIMEOUT), 1.0, "heartbeat timeout")
+    assert np.all(sim.states()[0] == ActuatorState.QUICK_STOP)
+
+
+def test_fault_injection_silence_spike_fault_error_frame(rig):
+    sim, host = rig
+    sim.silence_feedback([4])
+    sim.silence_load_cells([23])
+    sim.spike_load_cell([0], 900.0)
+    frames = answer(host, 1)
+    assert sorted(f.group for f in frames if isinstance(f, P.FeedbackFrame)) == [0, 2, 3, 4, 5, 6, 7]
+    cells = {f.group: f for f in frames if isinstance(f, P.LoadCellFrame)}
+    assert sorted(cells) == list(range(7))
+    assert cells[0].forces[0] == pytest.approx(sim.true_forces()[0] + 900.0, abs=1e-3)
+    sim.fault_actuator([5], Fault.OVERCURRENT)
+    status = [f for f in collect(host, 0.05) if isinstance(f, P.StatusFrame) and f.group == 0]
+    assert status[-1].states[5] is ActuatorState.FAULT and status[-1].faults[5] is Fault.OVERCURRENT
+    sim.inject_error_frame(P.ERR_BUSOFF)
+    errors = [f for f in collect(host, 0.05) if isinstance(f, P.ErrorFrame)]
+    assert errors and errors[0].fatal and errors[0].description == "bus-off"
+
+
+def test_stuck_actuator_and_drop_rate(rig, config):
+    sim, host = rig
+    sim.stick([1])
+    target = rest_lengths(config) + 0.001
+    enable_and_stream(host, target, 20)
+    positions = sim.positions()
+    assert positions[1] == pytest.approx(target[1] - 0.001) and positions[2] == pytest.approx(target[2])
+    sim.set_drop_rate(0.5)
+    before = sim.stats()
+    for k in range(100, 140):
+        answer(host, k, 0.005)
+    after = sim.stats()
+    dropped, handled = after.dropped - before.dropped, after.sent - before.sent + after.received - before.received
+    assert 0.35 < dropped / (dropped + handled) < 0.65
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        sim.set_drop_rate(1.5)
+
+
+def test_malformed_frames_are_counted_not_fatal(rig):
+    sim, host = rig
+    host.send(can.Message(arbitration_id=0x100, data=bytes(3), is_extended_id=False))
+    frames = answer(host, 1)
+    assert sim.stats().bad_frames == 1 and "HostSetpoint0" in sim.stats().last_error
+    assert any(isinstance(f, P.FeedbackFrame) for f in frames)
+
+
+def test_config_is_validated_and_start_is_once(config):
+    with pytest.raises(ValueError, match="heartbeat_timeout"):
+        SimConfig(heartbeat_timeout=0.0)
+    sim = Simulator.open("virtual", f"sim-{uuid.uuid4().hex[:8]}", config)
+    with sim:
+        with pytest.raises(RuntimeError, match="already started"):
+            sim.start()
