@@ -162,14 +162,14 @@ class StackClient:
 
     def plan_pose(self, goal: np.ndarray, timeout: float = SERVICE_TIMEOUT) -> Plan:
         """OPT for the (6,) TAA end-effector goal (m, rad, base_link)."""
-        return self.request("plan_pose", GetPlan.Request(goal=_pose_stamped(goal)), timeout)
+        return self.request("plan_pose", GetPlan.Request(goal=pose_stamped(goal)), timeout)
 
     def plan_trajectory(self, goal: np.ndarray, start: np.ndarray | None = None,
                         timeout: float = SERVICE_TIMEOUT) -> tuple[Plan, JointTrajectory]:
         """A trajectory from ``start`` ((6,) TAA; None = the measured pose) to ``goal``, and the
         24-leg JointTrajectory the planner latched for it."""
         sent = time.monotonic()
-        plan = self.request("plan_trajectory", GetPlan.Request(goal=_pose_stamped(goal), start=_pose_stamped(start)),
+        plan = self.request("plan_trajectory", GetPlan.Request(goal=pose_stamped(goal), start=pose_stamped(start)),
                             timeout)
         return plan, self.planned_trajectory.wait(sent, REASON_WAIT, "/planner/joint_trajectory")
 
@@ -243,7 +243,7 @@ def _goal_id(status) -> str:
     return str(uuid.UUID(bytes=bytes(status.goal_info.goal_id.uuid)))
 
 
-def _pose_stamped(taa: np.ndarray | None) -> PoseStamped:
+def pose_stamped(taa: np.ndarray | None) -> PoseStamped:
     """PoseStamped in base_link of a (6,) TAA pose; an empty frame_id for None (= measured)."""
     if taa is None:
         return PoseStamped()

@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -21,7 +23,7 @@ from nav_msgs.srv import GetPlan
 from std_msgs.msg import Header
 
 from assembler_ros import launch
-from assembler_ros.client import StackClient, StackError, _pose_stamped
+from assembler_ros.client import StackClient, StackError, pose_stamped
 from assembler_ros.core.transforms import rotation_angle
 from assembler_ros.nodes.common import STATE_QOS
 from assembler_ros.nodes.conversions import pose_array_to_plates
@@ -128,7 +130,7 @@ def test_latched_plan_reaches_a_subscriber_that_joins_late(stack):
 
 
 def _spoiled(edit) -> GetPlan.Request:
-    goal = _pose_stamped(GOAL)
+    goal = pose_stamped(GOAL)
     edit(goal)
     return GetPlan.Request(goal=goal)
 
@@ -143,10 +145,10 @@ MALFORMED = {
     "non_unit_quaternion": ("plan_pose", lambda: _spoiled(lambda m: _scale_quaternion(m, 1.05)), "not 1 within"),
     "wrong_frame": ("plan_pose", lambda: _spoiled(lambda m: setattr(m, "header", Header(frame_id="map"))),
                     "frame_id is 'map'"),
-    "unreachable": ("plan_pose", lambda: GetPlan.Request(goal=_pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
+    "unreachable": ("plan_pose", lambda: GetPlan.Request(goal=pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
                     "infeasible"),
     "unreachable_trajectory": ("plan_trajectory",
-                               lambda: GetPlan.Request(goal=_pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
+                               lambda: GetPlan.Request(goal=pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
                                "goal_infeasible"),
 }
 
@@ -158,6 +160,24 @@ def test_malformed_request_is_rejected_with_its_reason_and_the_nodes_stay_up(sta
         stack.client.request(service, make(), timeout=60.0)
     assert stack.launch.exited() == {}, stack.tail()
     assert stack.client.plan_pose(GOAL).T_base_ee.shape == (1, 4, 4)
+
+
+def _client(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "assembler_ros.client", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_the_command_line_client_calls_the_services_and_reads_topics(stack):
+    goal = [str(v) for v in GOAL]
+    out = _client("plan-pose", "--goal", *goal)
+    assert out.returncode == 0, out.stderr
+    assert "optimal: max |force|" in out.stdout and "end effector (x y z m, rx ry rz rad):" in out.stdout
+    echo = _client("echo", "state/end_effector", "--count", "2")
+    assert echo.returncode == 0 and echo.stdout.count("geometry_msgs.msg.PoseStamped(") == 2, echo.stderr
+    bad = _client("plan-pose", "--goal", "3", "0", "4", "0", "0", "0")
+    assert bad.returncode == 1 and bad.stderr.startswith("assembler_client: error: plan_pose failed: ")
+    nan = _client("plan-pose", "--goal", "nan", "0", "2", "0", "0", "0")
+    assert nan.returncode == 1 and "need 6 finite numbers" in nan.stderr
 
 
 def test_killing_the_planner_mid_execution_leaves_the_driver_finishing_safely(stack):

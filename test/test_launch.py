@@ -176,3 +176,17 @@ def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_pat
         assert f"[launch] {name} stopped (exit 0)" in text, text
     assert "leg_driver: safe stop from hold: at rest, actuators disabled" in text, text
     assert text.index("[launch] planner stopped") < text.index("[launch] leg_driver stopped"), text
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_main_job_moves_the_simulated_robot_to_the_goal(tmp_path):
+    # README command 1, on a goal a few seconds from rest (the default bent-over one takes ~25 s)
+    out = subprocess.run([sys.executable, "-m", "assembler_ros.main_job", "--goal", "0.06", "-0.04", "1.98", "0.12",
+                          "-0.08", "0.05", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
+    for line in ("[2/5] plan_pose: optimal", "[4/5] trajectory: accepted as goal", "execution: SUCCEEDED",
+                 "GOAL REACHED", "stack stopped: leg_driver exit 0, state exit 0, planner exit 0"):
+        assert line in out.stdout, out.stdout
+    assert (tmp_path / "forces.png").stat().st_size > 10_000
+    assert "safe stop from hold" in out.stdout

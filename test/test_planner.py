@@ -13,6 +13,8 @@ import pytest
 
 from assembler_ros.cli import BENT_OVER_GOAL
 from assembler_ros.core import datasets
+from assembler_ros.core.multistart import PoseRequest, solve
+from assembler_ros.core.opt import OptOptions
 from assembler_ros.core.kinematics import VALIDITY_TOL, chain_leg_lengths, end_effector_error, kinematic_violations
 from assembler_ros.core.plan_document import joint_names, joint_trajectory, to_trajectory_document
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
@@ -292,3 +294,27 @@ def test_invalid_start_plates(config):
 def test_bad_input_raises(config, goal, start, method):
     with pytest.raises(ValueError):
         plan(config, np.asarray(goal, dtype=float), start, PlanSettings(method=method))
+
+
+#: Repeated dataset (1,000 records, seed 1), records 84 -> 85: goals (TAA) whose trust-region
+#: iterates no interpolation joins validly (every one breaks a joint-angle bound right after
+#: the start: bench trajectories' "waypoint 1: top_angle" before bridging).
+UNJOINED_PAIR = ([0.686324039741087, -0.8904990482255815, 1.362277820570349,
+                  -1.390248794750046, 0.588244895185415, -2.1678973182593757],
+                 [0.35350394449918865, -0.2696579955286754, 1.7277670987807312,
+                  -0.08112264379376362, 0.21773151947292396, -2.8525171366556177])
+
+
+@pytest.mark.slow
+def test_trust_iterates_no_interpolation_joins_are_bridged(config):
+    margin = PlanSettings().trust.cosine_margin  # the endpoints as bench trajectories makes them
+    start, goal = (solve(config, PoseRequest(np.array(g), options=OptOptions(cosine_margin=margin))).report.T_base_plate
+                   for g in UNJOINED_PAIR)
+    result = plan(config, np.array(UNJOINED_PAIR[1]), start, PlanSettings(method="trust"), goal_plates=goal)
+    assert result.status is PlanStatus.OK, result.reason
+    assert "bridging steps" in result.reason
+    assert result.planned_metrics.behaved and result.planned_metrics.force_valid
+    T_goal = taa_to_transform(np.array(UNJOINED_PAIR[1]))
+    last = len(result.path.reports) - 1
+    for k, report in enumerate(result.path.reports):
+        assert kinematic_violations(config, report.T_base_plate, T_goal if k == last else None) == []

@@ -10,6 +10,7 @@ import uuid
 import numpy as np
 import pytest
 import rclpy
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 
 from assembler_ros.nodes.sim import SimNode
@@ -57,7 +58,8 @@ def test_settings_and_faults_from_parameters(sim_node):
     ("stuck_legs", [24], r"stuck_legs: leg indices lie in 0..23, got \[24\]"),
     ("drop_rate", 1.5, r"drop_rate must lie in \[0, 1\]"),
     ("velocity_max", 0.1, "velocity_max: fixed at start"),
-    ("force_offsets", [1.0, 2.0], "force_offsets: expected 24 values or none"),
+    ("force_offsets", [1.0] * 24, "force_offsets: fixed at start"),  # read once, at start
+    ("initial_lengths", [0.48] * 24, "initial_lengths: fixed at start"),
 ])
 def test_bad_parameters_are_refused_with_a_reason(sim_node, name, value, reason):
     result = sim_node().set_parameters([Parameter(name, value=value)])[0]
@@ -81,3 +83,8 @@ def test_the_script_runs_and_stops_on_sigint():
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0
+
+
+def test_a_wrong_length_leg_list_at_start_is_a_clear_error(sim_node):
+    with pytest.raises(InvalidParameterValueException, match="force_offsets: expected 24 values or none"):
+        sim_node(force_offsets=[1.0, 2.0])

@@ -70,7 +70,8 @@ def test_status_is_periodic_and_sent_on_change(rig):
     host.send(PROTO.heartbeat(2))  # alive first, or the enable times out at once
     host.send(PROTO.command(Command.ENABLE))
     changed = [f for f in collect(host, 0.05) if isinstance(f, P.StatusFrame)]
-    assert changed and all(s is ActuatorState.ENABLED for f in changed for s in f.states)
+    # every group reports the change at once (a periodic DISABLED one may precede it)
+    assert {f.group for f in changed if all(s is ActuatorState.ENABLED for s in f.states)} == {0, 1, 2}, changed
 
 
 def test_enabled_actuators_follow_setpoints_and_stop_without_heartbeat(rig, config, wait_until):
@@ -133,3 +134,25 @@ def test_config_is_validated_and_start_is_once(config):
     with sim:
         with pytest.raises(RuntimeError, match="already started"):
             sim.start()
+
+
+def test_a_late_device_thread_takes_the_queued_heartbeats_before_judging_the_host(config):
+    # Frames that waited in the queue while the device thread was descheduled (it shares a
+    # GIL) are the host's, on time: no heartbeat-timeout quick stop for them.
+    import time
+    channel = f"late-{uuid.uuid4().hex[:8]}"
+    host = can.Bus(interface="virtual", channel=channel)
+    sim = Simulator.open("virtual", channel, config, SimConfig(force_noise_std=0.0, heartbeat_timeout=0.1))
+    try:
+        host.send(PROTO.heartbeat(1))
+        host.send(PROTO.command(Command.ENABLE))
+        for k in range(2, 6):
+            host.send(PROTO.heartbeat(k))
+        time.sleep(0.3)  # the thread starts late: 3 heartbeat timeouts after the simulator opened
+        sim.start()
+        time.sleep(0.03)  # drained, and well inside the heartbeat timeout since the last one
+        states, faults = sim.states()
+        assert np.all(states == ActuatorState.ENABLED) and np.all(faults == Fault.NONE), (states, faults)
+    finally:
+        sim.close()
+        host.shutdown()

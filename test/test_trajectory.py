@@ -138,11 +138,11 @@ def test_interpolate_sp_poses_on_the_geodesic(config, random_valid_stack, datase
 def test_path_through_marks_a_missed_goal_on_the_last_waypoint(config, random_valid_stack):
     rng = np.random.default_rng(21)
     A, B = random_valid_stack(rng), random_valid_stack(rng)
-    met, _, broken = path_through(config, [A, B], B[-1])
+    met, _, broken, _ = path_through(config, [A, B], B[-1])
     assert broken is None and met.valid and met.first_invalid() is None
     miss = B[-1].copy()
     miss[2, 3] += 0.01  # the goal 1 cm above where the path ends
-    path, fallbacks, broken = path_through(config, [A, B], miss)
+    path, fallbacks, broken, _ = path_through(config, [A, B], miss)
     assert broken is None and fallbacks == 0
     assert not path.valid
     assert path.first_invalid() == len(path.reports) - 1
@@ -155,7 +155,7 @@ def test_path_through_marks_a_missed_goal_on_the_last_waypoint(config, random_va
 def test_path_through_several_poses(config, random_valid_stack):
     rng = np.random.default_rng(22)
     poses = [random_valid_stack(rng) for _ in range(3)]
-    path, _, broken = path_through(config, poses)
+    path, _, broken, _ = path_through(config, poses)
     assert broken is None and path.valid
     for T in poses:  # every given pose is a waypoint
         assert any(np.array_equal(T, p) for p in path.plates)
@@ -163,6 +163,58 @@ def test_path_through_several_poses(config, random_valid_stack):
     assert steps.max() <= WAYPOINT_SPACING + SPACING_TOL
     assert path.plates.shape == (len(path.reports), config.num_sps + 1, 4, 4)
     assert path.leg_forces.shape == path.leg_lengths.shape == (len(path.reports), config.num_sps, 6)
+
+
+def _spoiling(limit):
+    """An interpolator (the legs one) whose waypoints turn invalid on pairs whose legs move
+    more than ``limit`` m: a stand-in for a non-convex valid set between two poses."""
+    def interpolate(config, T_from, T_to, spacing):
+        seg = interpolate_legs(config, T_from, T_to, spacing)
+        far = np.max(np.abs(chain_leg_lengths(config, T_to) - chain_leg_lengths(config, T_from))) > limit
+        if far and len(seg.plates) > 1:
+            bad = seg.plates[0].copy()
+            bad[1, 2, 3] += 1.0  # plate 1 a metre up: legs out of range
+            return dataclasses.replace(seg, plates=[bad] + seg.plates[1:])
+        return seg
+    return interpolate
+
+
+def _midpoint(config):
+    """A bridge: the SP-pose geodesic's middle waypoint (valid between two nearby valid stacks)."""
+    def bridge(T_from, T_to):
+        plates = interpolate_sp_poses(config, T_from, T_to, WAYPOINT_SPACING).plates
+        return plates[len(plates) // 2 - 1] if len(plates) > 1 else None
+    return bridge
+
+
+def test_path_through_bridges_a_pair_no_interpolation_joins(config, random_valid_stack):
+    rng = np.random.default_rng(23)
+    A, B = random_valid_stack(rng), random_valid_stack(rng)
+    reach = float(np.max(np.abs(chain_leg_lengths(config, B) - chain_leg_lengths(config, A))))
+    spoiled = (_spoiling(reach / 3),)
+    unbridged, _, broken, joined = path_through(config, [A, B], interpolators=spoiled)
+    assert broken is None and not unbridged.valid and len(joined) == 2
+    path, _, broken, joined = path_through(config, [A, B], interpolators=spoiled, bridge=_midpoint(config))
+    assert broken is None and path.valid
+    assert len(joined) > 2  # the bridges are planned poses of the path, in order, each a waypoint
+    for T in joined:
+        assert any(np.array_equal(T, p) for p in path.plates)
+    np.testing.assert_array_equal(path.plates[-1], B)
+
+
+def test_path_through_bridges_no_deeper_than_asked(config, random_valid_stack):
+    rng = np.random.default_rng(24)
+    A, B = random_valid_stack(rng), random_valid_stack(rng)
+    calls = []
+
+    def counting(T_from, T_to):
+        calls.append(1)
+        return _midpoint(config)(T_from, T_to)
+
+    never = (_spoiling(0.0),)  # every pair spoiled: bridging cannot succeed
+    path, _, _, joined = path_through(config, [A, B], interpolators=never, bridge=counting, bridge_depth=2)
+    assert not path.valid and len(joined) == 2
+    assert len(calls) == 1 + 1  # depth 2: the pair, then the first half (invalid, so not its sibling)
 
 
 # --- path_metrics --------------------------------------------------------------------

@@ -20,6 +20,8 @@ from assembler_ros.core.trajectory import plate_distance
 from assembler_ros.core.transforms import inverse, rotvec_to_matrix, taa_to_transform
 from assembler_ros.core.trust_region import (
     TrustRegionSettings,
+    angle_of_frobenius,
+    bridge,
     frobenius_of_angle,
     sp_frame_distance,
     step_model,
@@ -186,3 +188,22 @@ def test_start_at_goal_converges_at_once(config, random_valid_stack):
     assert len(tr.poses) == 2
     np.testing.assert_array_equal(tr.poses[0], T)
     np.testing.assert_array_equal(tr.poses[1], T)
+
+
+def test_angle_of_frobenius_inverts_frobenius_of_angle():
+    for angle in np.linspace(0.0, math.pi, 13):
+        assert angle_of_frobenius(frobenius_of_angle(angle)) == pytest.approx(angle, abs=1e-12)
+
+
+def test_bridge_lands_valid_and_about_half_way(config, fig9_endpoints):
+    # two stacks far apart: the bridge is a valid stack within half their distance of the first
+    T_start, T_goal = fig9_endpoints
+    f_ends = max(max_force(config, T_start), max_force(config, T_goal))
+    mid = bridge(config, T_start, T_goal, f_ends)
+    assert mid is not None and kinematic_violations(config, mid) == []
+    assert min_cosine_margin(config, mid) >= TrustRegionSettings().cosine_margin - COSINE_TOL
+    dp, dr = plate_distance(T_start, T_goal)
+    moved_p, moved_r = plate_distance(mid, T_start)
+    assert moved_p <= dp / 2 + TRUST_TOL and moved_r <= frobenius_of_angle(angle_of_frobenius(dr / 2)) + TRUST_TOL
+    e_start, e_mid = sp_frame_distance(T_start, goal_rel(T_goal)), sp_frame_distance(mid, goal_rel(T_goal))
+    assert e_mid[0] < e_start[0] and e_mid[1] < e_start[1]  # nearer the goal than the start was

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import os
-import platform
 import sys
 import time
 import uuid
@@ -24,6 +22,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from assembler_ros.bench import machine_line, write_results
 from assembler_ros.can.bus_load import frame_bits
 from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.core.config import load_config
@@ -174,7 +173,6 @@ def main(argv: list[str] | None = None) -> int:
     for rate in args.rates:
         print(f"bench driver: {rate:g} Hz for {args.seconds:g} s ...", file=sys.stderr, flush=True)
         results.append(run_rate(rate, args.seconds))
-    load_after = os.getloadavg()
     lines = _table(results) + [""] + _verdicts(results)
     print("\n".join(lines))
     rt = "SCHED_FIFO 50 (control) / 40 (simulator)" if all(r.realtime for r in results) else "normal scheduling"
@@ -183,10 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Command: `{command.strip()}`",
         "",
-        f"Run {datetime.datetime.now().astimezone():%Y-%m-%d %H:%M %Z} on {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, {platform.system()} {platform.release()}; threads: {rt}; "
-        f"load average (1 min) {load_before[0]:.2f} before, {load_after[0]:.2f} after "
-        f"(the machine's other work, {os.cpu_count()} = both cores busy).",
+        machine_line(load_before, f"threads: {rt}"),
         "",
         "The legs sweep +-10 mm back and forth all the time (load cells: FK + statics every cycle). Jitter is",
         "|actual period - nominal| between consecutive cycle starts; CPU is a share of one core; frames/s and",
@@ -195,10 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         *lines,
         "",
     ]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.md").write_text("\n".join(doc))
-    print(f"bench driver: wrote {out / 'results.md'}", file=sys.stderr)
+    write_results(args.out, doc, "driver")
     return 0
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import time
 
 import numpy as np
@@ -34,7 +35,7 @@ from assembler_ros.core.trajectory import (
     path_through,
 )
 from assembler_ros.core.transforms import taa_to_transform
-from assembler_ros.core.trust_region import TrustRegionSettings, trust_region_path
+from assembler_ros.core.trust_region import TrustRegionSettings, bridge, trust_region_path
 
 METHODS = ("naive", "trust", "auto")
 
@@ -143,16 +144,20 @@ def plan(
 def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0) -> PlanResult:
     iterations = 0
     if method == "naive":
-        poses = [T_start, T_goal]
+        planned_poses, interpolators, join = [T_start, T_goal], (interpolate_legs,), None
     else:
         tr = trust_region_path(config, T_start, T_goal, settings.trust)
         iterations = tr.iterations
         if not tr.converged:
             return PlanResult(PlanStatus.NO_CONVERGENCE, tr.reason, label, None, None, None, None,
                               time.perf_counter() - t0, iterations)
-        poses = tr.poses
-    interpolators = (interpolate_legs,) if method == "naive" else (interpolate_legs, interpolate_sp_poses)
-    path, fallbacks, broken = path_through(config, poses, T_goal_ee, settings.spacing, interpolators)
+        # iterates no interpolation joins validly get a half step between them
+        planned_poses, interpolators = tr.poses, (interpolate_legs, interpolate_sp_poses)
+        f_ends = max(evaluate(config, T_start).max_force, evaluate(config, T_goal).max_force)
+        join = functools.partial(bridge, config, f_ends=f_ends, settings=settings.trust)
+    path, fallbacks, broken, poses = path_through(config, planned_poses, T_goal_ee, settings.spacing,
+                                                  interpolators, join)
+    bridges = len(poses) - len(planned_poses)
     metrics = path_metrics(config, path)
     planned = metrics if method == "naive" else path_metrics(
         config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)))
@@ -164,6 +169,6 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
                           planned, time.perf_counter() - t0, iterations)
     lengths = path.leg_lengths.reshape(len(path.reports), -1)
     timing = time_parameterise(lengths, config.velocity_max, config.acceleration_max)
-    reason = f"{len(path.reports)} waypoints, {fallbacks} placed by N1"
+    reason = f"{len(path.reports)} waypoints, {fallbacks} placed by N1" + (f", {bridges} bridging steps" if bridges else "")
     return PlanResult(PlanStatus.OK, reason, label, path, timing, metrics, planned, time.perf_counter() - t0,
                       iterations)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.transforms import make_transform, matrix_to_rotvec, rotvec_to_matrix
 
 WAYPOINT_SPACING = 0.005  # m: largest leg-length change between consecutive waypoints
+BRIDGE_DEPTH = 3  # levels of halving a pair of planned poses no interpolation joins validly
 BEHAVED_TOL = 1e-6  # N: mid-path force may equal the endpoint force to within this
 
 
@@ -163,8 +165,12 @@ def interpolate_sp_poses(config: AssemblerConfig, T_from: np.ndarray, T_to: np.n
     return Interpolation(out, 0, None)
 
 
+Bridge = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
+
+
 def path_through(config: AssemblerConfig, poses: list[np.ndarray], T_goal: np.ndarray | None = None,
-                 spacing: float = WAYPOINT_SPACING, interpolators=(interpolate_legs,)) -> tuple[Path, int, int | None]:
+                 spacing: float = WAYPOINT_SPACING, interpolators=(interpolate_legs,), bridge: Bridge | None = None,
+                 bridge_depth: int = BRIDGE_DEPTH) -> tuple[Path, int, int | None, list[np.ndarray]]:
     """The dense path through a list of stacks, each consecutive pair interpolated.
 
     Args:
@@ -173,28 +179,66 @@ def path_through(config: AssemblerConfig, poses: list[np.ndarray], T_goal: np.nd
             (:func:`interpolate_legs` is the naive method's motion; trust-region iterates
             fall back to :func:`interpolate_sp_poses` where leg interpolation leaves the
             valid set). The first one's waypoints are kept when none is all valid.
+        bridge: for a pair no interpolator joins validly, ``bridge(T_from, T_to)`` gives a
+            valid stack between them (or None); both halves are then joined the same way,
+            up to ``bridge_depth`` levels (the trust region's half step, see
+            ``trust_region.bridge``). None: no bridging (the naive method's straight motion).
     Returns:
-        (path, N1 fallbacks, index of the pose pair where interpolation failed or None).
+        (path, N1 fallbacks, index of the pose pair where interpolation failed or None,
+        the poses joined: ``poses`` with every bridge in place).
     """
     reports = [evaluate(config, np.array(poses[0], dtype=float))]
+    joined = [reports[0].T_base_plate]
     fallbacks = 0
     for k in range(1, len(poses)):
         goal = T_goal if k == len(poses) - 1 else None
-        first = None
-        for interpolate in interpolators:
-            seg = interpolate(config, reports[-1].T_base_plate, poses[k], spacing)
-            seg_reports = [evaluate(config, p) for p in seg.plates[:-1]] + [evaluate(config, seg.plates[-1], goal)]
-            if seg.failed_at is not None:
-                seg_reports = seg_reports[:-1]  # the copied endpoint was never reached
-            candidate = (seg, seg_reports)
-            first = first or candidate
-            if seg.failed_at is None and all(r.valid for r in seg_reports):
-                break
-        else:
-            candidate = first
-        seg, seg_reports = candidate
-        reports += seg_reports
+        seg = _join(config, reports[-1], poses[k], goal, spacing, interpolators, bridge, bridge_depth)
+        reports += seg.reports
+        joined += seg.poses
         fallbacks += seg.fallbacks
-        if seg.failed_at is not None:
-            return Path(tuple(reports)), fallbacks, k
-    return Path(tuple(reports)), fallbacks, None
+        if not seg.reached:
+            return Path(tuple(reports)), fallbacks, k, joined
+    return Path(tuple(reports)), fallbacks, None, joined
+
+
+@dataclasses.dataclass(frozen=True)
+class _Joined:
+    """One pair joined: the waypoint reports after its start, the planned poses reached
+    after it (bridges, then the pair's end), N1 fallbacks; ``reached`` False if an FK
+    failure cut it short, ``valid`` if every waypoint is valid."""
+
+    reports: list[PoseReport]
+    poses: list[np.ndarray]
+    fallbacks: int
+    reached: bool
+    valid: bool
+
+    def __add__(self, other: "_Joined") -> "_Joined":
+        return _Joined(self.reports + other.reports, self.poses + other.poses, self.fallbacks + other.fallbacks,
+                       self.reached and other.reached, self.valid and other.valid)
+
+
+def _join(config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolators, bridge, depth) -> _Joined:
+    """Join ``start`` to ``T_to``: the first interpolator valid throughout, else a bridge
+    and both halves joined again (``depth`` levels), else the first interpolator's try."""
+    first = None
+    for interpolate in interpolators:
+        seg = interpolate(config, start.T_base_plate, T_to, spacing)
+        seg_reports = [evaluate(config, p) for p in seg.plates[:-1]] + [evaluate(config, seg.plates[-1], goal)]
+        reached = seg.failed_at is None
+        if not reached:
+            seg_reports = seg_reports[:-1]  # the copied endpoint was never reached
+        joined = _Joined(seg_reports, [seg.plates[-1]] if reached else [], seg.fallbacks, reached,
+                         reached and all(r.valid for r in seg_reports))
+        if joined.valid:
+            return joined
+        first = first or joined
+    if bridge is not None and depth > 0:
+        mid = bridge(start.T_base_plate, T_to)
+        if mid is not None and evaluate(config, mid).valid:
+            head = _join(config, start, mid, None, spacing, interpolators, bridge, depth - 1)
+            if head.valid:
+                both = head + _join(config, head.reports[-1], T_to, goal, spacing, interpolators, bridge, depth - 1)
+                if both.valid:
+                    return both
+    return first

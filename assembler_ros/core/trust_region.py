@@ -42,12 +42,18 @@ from assembler_ros.core.transforms import inverse, make_transform
 VIOLATION_WEIGHT = 1000.0  # tau_viol weight (NOTES.md)
 ROTATION_WEIGHT = 0.25  # E_rot / 4 (T5)
 AVG_CULPRIT_MARGIN = 1e-3  # N: stagnation blamed on the average term below f_max_ends - 1 mN
+BRIDGE_MIN_STEP = 1e-6  # m and rad: the smallest trust region a bridge step is given
 WRONG_WAY = 1e-4  # m^2 and squared Frobenius: a step "moves away" from the goal by at least this
 
 
 def frobenius_of_angle(angle: float) -> float:
     """||R - I||_F of a rotation by ``angle`` rad: 2 sqrt(2) sin(angle / 2) (NOTES.md)."""
     return 2.0 * math.sqrt(2.0) * math.sin(angle / 2.0)
+
+
+def angle_of_frobenius(distance: float) -> float:
+    """The rotation angle (rad) whose ||R - I||_F is ``distance``: the inverse of frobenius_of_angle."""
+    return 2.0 * math.asin(min(1.0, distance / (2.0 * math.sqrt(2.0))))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,6 +220,21 @@ def algorithm1(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray,
         prev_ends = max(0.0, tau_max - f_ends)
     why = "stagnated" if n_stag >= settings.max_stagnations else "step budget spent"
     return poses, False, solved, f"{why} after {len(poses) - 1} steps"
+
+
+def bridge(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarray, f_ends: float,
+           settings: TrustRegionSettings = TrustRegionSettings()) -> np.ndarray | None:
+    """A valid stack about half way from ``T_from`` to ``T_to`` (both (N + 1, 4, 4)), for
+    two iterates that no interpolation joins validly (the valid set is not convex): one
+    step problem (T1)-(T5) from ``T_from`` toward ``T_to`` with the trust region shrunk to
+    half their distance, the same validity rows and force terms as every iterate.
+    ``f_ends``: N, the path's endpoint force. None when the step fails."""
+    dp, dr = plate_distance(T_from, T_to)
+    half = dataclasses.replace(settings, eps_pos=max(dp / 2, BRIDGE_MIN_STEP),
+                               eps_rot=max(angle_of_frobenius(dr / 2), BRIDGE_MIN_STEP))
+    goal_rel = [inverse(a) @ b for a, b in zip(T_to[:-1], T_to[1:])]
+    plates, _, ok = step_model(config).step(T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half)
+    return plates if ok else None
 
 
 def trust_region_path(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray,

@@ -57,8 +57,8 @@ RESTART_ONLY = ("interface", "channel", "bitrate", "thread_priority", "assembler
 
 
 def _stamp(t: float) -> Time:
-    sec = int(t)
-    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+    sec, nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 class LegDriverNode(Node):

@@ -36,6 +36,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -184,13 +185,35 @@ class PlannerNode(Node):
         plans = ReentrantCallbackGroup()  # a request during a solve must run, to be told "busy"
         self.create_service(GetPlan, "~/plan_pose", self._on_plan_pose, callback_group=plans)
         self.create_service(GetPlan, "~/plan_trajectory", self._on_plan_trajectory, callback_group=plans)
-        self._measured_sub = self.create_subscription(PoseArray, "state/plates", self._on_measured, STATE_QOS,
-                                                      callback_group=MutuallyExclusiveCallbackGroup())
+        # The 50 Hz measured plates on a node of their own, spun by its own single-threaded
+        # executor: on the multi-threaded one the solves need, rclpy's wait loop spins a core
+        # at that rate (ros2/rclpy#1223). Same namespace; global remappings do not reach it.
+        self._listener = Node(f"{self.get_name()}_measured_pose", namespace=self.get_namespace(),
+                              context=self.context, use_global_arguments=False)
+        self._measured_sub = self._listener.create_subscription(PoseArray, "state/plates", self._on_measured,
+                                                                STATE_QOS)
+        self._listener_executor = SingleThreadedExecutor(context=self.context)
+        self._listener_executor.add_node(self._listener)
+        self._listener_thread = threading.Thread(target=self._spin_listener, name="planner-measured-pose",
+                                                 daemon=True)
+        self._listener_thread.start()
         self._timer = self.create_timer(self.params.settings.diagnostics_period, self._publish_status,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"ready: {self.params.robot.num_sps} SPs, method "
                                f"{self.params.settings.plan.method}, measured plates from "
                                f"{self._measured_sub.topic_name}")
+
+    def _spin_listener(self) -> None:
+        try:
+            self._listener_executor.spin()
+        except ExternalShutdownException:  # Ctrl-C / SIGTERM shut the context down: the process is ending
+            pass
+
+    def destroy_node(self) -> None:
+        self._listener_executor.shutdown(timeout_sec=2.0)
+        self._listener_thread.join(2.0)
+        self._listener.destroy_node()
+        super().destroy_node()
 
     # -- measured pose --
 

@@ -3,7 +3,7 @@
 Serves the 24 simulated actuators and load cells (``sim.simulator``) on a python-can bus
 shared with the driver's process: SocketCAN ``vcan0`` on Linux (``interface:=socketcan
 channel:=vcan0``); python-can's ``virtual`` bus only reaches the same process, which is
-what ``leg_driver``'s ``simulate`` parameter is for. Parameters (msg_docs/leg_driver.md):
+what ``leg_driver``'s ``simulate`` parameter is for. Parameters (msg_docs/simulator.md):
 the actuator limits, load-cell noise and offsets, the heartbeat timeout, and the fault
 injections, which take effect when set at run time:
 ``silenced_feedback``, ``silenced_load_cells``, ``stuck_legs``, ``spiked_legs`` with
@@ -70,7 +70,7 @@ class SimNode(Node):
     def _on_set(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
         for name, value in changes.items():
-            if self.sim is not None and name in SETTINGS:
+            if self.sim is not None and (name in SETTINGS or name in LEG_LISTS[:2]):
                 return SetParametersResult(successful=False, reason=f"{name}: fixed at start, restart the node")
             if name in LEG_LISTS[2:] and any(not 0 <= k < NUM_LEGS for k in (value or [])):
                 return SetParametersResult(successful=False, reason=f"{name}: leg indices lie in 0..23, got {value}")

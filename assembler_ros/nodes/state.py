@@ -212,7 +212,9 @@ class StateNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(StateNode, "state", args)
+    # one thread: a single subscription in one group gains nothing from more, and rclpy's
+    # multi-threaded executor spins a core in its wait loop at 100 Hz of JointStates
+    return run_node(StateNode, "state", args, threads=1)
 
 
 if __name__ == "__main__":

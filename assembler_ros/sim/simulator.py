@@ -253,7 +253,10 @@ class Simulator:
                 self._advance(now)
                 if msg is not None:
                     self._handle(msg, now)
-                if now - self._last_heartbeat > self.config.heartbeat_timeout:
+                # judged when nothing is queued: a device thread that ran late must not take
+                # the heartbeats still waiting in its queue for a silent host (hardware has
+                # its own CPU; this thread shares a GIL)
+                if msg is None and now - self._last_heartbeat > self.config.heartbeat_timeout:
                     self._bank.heartbeat_lost()
                 self._send_status(now)
 
