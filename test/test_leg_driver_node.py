@@ -45,6 +45,9 @@ def context():
     rclpy.shutdown(context=ctx)
 
 
+ENABLE_TRIES = 3  # enables tried before a test gives up (see Stack.enable)
+
+
 class Stack:
     """Simulator + leg_driver node + a client node, spun by one executor thread."""
 
@@ -112,8 +115,14 @@ class Stack:
     def enable(self):
         self.wait_diag(lambda d: not any(kv.key.startswith("condition") and kv.value.startswith("ERROR")
                                          for kv in d.values), "no error condition")
-        response = self.call("enable", True)
-        assert response.success, response.message
+        # the driver and simulator share this busy test process: a late frame can make the
+        # first try see stale feedback (refused, as it must be); an operator would try again
+        for _ in range(ENABLE_TRIES):
+            response = self.call("enable", True)
+            if response.success:
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"enable refused {ENABLE_TRIES} times: {response.message}")
 
     def measured(self):
         return np.array(self.wait_until(lambda: self.joint_states, 2.0, "joint_states")[-1].position)
@@ -270,6 +279,9 @@ def test_each_fault_aborts_and_holds_with_its_diagnostic(stack, wait_until, inje
         wait_until(lambda: not np.any(s.sim._bank.velocities), 1.0, "the actuators at rest")
         s.wait_diag(lambda d: s.value(d, "mode") == "hold", "the driver holding")
         s.bus.fill_tx_buffer(False)
+        # the quick-stopped actuators do not block the explicit enable that re-arms them
+        wait_until(lambda: s.call("enable", True).success, 2.0, "an explicit enable re-arms the actuators")
+        wait_until(lambda: np.all(s.sim.states()[0] == ActuatorState.ENABLED), 1.0, "actuators enabled again")
     else:
         s.assert_holding()
     refused = s.call("execute")

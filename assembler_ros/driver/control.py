@@ -691,7 +691,7 @@ class LegDriver:
             return Result(True, "disabling: the actuators stop and hold unpowered")
         if self._mode in (Mode.EXECUTING, Mode.ENABLING):
             return Result(False, f"cannot enable while {self._mode.value}")
-        blocking = [c.text for c in self._conditions if c.level is Level.ERROR]
+        blocking = [c.text for c in self._conditions if c.level is Level.ERROR and not c.cleared_by_enable]
         if blocking:
             return Result(False, "cannot enable: " + "; ".join(blocking))
         hold = self._meas.positions.copy()

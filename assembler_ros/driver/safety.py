@@ -58,6 +58,9 @@ class Condition:
     level: Level
     action: Action
     text: str
+    #: an enable is the remedy (actuators that left ENABLED on their own: heartbeat-loss quick
+    #: stop, a device fault), so it does not block one
+    cleared_by_enable: bool = False
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -134,7 +137,7 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
     if mode in TRACKING:
         wrong = (m.states != ActuatorState.ENABLED) & np.isfinite(m.received["status"])
         out += [Condition(Level.ERROR, Action.HOLD, f"actuators {names_of(legs)} are {m.describe_leg_state(legs[0])}, "
-                                                    f"expected enabled")
+                                                    f"expected enabled", cleared_by_enable=True)
                 for legs in _groups(wrong, m.states * 64 + m.faults)]
     else:
         faulted = m.states == ActuatorState.FAULT
