@@ -7,6 +7,8 @@
    goal (``/planner/plan_trajectory``);
 4. sends it to the leg driver and executes it on the simulated hardware, printing the
    progress (time, waypoint, measured and predicted max leg force, distance to the goal);
+   after a safety stop (the driver holds and waits for an explicit enable) it enables again
+   and re-plans from the measured pose, up to ATTEMPTS motions in all;
 5. prints a summary (final plates vs planned, end effector vs goal, load cells vs the
    planned forces) and writes ``<out>/forces.png``; stops the stack (the safe stop holds
    the legs) and exits 0 if the motion ended at the goal, 1 otherwise.
@@ -42,6 +44,7 @@ POSITION_TOL = 1e-3  # m: final plates vs planned (issue 6)
 ANGLE_TOL = math.radians(0.1)  # rad
 PROGRESS_PERIOD = 1.0  # s between progress lines
 SETTLE = 1.0  # s after the goal is reached, for the state node to publish the final pose
+ATTEMPTS = 3  # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
 TERMINAL = {4: "SUCCEEDED", 5: "CANCELED", 6: "ABORTED"}  # action_msgs/GoalStatus
 
 
@@ -63,6 +66,12 @@ class Recorder:
             self.times.append(now - self.t0)
             self.lengths.append(list(msg.position))
             self.efforts.append(list(msg.effort))
+
+    def restart(self) -> None:
+        """Record from now on only (a new attempt's motion)."""
+        with self._lock:
+            self.times, self.lengths, self.efforts = [], [], []
+            self.t0 = time.monotonic()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with self._lock:
@@ -92,6 +101,33 @@ def say(text: str) -> None:
     print(text, flush=True)
 
 
+def _follow(client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarray, T_goal: np.ndarray) -> str:
+    """Print a progress line every PROGRESS_PERIOD until the newest goal ends; its outcome."""
+    deadline = t0 + 1.1 * t_plan[-1] + 10.0
+    next_line, outcome = t0, None
+    while outcome is None:
+        time.sleep(0.05)
+        now = time.monotonic()
+        status = client.driver_status.msg
+        ours = status.status_list[-1].status if status and status.status_list else 0
+        if ours in TERMINAL and now - t0 > 0.2:
+            outcome = TERMINAL[ours]
+        elif now > deadline:
+            outcome = "TIMED OUT"
+        if now >= next_line or outcome is not None:
+            next_line += PROGRESS_PERIOD
+            js, ee = client.joint_states.msg, client.end_effector.msg
+            t = now - t0
+            k = min(int(np.searchsorted(t_plan, t)), len(t_plan) - 1)
+            measured = max(abs(f) for f in js.effort) if js is not None and js.effort else math.nan
+            predicted = np.abs(_interp(np.array([t]), t_plan, F_plan)).max()
+            dist = (np.linalg.norm(np.array([ee.pose.position.x, ee.pose.position.y, ee.pose.position.z]) -
+                                   T_goal[:3, 3]) if ee is not None else math.nan)
+            say(f"      t {t:5.1f}/{t_plan[-1]:.1f} s  waypoint {k + 1:3d}/{len(t_plan)}  max |force| measured "
+                f"{measured:6.1f} N, predicted {predicted:6.1f} N  end effector {1e3 * dist:6.1f} mm from goal")
+    return outcome
+
+
 def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: float, out: Path) -> bool:
     """Steps 2-5 against a running stack; True if the motion ended at the planned goal."""
     client.wait_ready()
@@ -101,43 +137,30 @@ def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: floa
     pose = client.plan_pose(goal)
     say(f"[2/5] plan_pose: {pose.message} (round trip {1e3 * pose.round_trip:.0f} ms)")
 
-    say(f"[3/5] enable: {client.enable(True)}")
-    plan, trajectory = client.plan_trajectory(goal)
-    t_plan, L_plan, F_plan = _points(trajectory)
-    planned_plates = pose_array_to_plates(client.planned_plates.wait(-math.inf, 5.0, "/planner/plates"),
-                                          num_sps, "/planner/plates")
-    say(f"      plan_trajectory: {plan.message}")
-    say(f"      {len(t_plan)} waypoints over {t_plan[-1]:.1f} s, predicted max |force| "
-        f"{np.abs(F_plan).max():.1f} N (f_max {force_max:.1f} N)")
-
     recorder = Recorder()
     client.node.create_subscription(JointState, "/joint_states", recorder, STATE_QOS)
-    say(f"[4/5] trajectory: {client.send_trajectory(trajectory)}")
-    recorder.t0 = time.monotonic()
-    say(f"      execute: {client.execute()}")
-    deadline = recorder.t0 + 1.1 * t_plan[-1] + 10.0
-    next_line, outcome = recorder.t0, None
-    while outcome is None:
-        time.sleep(0.05)
-        now = time.monotonic()
-        status = client.driver_status.msg
-        ours = status.status_list[-1].status if status and status.status_list else 0
-        if ours in TERMINAL and now - recorder.t0 > 0.2:
-            outcome = TERMINAL[ours]
-        elif now > deadline:
-            outcome = "TIMED OUT"
-        if now >= next_line or outcome is not None:
-            next_line += PROGRESS_PERIOD
-            js, ee = client.joint_states.msg, client.end_effector.msg
-            t = now - recorder.t0
-            k = min(int(np.searchsorted(t_plan, t)), len(t_plan) - 1)
-            measured = max(abs(f) for f in js.effort) if js is not None and js.effort else math.nan
-            predicted = np.abs(_interp(np.array([t]), t_plan, F_plan)).max()
-            dist = (np.linalg.norm(np.array([ee.pose.position.x, ee.pose.position.y, ee.pose.position.z]) -
-                                   T_goal[:3, 3]) if ee is not None else math.nan)
-            say(f"      t {t:5.1f}/{t_plan[-1]:.1f} s  waypoint {k + 1:3d}/{len(t_plan)}  max |force| measured "
-                f"{measured:6.1f} N, predicted {predicted:6.1f} N  end effector {1e3 * dist:6.1f} mm from goal")
-    say(f"      execution: {outcome}")
+    for attempt in range(1, ATTEMPTS + 1):
+        say(f"[3/5] enable: {client.enable(True)}")
+        plan, trajectory = client.plan_trajectory(goal)
+        t_plan, L_plan, F_plan = _points(trajectory)
+        planned_plates = pose_array_to_plates(client.planned_plates.wait(-math.inf, 5.0, "/planner/plates"),
+                                              num_sps, "/planner/plates")
+        say(f"      plan_trajectory{'' if attempt == 1 else ' from the measured pose'}: {plan.message}")
+        say(f"      {len(t_plan)} waypoints over {t_plan[-1]:.1f} s, predicted max |force| "
+            f"{np.abs(F_plan).max():.1f} N (f_max {force_max:.1f} N)")
+        say(f"[4/5] trajectory: {client.send_trajectory(trajectory)}")
+        recorder.restart()
+        say(f"      execute: {client.execute()}")
+        outcome = _follow(client, recorder.t0, t_plan, F_plan, T_goal)
+        say(f"      execution: {outcome}")
+        if outcome == "SUCCEEDED" or attempt == ATTEMPTS:
+            break
+        # a safety stop (e.g. the simulator's frames late on a busy machine): the driver holds and
+        # waits for an explicit enable; do what an operator would, from where the legs stand
+        why = client.diagnostic("leg_driver: safety").msg
+        say(f"      the leg driver stopped ({why.message if why else 'no report'}); re-enabling and "
+            f"re-planning from the measured pose, attempt {attempt + 1} of {ATTEMPTS}")
+        time.sleep(SETTLE)
 
     time.sleep(SETTLE)
     measured_plates = pose_array_to_plates(client.plates.wait(time.monotonic() - SETTLE, 5.0, "/state/plates"),
@@ -152,7 +175,7 @@ def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: floa
     reached = outcome == "SUCCEEDED" and dp <= POSITION_TOL and da <= ANGLE_TOL
     say("[5/5] summary")
     say(f"      execution {outcome} after {times[-1]:.1f} s (planned {t_plan[-1]:.1f} s); "
-        f"{len(times)} joint states recorded")
+        f"{len(times)} joint states recorded" + (f"; attempt {attempt} of {ATTEMPTS}" if attempt > 1 else ""))
     say(f"      final plates vs planned: {1e3 * dp:.3f} mm, {math.degrees(da):.4f} deg "
         f"(tolerance {1e3 * POSITION_TOL:g} mm, {math.degrees(ANGLE_TOL):g} deg)")
     say(f"      end effector vs goal: {1e3 * ep:.3f} mm, {math.degrees(ea):.4f} deg; legs vs planned: "

@@ -51,7 +51,8 @@ NODE_DEFAULTS = {
     "diagnostics_period": 1.0,  # s between periodic /diagnostics and status (plus one on every change)
     "simulate": False,  # run the simulator in this process on the same virtual channel
 }
-EXECUTOR_PRIORITY_DROP = 10  # the executor thread's SCHED_FIFO priority below thread_priority
+EXECUTOR_PRIORITY_DROP = 20  # executor at SCHED_FIFO thread_priority - 20: below the control loop (50) and the
+#                             in-process simulator (40); an equal FIFO priority would never yield the CPU to them
 RESTART_ONLY = ("interface", "channel", "bitrate", "thread_priority", "assembler_config", "simulate")
 
 
