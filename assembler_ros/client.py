@@ -33,7 +33,7 @@ from action_msgs.msg import GoalStatusArray
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -120,14 +120,21 @@ class StackClient:
         self._enable = n.create_client(SetBool, "/leg_driver/enable")
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(n)
-        self._thread = threading.Thread(target=self._executor.spin, name="assembler_client", daemon=True)
+        self._thread = threading.Thread(target=self._spin, name="assembler_client", daemon=True)
         self._thread.start()
 
     def close(self) -> None:
-        self._executor.shutdown()
+        # the spin thread must have left its wait before the node's entities go
+        self._executor.shutdown(timeout_sec=2.0)
+        self._thread.join(2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(2.0)
+
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except ExternalShutdownException:  # the context went down under it: closing
+            pass
 
     def __enter__(self) -> "StackClient":
         return self
