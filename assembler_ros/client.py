@@ -33,7 +33,7 @@ from action_msgs.msg import GoalStatusArray
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -42,7 +42,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from assembler_ros.core.transforms import taa_to_transform, transform_to_taa
-from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS
+from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, BackgroundSpinner
 from assembler_ros.nodes.conversions import BASE_FRAME, pose_stamped_to_transform, transforms_to_poses
 
 SERVICE_TIMEOUT = 120.0  # s: a trust-region plan can take a few seconds, a busy machine more
@@ -118,23 +118,14 @@ class StackClient:
         self._execute = n.create_client(Trigger, "/leg_driver/execute")
         self._stop = n.create_client(Trigger, "/leg_driver/stop")
         self._enable = n.create_client(SetBool, "/leg_driver/enable")
-        self._executor = SingleThreadedExecutor(context=self.context)
-        self._executor.add_node(n)
-        self._thread = threading.Thread(target=self._spin, name="assembler_client", daemon=True)
-        self._thread.start()
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(n)
+        self._spinner = BackgroundSpinner(executor, "assembler_client").start()
 
     def close(self) -> None:
-        # the spin thread must have left its wait before the node's entities go
-        self._executor.shutdown(timeout_sec=2.0)
-        self._thread.join(2.0)
+        self._spinner.stop()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except ExternalShutdownException:  # the context went down under it: closing
-            pass
 
     def __enter__(self) -> "StackClient":
         return self

@@ -16,6 +16,8 @@ import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
+from assembler_ros.nodes.common import BackgroundSpinner
+
 
 class Inbox:
     """Messages received on one subscription, in arrival order (thread-safe)."""
@@ -53,8 +55,7 @@ class RosHarness:
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self._nodes: list[Node] = []
         self.probe = self.add(Node("probe", context=self.context))
-        self._thread = threading.Thread(target=self.executor.spin, name="ros_harness", daemon=True)
-        self._thread.start()
+        self._spinner = BackgroundSpinner(self.executor, "ros_harness").start()
 
     def add(self, node: Node) -> Node:
         self._nodes.append(node)
@@ -84,8 +85,7 @@ class RosHarness:
         return future.result()
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=5.0)
+        self._spinner.stop()
         for node in self._nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)

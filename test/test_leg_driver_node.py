@@ -6,7 +6,6 @@ safety behaviour, triggered by its fault, ends in hold with the right diagnostic
 trajectories are rejected with reasons and the node stays alive.
 """
 
-import threading
 import time
 import uuid
 
@@ -29,6 +28,7 @@ from assembler_ros.core.chain import compose
 from assembler_ros.core.fk import forward_kinematics
 from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.statics import leg_forces
+from assembler_ros.nodes.common import BackgroundSpinner
 from assembler_ros.nodes.leg_driver import LegDriverNode
 from assembler_ros.sim.faulty_bus import FaultyBus
 from assembler_ros.sim.simulator import SimConfig, Simulator
@@ -76,16 +76,14 @@ class Stack:
         self.executor = SingleThreadedExecutor(context=context)  # as the node's main()
         self.executor.add_node(self.node)
         self.executor.add_node(c)
-        self.thread = threading.Thread(target=self.executor.spin, name="test-executor")
-        self.thread.start()
+        self.spinner = BackgroundSpinner(self.executor, "test-executor").start()
         wait_until(lambda: all(s.service_is_ready() for s in self.services.values()), 5.0, "the services")
         wait_until(lambda: self.trajectory_pub.get_subscription_count() > 0, 5.0, "the trajectory subscription")
 
     def close(self):
         self.bus.fill_tx_buffer(False)
         self.node.shutdown()
-        self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=2.0)
+        self.spinner.stop()
         self.node.destroy_node()
         self.client.destroy_node()
         self.sim.close()

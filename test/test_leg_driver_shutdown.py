@@ -7,7 +7,6 @@ disables the actuators in ``finally``; the in-process simulator reports what it 
 import signal
 import subprocess
 import sys
-import threading
 import uuid
 
 import numpy as np
@@ -22,6 +21,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.nodes.common import BackgroundSpinner
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -33,11 +33,9 @@ def client(wait_until):
     node = rclpy.create_node(f"shutdown_client_{uuid.uuid4().hex[:8]}", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin)
-    thread.start()
+    spinner = BackgroundSpinner(executor, "shutdown-client").start()
     yield node
-    executor.shutdown(timeout_sec=2.0)
-    thread.join(timeout=2.0)
+    spinner.stop()
     node.destroy_node()
     rclpy.shutdown(context=ctx)
 

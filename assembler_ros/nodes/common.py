@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 from typing import Any, Callable, Generic, TypeVar
 
 import numpy as np
@@ -12,7 +13,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -22,6 +23,8 @@ from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 #: Results (plans): the last one reaches subscribers that join later.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+SPIN_PERIOD = 0.1  # s: the longest a BackgroundSpinner takes to notice stop()
 
 S = TypeVar("S")
 
@@ -129,3 +132,33 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None,
             node.destroy_node()
         rclpy.try_shutdown()
     return rc
+
+
+class BackgroundSpinner:
+    """``executor`` spun on a daemon thread until :meth:`stop`.
+
+    It spins with ``spin_once`` in a loop of its own, so ``stop`` ends the loop and joins the
+    thread *before* shutting the executor down: rclpy's ``Executor.shutdown`` destroys the
+    guard conditions a thread still inside ``spin()`` may be waiting on (an AttributeError in
+    that thread at every close)."""
+
+    def __init__(self, executor: Executor, name: str) -> None:
+        self.executor = executor
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> "BackgroundSpinner":
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set() and self.executor.context.ok():
+                self.executor.spin_once(timeout_sec=SPIN_PERIOD)
+        except ExternalShutdownException:  # the context went down (Ctrl-C): the process is ending
+            pass
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout)
+        self.executor.shutdown(timeout_sec=timeout)

@@ -36,7 +36,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -52,6 +52,7 @@ from assembler_ros.core.trust_region import TrustRegionSettings
 from assembler_ros.nodes.common import (
     LATCHED_QOS,
     STATE_QOS,
+    BackgroundSpinner,
     ValidatedParameters,
     diagnostic_array,
     diagnostic_status,
@@ -192,26 +193,17 @@ class PlannerNode(Node):
                               context=self.context, use_global_arguments=False)
         self._measured_sub = self._listener.create_subscription(PoseArray, "state/plates", self._on_measured,
                                                                 STATE_QOS)
-        self._listener_executor = SingleThreadedExecutor(context=self.context)
-        self._listener_executor.add_node(self._listener)
-        self._listener_thread = threading.Thread(target=self._spin_listener, name="planner-measured-pose",
-                                                 daemon=True)
-        self._listener_thread.start()
+        listener_executor = SingleThreadedExecutor(context=self.context)
+        listener_executor.add_node(self._listener)
+        self._listener_spinner = BackgroundSpinner(listener_executor, "planner-measured-pose").start()
         self._timer = self.create_timer(self.params.settings.diagnostics_period, self._publish_status,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"ready: {self.params.robot.num_sps} SPs, method "
                                f"{self.params.settings.plan.method}, measured plates from "
                                f"{self._measured_sub.topic_name}")
 
-    def _spin_listener(self) -> None:
-        try:
-            self._listener_executor.spin()
-        except ExternalShutdownException:  # Ctrl-C / SIGTERM shut the context down: the process is ending
-            pass
-
     def destroy_node(self) -> None:
-        self._listener_executor.shutdown(timeout_sec=2.0)
-        self._listener_thread.join(2.0)
+        self._listener_spinner.stop()
         self._listener.destroy_node()
         super().destroy_node()
 
