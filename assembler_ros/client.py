@@ -30,6 +30,7 @@ from typing import Any, Callable
 import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatusArray
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
@@ -37,13 +38,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from assembler_ros.core.transforms import taa_to_transform, transform_to_taa
 from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, BackgroundSpinner
-from assembler_ros.nodes.conversions import BASE_FRAME, pose_stamped_to_transform, transforms_to_poses
+from assembler_ros.nodes import conversions
+from assembler_ros.nodes.conversions import pose_stamped_to_transform
 
 SERVICE_TIMEOUT = 120.0  # s: a trust-region plan can take a few seconds, a busy machine more
 READY_TIMEOUT = 30.0  # s for every node to come up
@@ -245,7 +246,7 @@ def pose_stamped(taa: np.ndarray | None) -> PoseStamped:
     """PoseStamped in base_link of a (6,) TAA pose; an empty frame_id for None (= measured)."""
     if taa is None:
         return PoseStamped()
-    return PoseStamped(header=Header(frame_id=BASE_FRAME), pose=transforms_to_poses(taa_to_transform(taa)[None])[0])
+    return conversions.pose_stamped(taa_to_transform(taa), Time())
 
 
 # -- command line --

@@ -33,11 +33,12 @@ import numpy as np
 
 from assembler_ros.core import symbolic
 from assembler_ros.core._casadi import ca
+from assembler_ros.core.chain import decompose
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.opt import CONSTRAINT_TOL, FORCE_SCALE, IPOPT_MU_INIT, IPOPT_TOL, _cayley
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.trajectory import plate_distance
-from assembler_ros.core.transforms import inverse, make_transform
+from assembler_ros.core.transforms import make_transform
 
 VIOLATION_WEIGHT = 1000.0  # tau_viol weight (NOTES.md)
 ROTATION_WEIGHT = 0.25  # E_rot / 4 (T5)
@@ -169,7 +170,7 @@ def step_model(config: AssemblerConfig) -> StepModel:
 
 def sp_frame_distance(plates: np.ndarray, goal_rel: list[np.ndarray]) -> tuple[float, float]:
     """(T4): E_pos = sum_i |p_i^BP - p_i^BP,goal|^2 (m^2), E_rot = sum_i ||R_i^BP - R_i^BP,goal||_F^2."""
-    rel = [inverse(a) @ b for a, b in zip(plates[:-1], plates[1:])]
+    rel = decompose(plates)
     e_pos = sum(float(np.sum((r[:3, 3] - g[:3, 3]) ** 2)) for r, g in zip(rel, goal_rel))
     e_rot = sum(float(np.sum((r[:3, :3] - g[:3, :3]) ** 2)) for r, g in zip(rel, goal_rel))
     return e_pos, e_rot
@@ -186,7 +187,7 @@ def algorithm1(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray,
                settings: TrustRegionSettings) -> tuple[list[np.ndarray], bool, int, str]:
     """Algorithm 1 from one lambda_force. Returns (poses, converged, steps solved, reason)."""
     model = step_model(config)
-    goal_rel = [inverse(a) @ b for a, b in zip(T_goal[:-1], T_goal[1:])]
+    goal_rel = decompose(T_goal)
     f_ends = max(_max_force(config, T_start), _max_force(config, T_goal))
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
     lam_avg = settings.lambda_avg
@@ -232,7 +233,7 @@ def bridge(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarray, f_ends
     dp, dr = plate_distance(T_from, T_to)
     half = dataclasses.replace(settings, eps_pos=max(dp / 2, BRIDGE_MIN_STEP),
                                eps_rot=max(angle_of_frobenius(dr / 2), BRIDGE_MIN_STEP))
-    goal_rel = [inverse(a) @ b for a, b in zip(T_to[:-1], T_to[1:])]
+    goal_rel = decompose(T_to)
     plates, _, ok = step_model(config).step(T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half)
     return plates if ok else None
 

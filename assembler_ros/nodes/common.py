@@ -1,5 +1,5 @@
-"""What the planner and state nodes share: QoS profiles, validated parameters, diagnostics
-and the ``main()`` of a node process."""
+"""What the nodes and the client share: QoS profiles, validated parameters, diagnostics,
+the ``main()`` of a node process and a background spinner."""
 
 from __future__ import annotations
 

@@ -113,8 +113,17 @@ def path_msg(T_base_ee: np.ndarray, stamp: Time) -> Path:
 
 def duration_msg(t: float) -> Duration:
     """builtin_interfaces/Duration of ``t`` s >= 0, nanosec always below 1e9."""
+    return Duration(**_sec_nanosec(t))
+
+
+def time_msg(t: float) -> Time:
+    """builtin_interfaces/Time of epoch ``t`` s, nanosec always below 1e9."""
+    return Time(**_sec_nanosec(t))
+
+
+def _sec_nanosec(t: float) -> dict[str, int]:
     sec, nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
-    return Duration(sec=sec, nanosec=nanosec)
+    return {"sec": sec, "nanosec": nanosec}
 
 
 def joint_trajectory_msg(arrays: JointTrajectoryArrays) -> JointTrajectory:

@@ -25,7 +25,6 @@ import uuid
 import can
 import numpy as np
 from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -42,6 +41,7 @@ from assembler_ros.driver.control import LegDriver, Snapshot
 from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryPoint
 from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, run_node
+from assembler_ros.nodes.conversions import time_msg
 from assembler_ros.sim.simulator import Simulator
 
 #: Node-only parameters (the driver's own are DriverConfig's fields).
@@ -55,11 +55,6 @@ EXECUTOR_PRIORITY_DROP = 20  # executor at SCHED_FIFO thread_priority - 20: belo
 #                             in-process simulator (40); an equal FIFO priority would never yield the CPU to them
 RESTART_ONLY = ("interface", "channel", "bitrate", "thread_priority", "assembler_config", "simulate")
 
-
-
-def _stamp(t: float) -> Time:
-    sec, nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
-    return Time(sec=sec, nanosec=nanosec)
 
 
 class LegDriverNode(Node):
@@ -201,7 +196,7 @@ class LegDriverNode(Node):
 
     def _joint_state(self, t: float, positions, velocities, efforts) -> JointState:
         msg = JointState()
-        msg.header.stamp = _stamp(t)
+        msg.header.stamp = time_msg(t)
         msg.name = list(LEG_NAMES)
         msg.position = positions.tolist()
         msg.velocity = velocities.tolist()
@@ -210,7 +205,7 @@ class LegDriverNode(Node):
 
     def _status(self, snap: Snapshot) -> GoalStatusArray:
         msg = GoalStatusArray()
-        msg.status_list = [GoalStatus(goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=_stamp(g.stamp)),
+        msg.status_list = [GoalStatus(goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=time_msg(g.stamp)),
                                       status=int(g.state)) for g in snap.goals]
         return msg
 
