@@ -95,7 +95,11 @@ class _Latest:
 class StackClient:
     """Client of the planner (``/planner/...``), leg driver (``/leg_driver/...``) and state node."""
 
-    def __init__(self, name: str = "assembler_client", context: rclpy.Context | None = None) -> None:
+    def __init__(self, name: str = "assembler_client", context: rclpy.Context | None = None,
+                 state_topics: bool = True) -> None:
+        """``state_topics`` False leaves out the /joint_states, /state/plates and
+        /state/end_effector subscriptions (their latest stay None): for a measuring client
+        whose process must not spend its time on 100 Hz topics it does not read."""
         self.context = context or rclpy.Context()
         if not self.context.ok():
             # no rclpy signal handlers: Ctrl-C stays a KeyboardInterrupt for the caller
@@ -106,9 +110,10 @@ class StackClient:
         self.planned_plates, self.planned_trajectory, self.driver_status = _Latest(), _Latest(), _Latest()
         self._diagnostics: dict[str, _Latest] = {}
         self._diag_lock = threading.Lock()
-        n.create_subscription(JointState, "/joint_states", self.joint_states, STATE_QOS)
-        n.create_subscription(PoseArray, "/state/plates", self.plates, STATE_QOS)
-        n.create_subscription(PoseStamped, "/state/end_effector", self.end_effector, STATE_QOS)
+        if state_topics:
+            n.create_subscription(JointState, "/joint_states", self.joint_states, STATE_QOS)
+            n.create_subscription(PoseArray, "/state/plates", self.plates, STATE_QOS)
+            n.create_subscription(PoseStamped, "/state/end_effector", self.end_effector, STATE_QOS)
         n.create_subscription(PoseArray, "/planner/plates", self.planned_plates, LATCHED_QOS)
         n.create_subscription(JointTrajectory, "/planner/joint_trajectory", self.planned_trajectory, LATCHED_QOS)
         n.create_subscription(GoalStatusArray, "/leg_driver/status", self.driver_status, LATCHED_QOS)

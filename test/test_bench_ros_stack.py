@@ -53,19 +53,24 @@ def test_short_run_prints_and_writes_every_table(tmp_path, capsys):
     assert 0 < _ms(first[2]) < 120.0
     assert "Served 3, failed 0" in text
 
-    # 2. state node: one row per rate, plates came back with the JointState stamps
-    rates = [r for r in _rows(text, "100") + _rows(text, "200") if len(r) == 13]
-    assert [r[0] for r in rates] == ["100", "200"] and [r[0] for r in _rows(printed, "200")] == ["200"]
-    for r in rates:
-        rate, published, out, delivered = (float(c) for c in r[:4])
+    # 2. state node, then the relay: one row per rate, plates came back with the JointState stamps
+    rows = [r for r in _rows(text, "state") + _rows(text, "relay") if len(r) == 15]
+    assert [r[:2] for r in rows] == [["state", "100"], ["state", "200"], ["relay", "100"], ["relay", "200"]]
+    assert [r[:2] for r in _rows(printed, "relay")] == [["relay", "100"], ["relay", "200"]]
+    for r in rows:
+        rate, published, out, delivered = (float(c) for c in r[1:5])
         assert 0.9 * rate <= published <= 1.1 * rate
         assert 0 < out <= published + 1 and 0 < delivered <= 100.0
-        p50, p99, top, rmw50, rmw99 = (_ms(c) for c in r[4:9])
+        p50, p99, top, rmw50, rmw99 = (_ms(c) for c in r[5:10])
         assert 0 < p50 <= p99 <= top < 5.0 and 0 < rmw50 <= rmw99 < 5.0
         assert rmw50 <= p50  # the middleware's receive time comes before the callback runs
-        assert 0 < float(r[9]) < 50.0 and r[10] == "0"  # node FK mean ms, no FK failure
-        assert 0 < float(r[11]) < 400.0  # node CPU %: the state process did the work (a share of one core)
-        assert r[12] in ("yes", "no")
+        if r[0] == "state":  # its own latency (from its rmw receive) is part of the whole path's
+            node_latency, fk_mean = float(r[10]), float(r[11])
+            assert 0 < fk_mean < node_latency < 1e3 * top and r[12] == "0"  # no FK failure
+        else:  # the relay reports nothing on /diagnostics
+            assert r[10:13] == ["-", "-", "-"]
+        assert 0 < float(r[13]) < 400.0  # node CPU %: the node's process did the work (a share of one core)
+        assert r[14] in ("yes", "no")
 
     # 3. end to end: the driver's joint states at its publish rate, plates computed from them
     (js,) = _rows(text, "CAN receive -> /joint_states received here (driver side)")
@@ -79,9 +84,10 @@ def test_short_run_prints_and_writes_every_table(tmp_path, capsys):
     assert _ms(js[3]) < _ms(plates[3])  # the state node's hop comes after the driver's
 
     for verdict in ("- plan_pose round trip p50 <= 100 ms:",
-                    "- state node >= 100 Hz with <= 2 ms latency (judged on p99, with >= 99% delivered):",
+                    "- state node >= 100 Hz with <= 2 ms latency (with >= 99% delivered): p50 ",
                     "- highest rate the state node kept up with (>= 99% delivered):"):
         assert verdict in text and verdict in printed
+    assert "; the relay (no FK) at the same rate: p50 " in text
 
 
 def test_bad_arguments_exit_with_usage(capsys):

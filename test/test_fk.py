@@ -1,10 +1,10 @@
-"""Single-SP forward kinematics (assembler_ros.core.fk): round trips, Jacobian, failures."""
+"""Forward kinematics (assembler_ros.core.fk): round trips, Jacobian, failures, the batched chain FK."""
 
 import numpy as np
 import pytest
 
 from assembler_ros.core import fk
-from assembler_ros.core.fk import FK_TOL, FKStatus, forward_kinematics, length_jacobian
+from assembler_ros.core.fk import FK_TOL, FKStatus, chain_forward_kinematics, forward_kinematics, length_jacobian
 from assembler_ros.core.kinematics import VALIDITY_TOL, leg_lengths, sp_margins
 from assembler_ros.core.transforms import make_transform, matrix_to_rotvec, rotvec_to_matrix
 
@@ -22,6 +22,7 @@ FAR_START_ANGLE = 3.0  # rad, warm starts rotated this far from the rest orienta
 N_FAR_STARTS = 40  # heavily rotated starts tried (fixed seed)
 ORTHONORMAL_TOL = 1e-9  # |R^T R - I|, det R - 1 of any returned pose
 SP_IDS = ["even_sp0", "odd_sp1"]
+N_CHAINS = 30  # random chains solved batched and SP by SP
 
 
 def is_valid(sp, T):
@@ -162,8 +163,8 @@ def test_far_starts_converge_or_fail_honestly(config, i):
         statuses.append(result.status)
         if result.status is FKStatus.CONVERGED_FALLBACK:
             # Newton alone from this start does not reach FK_TOL; least squares then does.
-            _, _, newton_residual = fk._newton(sp, lengths, T_start)
-            assert newton_residual >= FK_TOL
+            _, _, newton_residual = fk._newton([sp], lengths[None], T_start[None])
+            assert newton_residual[0] >= FK_TOL
     # With this seed the far starts exercise the fallback at least once.
     assert FKStatus.CONVERGED_FALLBACK in statuses, statuses
 
@@ -201,3 +202,59 @@ def test_impossible_lengths_fail_without_reset(config):
 def test_bad_lengths_raise(config, lengths):
     with pytest.raises(ValueError):
         forward_kinematics(config.sp(0), np.array(lengths))
+
+
+# --- the batched chain FK -----------------------------------------------------------
+
+
+def impossible_lengths():
+    """Leg lengths no pose realises (see test_impossible_lengths_fail_without_reset)."""
+    lengths = np.full(6, 0.58)
+    lengths[0] = 0.05
+    return lengths
+
+
+def test_chain_fk_equals_fk_sp_by_sp(config):
+    """Batching changes nothing: each SP gets the status, steps, residual and pose it gets
+    alone, also with SPs in the batch that need the fallback or fail."""
+    rng = np.random.default_rng(400)
+    statuses = set()
+    for c in range(N_CHAINS):
+        sps = config.sps
+        targets = [random_valid_poses(sp, rng, 1)[0] for sp in sps]
+        lengths = np.array([leg_lengths(sp, T) for sp, T in zip(sps, targets)])
+        starts = np.array([perturb(T, rng, WARM_START_TRANSLATION, WARM_START_ROTATION) for T in targets])
+        if c % 3 == 1:  # a far start: Newton alone does not always make it
+            starts[1] = make_transform(rotvec_to_matrix(FAR_START_ANGLE * unit(rng)), sps[1].T_bottom_top_rest[:3, 3])
+        if c % 3 == 2:
+            lengths[2] = impossible_lengths()
+        batched = chain_forward_kinematics(sps, lengths, starts)
+        assert len(batched) == len(sps)
+        for sp, lj, start, b in zip(sps, lengths, starts, batched):
+            alone = forward_kinematics(sp, lj, start)
+            assert (b.status, b.iterations, b.residual) == (alone.status, alone.iterations, alone.residual)
+            np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
+            check_honest_result(sp, b, lj, start)
+            statuses.add(b.status)
+    assert statuses == set(FKStatus), statuses
+
+
+def test_chain_fk_starts_from_rest(config):
+    rest = np.array([sp.T_bottom_top_rest for sp in config.sps])
+    lengths = np.array([leg_lengths(sp, T) for sp, T in zip(config.sps, rest)])
+    for result, T in zip(chain_forward_kinematics(config.sps, lengths), rest):
+        assert result.status is FKStatus.CONVERGED and result.iterations == 0
+        np.testing.assert_array_equal(result.T_bottom_top, T)
+
+
+@pytest.mark.parametrize("shape", [(6,), (3, 6), (4, 5)])
+def test_chain_fk_rejects_wrong_shapes(config, shape):
+    with pytest.raises(ValueError, match="6 finite positive leg lengths per SP"):
+        chain_forward_kinematics(config.sps, np.full(shape, 0.48))
+
+
+def test_chain_fk_rejects_a_bad_length_anywhere(config):
+    lengths = np.full((config.num_sps, 6), 0.48)
+    lengths[3, 4] = np.nan
+    with pytest.raises(ValueError, match="finite positive"):
+        chain_forward_kinematics(config.sps, lengths)

@@ -118,11 +118,28 @@ def test_joint_state_of_a_known_stack_gives_its_plates_and_zero_force_difference
             assert dp < POSE_TOL and dr < POSE_TOL
         ee = ros.end_effector.wait_for(lambda m: same_stamp(m.header.stamp, msg.header.stamp), WAIT, "the end effector")
         assert ee.header.frame_id == "base_link" and max(pose_error(ee.pose, plates[-1])) < POSE_TOL
-        assert report(ros, FK_NAME, msg).level == DiagnosticStatus.OK
+        fk = report(ros, FK_NAME, msg)
+        assert fk.level == DiagnosticStatus.OK
         forces = report(ros, FORCES_NAME, msg)
         assert forces.level == DiagnosticStatus.OK
         assert float(value(forces, "max_difference_N")) < 1e-6
         assert float(value(forces, "rms_difference_N")) < 1e-6
+
+
+def test_node_latency_is_within_the_round_trip(ros, config, random_valid_stack):
+    """The node's own latency (JointState received -> its plates published) is positive, within
+    the probe's publish -> plates received for the same message, and what /diagnostics reports."""
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        sent = time.time()
+        msg = send_stack(ros, config, random_valid_stack(rng))
+        ros.plates.wait_for(lambda m: same_stamp(m.header.stamp, msg.header.stamp), WAIT, "the plate poses")
+        round_trip = time.time() - sent
+        fk = report(ros, FK_NAME, msg)
+        latency = ros.node.latencies[-1]
+        assert 0.0 < latency < round_trip
+        assert float(value(fk, "latency_ms_max")) >= 1e3 * latency - 1e-3  # rounded to 1 us
+        assert float(value(fk, "latency_ms_mean")) == pytest.approx(1e3 * np.mean(ros.node.latencies), abs=1e-3)
 
 
 @pytest.mark.parametrize("offset, level, rms", [

@@ -52,6 +52,18 @@ def test_rotvec_to_matrix_matches_scipy():
         )
 
 
+def test_rotvec_to_matrix_and_skew_broadcast_over_leading_axes():
+    """A (..., 3) batch gives exactly the (3,) results, small angles (series) included."""
+    rng = np.random.default_rng(7)
+    r = np.vstack([rotvecs(rng, 20, 0, 2 * np.pi), rotvecs(rng, 4, 0, 1e-9), np.zeros((1, 3))]).reshape(5, 5, 3)
+    R, S = rotvec_to_matrix(r), skew(r)
+    assert R.shape == S.shape == (5, 5, 3, 3)
+    for idx in np.ndindex(5, 5):
+        np.testing.assert_array_equal(R[idx], rotvec_to_matrix(r[idx]))
+        np.testing.assert_array_equal(S[idx], skew(r[idx]))
+    np.testing.assert_array_equal(rotvec_to_matrix(np.zeros(3)), np.eye(3))
+
+
 @pytest.mark.parametrize(
     "lo, hi",
     [(0.0, np.pi - 1e-4), (np.pi - 1e-4, np.pi - 1e-9), (np.pi / 2 - 1e-6, np.pi / 2 + 1e-6)],

@@ -3,13 +3,14 @@
 Each part starts the nodes it needs as deployed (``assembler_ros.launch``) and talks to them
 through a StackClient, on a ROS domain picked for the run: 1. ``/planner/plan_pose`` round
 trip (target p50 <= 100 ms); 2. the state node fed JointStates at each of ``--rates``
-(target >= 100 Hz, <= 2 ms); 3. CAN feedback -> /state/plates with the leg driver
+(target >= 100 Hz, <= 2 ms), then the same for ``bench.relay`` (the floor: no FK); 3. CAN feedback -> /state/plates with the leg driver
 (``simulate:=true``). Prints the tables, writes ``results.md`` with command, machine, load.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import random
@@ -40,7 +41,7 @@ from assembler_ros.core.datasets import generate
 from assembler_ros.core.kinematics import chain_leg_lengths, kinematic_violations
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import make_transform, rotvec_to_matrix, taa_to_transform
-from assembler_ros.launch import Launch, packaged_config_dir, stack
+from assembler_ros.launch import Launch, NodeSpec, packaged_config_dir, stack
 from assembler_ros.nodes.common import STATE_QOS
 
 DEFAULT_OUT = "bench/results/ros_stack"
@@ -74,17 +75,30 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-class Part:
-    """``with Part(log, *names)``: those nodes of the sim stack started and a fresh StackClient
-    (``client``); on exit the client is closed and every node stopped."""
+def sim_specs(*names: str) -> list[NodeSpec]:
+    """Those nodes of the sim stack, as deployed."""
+    return [s for s in stack("sim", packaged_config_dir()) if s.name in names]
 
-    def __init__(self, log: IO[str], *names: str):
+
+def relay_spec() -> NodeSpec:
+    """The relay (``bench.relay``) in the state node's place, with its parameters file."""
+    (state,) = sim_specs("state")
+    return dataclasses.replace(state, module="assembler_ros.bench.relay")
+
+
+class Part:
+    """``with Part(log, specs)``: those node processes started and a fresh StackClient
+    (``client``; ``state_topics`` as StackClient's); on exit the client is closed and every
+    node stopped."""
+
+    def __init__(self, log: IO[str], specs: list[NodeSpec], state_topics: bool = True):
         self.log = log
-        self.specs = {s.name: s for s in stack("sim", packaged_config_dir()) if s.name in names}
-        self.launch = Launch(list(self.specs.values()), out=log)
+        self.specs = {s.name: s for s in specs}
+        self.launch = Launch(specs, out=log)
+        self._state_topics = state_topics
 
     def __enter__(self) -> "Part":
-        self.client = StackClient("bench_ros_stack")
+        self.client = StackClient("bench_ros_stack", state_topics=self._state_topics)
         try:
             self.launch.start()
         except BaseException:
@@ -134,7 +148,7 @@ class Record:
 
 def bench_plan_pose(log: IO[str], requests: int) -> dict[str, Any]:
     goals = [g for g, _ in generate(load_config(), "uniform", requests + 1, seed=1)[0]]
-    with Part(log, "planner") as part:
+    with Part(log, sim_specs("planner")) as part:
         client, status, refused = part.client, part.client.diagnostic("planner: status"), []
         part.wait(lambda: status.count, STARTUP_TIMEOUT, "planner status on /diagnostics")
 
@@ -184,7 +198,10 @@ def smooth_motion(config) -> tuple[np.ndarray, np.ndarray]:
     return np.array(lengths), np.array(forces)
 
 
-def bench_state_rates(log: IO[str], rates: list[float], seconds: float) -> list[dict]:
+def bench_state_rates(log: IO[str], spec: NodeSpec, rates: list[float], seconds: float) -> list[dict]:
+    """The node of ``spec`` (the state node, or the relay in its place) fed JointStates at
+    each rate; a lean client (no StackClient state topics): only its publisher, the
+    /state/plates recorder and /diagnostics share this process."""
     lengths, forces = smooth_motion(load_config())
     t_origin, results = time.time(), []
 
@@ -196,14 +213,14 @@ def bench_state_rates(log: IO[str], rates: list[float], seconds: float) -> list[
         msg.header.stamp = Time(sec=sec, nanosec=nanosec)  # the publish time: what latency is measured from
         pub.publish(msg)
 
-    with Part(log, "state") as part:
+    with Part(log, [spec], state_topics=False) as part:
         pid, fk = part.launch.processes["state"].pid, part.client.diagnostic("state: forward kinematics")
         pub = part.client.node.create_publisher(JointState, "/joint_states", STATE_QOS)
         plates = Record(part, PoseArray, "/state/plates")
         part.wait(lambda: pub.get_subscription_count() > 0, STARTUP_TIMEOUT, "state node subscribed")
         part.wait(lambda: plates.rows, 10.0, "first /state/plates", lambda: (publish(time.time()), time.sleep(0.05)))
         for rate in rates:
-            print(f"bench ros_stack: state node at {rate:g} Hz for {seconds:g} s ...", file=sys.stderr, flush=True)
+            print(f"bench ros_stack: {spec.module} at {rate:g} Hz for {seconds:g} s ...", file=sys.stderr, flush=True)
             period, start = 1.0 / rate, time.time()
             w0, w1 = start + WARMUP, start + WARMUP + seconds
             published, k, cpu = 0, 0, None
@@ -225,13 +242,14 @@ def bench_state_rates(log: IO[str], rates: list[float], seconds: float) -> list[
                             "delivered": delivered, "latencies": latencies, "rmw": rmw, "cpu": node_cpu,
                             "kept_up": delivered >= KEEP_UP and published >= KEEP_UP * rate * seconds,
                             "fk_ms_mean": float(values.get("fk_ms_mean", "nan")),
+                            "node_latency_ms_mean": float(values.get("latency_ms_mean", "nan")),
                             "fk_failures": int(values.get("fk_failures", 0))})
     return results
 
 
 def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
     velocity_max = load_config().velocity_max
-    part = Part(log, "leg_driver", "state")
+    part = Part(log, sim_specs("leg_driver", "state"))
 
     def enabled() -> bool:
         try:
@@ -308,28 +326,32 @@ def _table(head: str, rows: list[list[str]]) -> list[str]:
     return [f"| {head} |", "|" + " --- |" * (head.count("|") + 1), *("| " + " | ".join(r) + " |" for r in rows)]
 
 
-def _verdicts(plan: dict, rates: list[dict]) -> list[str]:
+def _verdicts(plan: dict, rates: list[dict], floor: list[dict]) -> list[str]:
     p50 = _pct(plan["round_trips"], 50)
     out = [f"- plan_pose round trip p50 <= {1e3 * PLAN_P50_TARGET:.0f} ms: "
            f"{'met' if p50 <= PLAN_P50_TARGET else 'MISSED'} (p50 {_ms(p50)} ms over "
            f"{len(plan['round_trips'])} served requests; {plan['failed']} failed)"]
     target = f"state node >= {STATE_RATE_TARGET:g} Hz with <= {1e3 * STATE_LATENCY_TARGET:g} ms latency"
     at = next((r for r in rates if r["rate"] == STATE_RATE_TARGET), None)
+    relay = next((r for r in floor if r["rate"] == STATE_RATE_TARGET), None)
     if at is None:
         out.append(f"- {target}: not measured ({STATE_RATE_TARGET:g} Hz not among --rates)")
     else:
-        p50s, p99s = _pct(at["latencies"], 50), _pct(at["latencies"], 99)
-        ok = at["kept_up"] and p99s <= STATE_LATENCY_TARGET
-        out.append(f"- {target} (judged on p99, with >= {100 * KEEP_UP:g}% delivered): {'met' if ok else 'MISSED'} "
-                   f"({at['out_hz']:.1f} Hz out, {100 * at['delivered']:.1f}% delivered, p99 {_ms(p99s)} ms; p50 "
-                   f"{_ms(p50s)} ms, {'within' if p50s <= STATE_LATENCY_TARGET else 'over'} 2 ms)")
+        def verdict(q: float) -> str:
+            v = _pct(at["latencies"], q)
+            return f"p{q:g} {'met' if at['kept_up'] and v <= STATE_LATENCY_TARGET else 'MISSED'} ({_ms(v)} ms)"
+        floor_text = (f"; the relay (no FK) at the same rate: p50 {_ms(_pct(relay['latencies'], 50))} ms, "
+                      f"p99 {_ms(_pct(relay['latencies'], 99))} ms" if relay else "")
+        out.append(f"- {target} (with >= {100 * KEEP_UP:g}% delivered): {verdict(50)}, {verdict(99)}; "
+                   f"{at['out_hz']:.1f} Hz out, {100 * at['delivered']:.1f}% delivered{floor_text}")
     kept, tried = [r["rate"] for r in rates if r["kept_up"]], ", ".join(f"{r['rate']:g}" for r in rates)
     out.append(f"- highest rate the state node kept up with (>= {100 * KEEP_UP:g}% delivered): "
                f"{f'{max(kept):g} Hz' if kept else 'none'} of {tried} Hz tried")
     return out
 
 
-def _document(command: str, header: str, plan: dict, rates: list[dict], e2e: dict, args) -> list[str]:
+def _document(command: str, header: str, plan: dict, rates: list[dict], floor: list[dict], e2e: dict,
+              args) -> list[str]:
     plan_rows = _table("plan_pose | n | p50 ms | p95 ms | max ms", [
         [label, str(len(plan[key])), *_stats(plan[key], 50, 95)] for label, key in (
             ("round trip (client -> /planner/plan_pose -> client)", "round_trips"),
@@ -338,11 +360,14 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], e2e: dic
             ("round trip, refused before solving (frame_id map)", "refused"))]
         + [["first request (builds the CasADi model; not in the rows above)", "1", _ms(plan["first"][0]), "-", "-"]])
     state_rows = _table(
-        "rate Hz | published Hz | /state/plates Hz | delivered % | latency p50 ms | latency p99 ms | latency max ms | "
-        "rmw receive p50 ms | rmw receive p99 ms | node FK mean ms | FK failures | node CPU % | kept up",
-        [[f"{r['rate']:g}", f"{r['published_hz']:.1f}", f"{r['out_hz']:.1f}", f"{100 * r['delivered']:.1f}",
-          *_stats(r["latencies"], 50, 99), *_stats(r["rmw"], 50, 99)[:2], f"{r['fk_ms_mean']:.3f}",
-          str(r["fk_failures"]), f"{100 * r['cpu']:.0f}", "yes" if r["kept_up"] else "no"] for r in rates])
+        "node | rate Hz | published Hz | /state/plates Hz | delivered % | latency p50 ms | latency p99 ms | "
+        "latency max ms | rmw receive p50 ms | rmw receive p99 ms | node latency mean ms | node FK mean ms | "
+        "FK failures | node CPU % | kept up",
+        [[node, f"{r['rate']:g}", f"{r['published_hz']:.1f}", f"{r['out_hz']:.1f}", f"{100 * r['delivered']:.1f}",
+          *_stats(r["latencies"], 50, 99), *_stats(r["rmw"], 50, 99)[:2],
+          *(f"{r[k]:.3f}" if np.isfinite(r[k]) else "-" for k in ("node_latency_ms_mean", "fk_ms_mean")),
+          str(r["fk_failures"]) if node == "state" else "-", f"{100 * r['cpu']:.0f}", "yes" if r["kept_up"] else "no"]
+         for node, results in (("state", rates), ("relay", floor)) for r in results])
     e2e_rows = _table("latency (from the CAN receive time = JointState stamp) | n | rate Hz | p50 ms | p99 ms | max ms",
                       [[label, str(len(e2e[key])), f"{len(e2e[key]) / e2e['seconds']:.1f}", *_stats(e2e[key], 50, 99)]
                        for label, key in (("CAN receive -> /joint_states received here (driver side)", "joint_states"),
@@ -361,7 +386,7 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], e2e: dic
         "measured-pose subscription on a single-threaded node of its own). Each part's client is a fresh "
         "`StackClient` (SingleThreadedExecutor on a background thread), which also carries the part's publisher "
         "and recording subscriptions. Wall clock; receipt = start of the recording callback, so it includes the "
-        "client's executor (which also serves StackClient's own subscriptions); rmw receive = MessageInfo "
+        "client's executor; rmw receive = MessageInfo "
         "`received_timestamp`, without it.", "",
         "## 1. plan_pose round trip", "",
         f"{args.requests} goals of the Uniform dataset (seed 1, reachable) after one first request, one at a time "
@@ -379,9 +404,15 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], e2e: dic
         "its rest pose by +-2 cm and +-0.1 rad; efforts the model's leg forces, so the load-cell check runs) on a "
         f"fixed schedule, {args.seconds:g} s per rate after {WARMUP:g} s of warm-up, stamped with the publish time, "
         "which the state node copies into `/state/plates`: latency = receipt here - stamp (DDS both ways, the "
-        "node's executor, FK of the 4 SPs, statics, force check, publishing). Delivered = plates received / "
-        f"JointStates published in the window; kept up = >= {100 * KEEP_UP:g}% delivered at the nominal rate. Node "
-        "FK mean: its `fk_ms_mean` (last 100, /diagnostics); node CPU: the state process, share of one core.", "",
+        "node's executor, FK of the 4 SPs, publishing; its statics, force check and diagnostics come after the "
+        "plates). This part's client subscribes no state topics (`StackClient(state_topics=False)`): only its "
+        "publisher, the plates recorder and /diagnostics share this process. Delivered = plates received / "
+        f"JointStates published in the window; kept up = >= {100 * KEEP_UP:g}% delivered at the nominal rate. "
+        "Node latency mean: its `latency_ms_mean` (JointState rmw receive to plates published, in the node, last "
+        "100, /diagnostics); node FK mean: its `fk_ms_mean`; node CPU: the node's process, share of one core. "
+        "Row `relay`: `assembler_ros.bench.relay` in the state node's place, run right after it at each rate; it answers "
+        "each JointState with fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): the floor "
+        "of this latency on this machine.", "",
         *state_rows, "",
         "## 3. End to end: CAN feedback frame to published plate poses", "",
         f"Leg driver (`simulate:=true`: simulator in its process on python-can's virtual bus; rate_hz "
@@ -396,7 +427,7 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], e2e: dic
         f"{_ms(js50)} ms) is the part up to `/joint_states`; the rest of the "
         f"end-to-end p50 of {_ms(pl50)} ms ({_ms(pl50 - js50)} ms) is the state node and "
         "the second hop. No target.", "",
-        *e2e_rows, "", "## Targets", "", *_verdicts(plan, rates),
+        *e2e_rows, "", "## Targets", "", *_verdicts(plan, rates, floor),
     ]
 
 
@@ -423,7 +454,11 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench-ros-stack-") as tmp, open(Path(tmp) / "nodes.log", "w") as log:
             print(f"bench ros_stack: plan_pose x {args.requests} ...", file=sys.stderr, flush=True)
             plan = bench_plan_pose(log, args.requests)
-            rates = bench_state_rates(log, args.rates, args.seconds)
+            (state,) = sim_specs("state")
+            rates, floor = [], []
+            for rate in args.rates:  # the relay right after the state node: the same machine conditions
+                rates += bench_state_rates(log, state, [rate], args.seconds)
+                floor += bench_state_rates(log, relay_spec(), [rate], args.seconds)
             e2e = bench_end_to_end(log, args.seconds)
     finally:
         os.environ.pop("ROS_DOMAIN_ID")
@@ -431,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
     netns = "private network namespace (loopback only)" if os.environ.get("ASSEMBLER_NETNS") == "1" else "host network"
     header = machine_line(load_before, f"ROS 2 Jazzy (rclpy), RMW {get_rmw_implementation_identifier()}, "
                           f"ROS_DOMAIN_ID {domain_id}, {netns}; {time.monotonic() - wall0:.0f} s wall")
-    doc = _document(command, header, plan, rates, e2e, args)
+    doc = _document(command, header, plan, rates, floor, e2e, args)
     tables = [line for line in doc[doc.index("## 1. plan_pose round trip"):] if not line or line[0] in "#|-"]
     print(re.sub(r"\n{3,}", "\n\n", "\n".join(tables)))  # the tables and targets, without the prose
     write_results(args.out, doc, "ros_stack")

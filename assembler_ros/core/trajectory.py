@@ -20,7 +20,7 @@ import numpy as np
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
-from assembler_ros.core.fk import forward_kinematics
+from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.fk_n1 import N1_TOL, least_squares_fk
 from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.transforms import make_transform, matrix_to_rotvec, rotvec_to_matrix
@@ -129,13 +129,11 @@ def interpolate_legs(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarr
     out, fallbacks = [], 0
     for s in range(1, steps):
         target = l_from + (l_to - l_from) * (s / steps)
-        for i in range(config.num_sps):
-            sp = config.sp(i)
-            fk = forward_kinematics(sp, target[i], rel[i])
+        for i, fk in enumerate(chain_forward_kinematics(config.sps, target, rel)):
             if fk.ok:
                 rel[i] = fk.T_bottom_top
                 continue
-            n1 = least_squares_fk(sp, target[i], rel[i])
+            n1 = least_squares_fk(config.sp(i), target[i], rel[i])
             if not n1.ok:
                 return Interpolation(out, fallbacks, s)
             rel[i] = n1.T_bottom_top

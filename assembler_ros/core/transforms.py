@@ -13,9 +13,12 @@ _SMALL = 1e-8  # rad: below this, Rodrigues uses its Taylor series
 
 
 def skew(v: np.ndarray) -> np.ndarray:
-    """[v], the (3, 3) cross-product matrix: ``skew(v) @ u == cross(v, u)``."""
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    """[v], the (..., 3, 3) cross-product matrices of (..., 3) vectors: ``skew(v) @ u == cross(v, u)``."""
+    v = np.asarray(v, dtype=float)
+    K = np.zeros(v.shape + (3,))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return K
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -35,17 +38,18 @@ def rotvec_to_matrix(r: np.ndarray) -> np.ndarray:
     """Rodrigues (eq. 3): R = I + sin|r| [r]/|r| + (1 - cos|r|) [r]^2/|r|^2.
 
     Args:
-        r: (3,) rotation vector, rad.
+        r: (..., 3) rotation vectors, rad.
     Returns:
-        (3, 3) rotation matrix. Series coefficients are used for |r| < 1e-8.
+        (..., 3, 3) rotation matrices. Series coefficients are used for |r| < 1e-8.
     """
     r = np.asarray(r, dtype=float)
-    theta = float(np.linalg.norm(r))
+    theta2 = np.einsum("...i,...i->...", r, r)[..., None, None]
+    theta = np.sqrt(theta2)
+    small = theta < _SMALL
+    t = np.where(small, 1.0, theta)  # no 0 / 0 in the branch np.where discards
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(t)) / (t * t))
     K = skew(r)
-    if theta < _SMALL:
-        a, b = 1.0 - theta**2 / 6.0, 0.5 - theta**2 / 24.0
-    else:
-        a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta**2
     return np.eye(3) + a * K + b * (K @ K)
 
 
@@ -114,3 +118,4 @@ def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 def rotation_angle(R: np.ndarray) -> float:
     """Angle in [0, pi] rad of a rotation matrix."""
     return float(np.linalg.norm(matrix_to_rotvec(R)))
+

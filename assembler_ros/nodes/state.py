@@ -37,7 +37,7 @@ from visualization_msgs.msg import MarkerArray
 
 from assembler_ros.core.chain import compose
 from assembler_ros.core.config import AssemblerConfig, ConfigError
-from assembler_ros.core.fk import forward_kinematics
+from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.plan_document import joint_names
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.nodes.common import STATE_QOS, ValidatedParameters, diagnostic_array, diagnostic_status, run_node
@@ -121,6 +121,7 @@ class StateNode(Node):
         self._names = joint_names(robot.num_sps)
         self._rel = np.array([sp.T_bottom_top_rest for sp in robot.sps])  # FK warm start: the last solution
         self._fk_times: collections.deque[float] = collections.deque(maxlen=FK_WINDOW)
+        self._latencies: collections.deque[float] = collections.deque(maxlen=FK_WINDOW)
         self._counts = {"poses": 0, "rejected": 0, "fk_failures": 0}
         self._fk_name = f"{self.get_name()}: forward kinematics"
         self._forces_name = f"{self.get_name()}: leg forces"
@@ -141,7 +142,12 @@ class StateNode(Node):
         """s, FK time (all SPs, chain composed) of up to the last FK_WINDOW solved messages."""
         return list(self._fk_times)
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    @property
+    def latencies(self) -> list[float]:
+        """s, JointState received (rmw timestamp) to its plates published, of up to the last FK_WINDOW poses."""
+        return list(self._latencies)
+
+    def _on_joint_state(self, msg: JointState, info: Any) -> None:
         settings = self.params.settings
         stamp: Time = msg.header.stamp
         t0 = time.perf_counter()
@@ -160,6 +166,8 @@ class StateNode(Node):
         self._rel = rel
         self._counts["poses"] += 1
         self._plates_pub.publish(plates_to_pose_array(plates, stamp))
+        if received_ns := info["received_timestamp"]:  # 0 where the RMW does not fill it in
+            self._latencies.append(1e-9 * (time.time_ns() - received_ns))
         self._ee_pub.publish(pose_stamped(plates[-1], stamp))
         level, message, values, model = self._check_forces(msg, order, settings, plates)
         now = time.monotonic()
@@ -167,24 +175,24 @@ class StateNode(Node):
             self._last_markers = now
             self._markers_pub.publish(markers_msg(settings.config, plates, model, stamp, "measured", MEASURED_RGBA))
         times_ms = 1e3 * np.array(self._fk_times)
+        latency_ms = 1e3 * np.array(self._latencies or [np.nan])
         fk = diagnostic_status(DiagnosticStatus.OK, self._fk_name, f"pose of {len(rel)} SPs in {times_ms[-1]:.2f} ms",
                                {**self._counts, "joint_state_stamp": _stamp_text(stamp),
                                 "fk_ms_last": f"{times_ms[-1]:.3f}", "fk_ms_mean": f"{times_ms.mean():.3f}",
-                                "fk_ms_max": f"{times_ms.max():.3f}"})
+                                "fk_ms_max": f"{times_ms.max():.3f}",
+                                "latency_ms_mean": f"{latency_ms.mean():.3f}", "latency_ms_max": f"{latency_ms.max():.3f}"})
         forces = diagnostic_status(level, self._forces_name, message,
                                    {**values, "joint_state_stamp": _stamp_text(stamp)})
         self._diagnose(fk, forces)
 
     def _solve(self, config: AssemblerConfig, lengths: np.ndarray) -> np.ndarray:
         """(N, 4, 4) per-SP poses with these (N, 6) leg lengths, each from its last pose."""
-        rel = np.empty_like(self._rel)
-        for i, sp in enumerate(config.sps):
-            fk = forward_kinematics(sp, lengths[i], self._rel[i])
+        results = chain_forward_kinematics(config.sps, lengths, self._rel)
+        for i, fk in enumerate(results):
             if not fk.ok:
                 raise _NoSolution(f"SP {i}: no pose has leg lengths {np.round(lengths[i], 6).tolist()} m "
                                   f"(best residual {fk.residual:.3g} m from the last pose)")
-            rel[i] = fk.T_bottom_top
-        return rel
+        return np.array([fk.T_bottom_top for fk in results])
 
     def _check_forces(self, msg: JointState, order: np.ndarray, settings: StateSettings, plates: np.ndarray
                       ) -> tuple[bytes, str, dict[str, Any], np.ndarray]:

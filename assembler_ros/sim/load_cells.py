@@ -14,7 +14,7 @@ import numpy as np
 from assembler_ros.can.legs import LEGS_PER_SP, NUM_LEGS, NUM_SPS
 from assembler_ros.core.chain import compose
 from assembler_ros.core.config import AssemblerConfig
-from assembler_ros.core.fk import forward_kinematics
+from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.statics import leg_forces
 
 RECOMPUTE = 0.5e-6  # m: lengths moved less than this (half the wire's 1 um) reuse the last statics
@@ -60,13 +60,12 @@ class LoadCells:
         if self._lengths is not None and np.max(np.abs(lengths - self._lengths)) < RECOMPUTE:
             return self._forces.copy()
         per_sp = lengths.reshape(NUM_SPS, LEGS_PER_SP)
-        T = self._T.copy()
-        for i in range(NUM_SPS):
-            result = forward_kinematics(self.config.sp(i), per_sp[i], self._T[i])
+        results = chain_forward_kinematics(self.config.sps, per_sp, self._T)
+        for i, result in enumerate(results):
             if not result.ok:
                 raise LoadCellError(f"SP {i}: no forward kinematics for lengths {np.round(per_sp[i], 6).tolist()} "
                                     f"(residual {result.residual:.2e} m)")
-            T[i] = result.T_bottom_top
+        T = np.array([result.T_bottom_top for result in results])
         try:
             forces = leg_forces(self.config, compose(T)).reshape(NUM_LEGS)
         except np.linalg.LinAlgError:
