@@ -344,6 +344,8 @@ def test_malformed_trajectories_are_rejected_with_reasons_and_the_node_lives(sta
         ([(0.0, here, np.zeros(24)), (1.0, here + 0.01, np.full(24, 0.01))], LEG_NAMES, "must end at rest"),
         ([(0.0, here + 0.003), (1.0, here + 0.005)], LEG_NAMES, "start_tolerance 1 mm"),
     ]
+    logged, log = [], s.node._log
+    s.node._log = lambda level, text: (logged.append(text), log(level, text))
     for points, names, reason in bad:
         s.send(points, names)
         if reason.startswith("start_tolerance"):  # only the execute call can compare with the legs
@@ -351,6 +353,10 @@ def test_malformed_trajectories_are_rejected_with_reasons_and_the_node_lives(sta
             response = s.call("execute")
             assert not response.success and reason in response.message
         s.wait_diag(lambda d: reason in d.message and d.level == b"\x01", reason, name="leg_driver: trajectory")
+        wait_until(lambda: any(reason in text for text in logged), 2.0, f"{reason} logged")
+    time.sleep(0.2)  # a second log line of any of them would be in by now
+    for _, _, reason in bad:
+        assert sum(reason in text for text in logged) == 1, (reason, logged)  # logged once, not twice
     msg = JointTrajectory(joint_names=list(LEG_NAMES),
                           points=[JointTrajectoryPoint(positions=list(here), time_from_start=Duration(nanosec=2_000_000_000))])
     s.trajectory_pub.publish(msg)

@@ -145,7 +145,8 @@ class LegDriverNode(Node):
                                       list(p.positions), list(p.velocities), list(p.accelerations))
                       for p in msg.points]
             result = self.driver.submit(list(msg.joint_names), points)
-        self._log(Level.OK if result.ok else Level.ERROR, result.message)
+        if result.ok:  # a rejection is a driver event (WARN), logged with the others: not twice
+            self._log(Level.OK, result.message)
 
     def _log(self, level: Level, text: str) -> None:
         # one call site per severity: rclpy refuses a call site whose severity changes
