@@ -3,8 +3,8 @@
 Each part starts the nodes it needs as deployed (``assembler_ros.launch``) and talks to them
 through a StackClient, on a ROS domain picked for the run: 1. ``/planner/plan_pose`` round
 trip (target p50 <= 100 ms); 2. the state node fed JointStates at each of ``--rates``
-(target >= 100 Hz, <= 2 ms), then the same for ``bench.relay`` (the floor: no FK); 3. CAN feedback -> /state/plates with the leg driver
-(``simulate:=true``). Prints the tables, writes ``results.md`` with command, machine, load.
+(target >= 100 Hz, <= 2 ms), each rate then the same for ``bench.relay`` (the floor: no
+FK); 3. CAN feedback -> /state/plates with the leg driver (``simulate:=true``). Prints the tables, writes ``results.md`` with command, machine, load.
 """
 
 from __future__ import annotations
@@ -410,8 +410,8 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], floor: l
         f"JointStates published in the window; kept up = >= {100 * KEEP_UP:g}% delivered at the nominal rate. "
         "Node latency mean: its `latency_ms_mean` (JointState rmw receive to plates published, in the node, last "
         "100, /diagnostics); node FK mean: its `fk_ms_mean`; node CPU: the node's process, share of one core. "
-        "Row `relay`: `assembler_ros.bench.relay` in the state node's place, run right after it at each rate; it answers "
-        "each JointState with fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): the floor "
+        "Row `relay`: `assembler_ros.bench.relay` in the state node's place, run right after it at each rate; it "
+        "answers each JointState with fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): the floor "
         "of this latency on this machine.", "",
         *state_rows, "",
         "## 3. End to end: CAN feedback frame to published plate poses", "",

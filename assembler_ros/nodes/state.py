@@ -1,8 +1,8 @@
 """``state``: measured plate poses from the leg driver's joint states (msg_docs/state.md).
 
 Thin on purpose: JointState -> (N, 6) leg lengths, per-SP forward kinematics
-(``core.fk``, Newton-Raphson warm-started from the last solution, the rest pose at first),
-the model's leg forces at that pose (``core.statics``) against the load cells. Interfaces
+(``core.fk.chain_forward_kinematics``: Newton-Raphson warm-started from the last solution,
+the rest pose at first), the model's leg forces at that pose (``core.statics``) against the load cells. Interfaces
 (relative names, node ``state``):
 
 - sub ``joint_states`` sensor_msgs/JointState (leg driver): joints ``sp<i>_leg<j>`` in any
