@@ -22,12 +22,14 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from assembler_ros import launch
 from assembler_ros.client import StackClient, StackError, pose_stamped
+from assembler_ros.core.config import load_config
 from assembler_ros.core.transforms import rotation_angle
 from assembler_ros.nodes.common import STATE_QOS
-from assembler_ros.nodes.conversions import pose_array_to_plates
+from assembler_ros.nodes.conversions import duration_msg, pose_array_to_plates
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -107,12 +109,31 @@ def _move(stack: Stack, goal: np.ndarray):
         end = _wait_goal_end(stack.client, 1.1 * _duration(trajectory) + 10.0)
         if end == 4:
             return trajectory
-        why = stack.client.diagnostic("leg_driver: safety").msg
-        reason = why.message if why else "no report"
-        if attempt == 2 or "old (limit" not in reason:
+        stale, reason = _stopped_by_staleness(stack)
+        if attempt == 2 or not stale:
             raise AssertionError(f"the motion ended with status {end}: {reason}\n{stack.tail()}")
         warnings.warn(f"safety stop during the motion, re-planned from the measured pose: {reason}")
         time.sleep(SETTLE)
+
+
+def _stopped_by_staleness(stack: Stack) -> tuple[bool, str]:
+    """(whether the driver's last safety stop was a staleness stop, its report)."""
+    why = stack.client.diagnostic("leg_driver: safety").msg
+    reason = why.message if why else "no report"
+    return "old (limit" in reason, reason
+
+
+def _leg_move(stack: Stack, trajectory: JointTrajectory) -> JointTrajectory:
+    """A move made without the planner: the measured lengths to ``trajectory``'s start, a
+    straight line in leg space at half velocity_max."""
+    js = stack.client.joint_states.msg
+    measured = dict(zip(js.name, js.position))
+    start = np.array([measured[n] for n in trajectory.joint_names])
+    goal = np.array(trajectory.points[0].positions)
+    duration = max(float(np.max(np.abs(goal - start))) / (0.5 * load_config().velocity_max), 0.1)
+    return JointTrajectory(joint_names=list(trajectory.joint_names), points=[
+        JointTrajectoryPoint(positions=start.tolist(), time_from_start=duration_msg(0.0)),
+        JointTrajectoryPoint(positions=goal.tolist(), time_from_start=duration_msg(duration))])
 
 
 def test_plan_trajectory_then_execute_ends_at_the_planned_plates_with_the_planned_forces(stack):
@@ -204,7 +225,19 @@ def test_killing_the_planner_mid_execution_leaves_the_driver_finishing_safely(st
     plan, trajectory = _execute(stack, np.array([-0.05, 0.05, 1.99, -0.1, 0.1, 0.0]))
     time.sleep(min(1.0, _duration(trajectory) / 3))
     stack.launch.processes["planner"].send_signal(signal.SIGKILL)
-    assert _wait_goal_end(client, 1.1 * _duration(trajectory) + 10.0) == 4, stack.tail()
+    end = _wait_goal_end(client, 1.1 * _duration(trajectory) + 10.0)
+    stale, reason = _stopped_by_staleness(stack)
+    if end != 4 and stale:
+        # a late simulator frame (see _move), not the planner's death: the legs go back to the
+        # planned start without a planner and the same planned trajectory runs again, planner dead
+        warnings.warn(f"safety stop during the motion, run again from its start: {reason}")
+        client.enable(True)
+        for again in (_leg_move(stack, trajectory), trajectory):
+            client.send_trajectory(again)
+            client.execute()
+            if (end := _wait_goal_end(client, 1.1 * _duration(again) + 10.0)) != 4:
+                break
+    assert end == 4, f"{_stopped_by_staleness(stack)[1]}\n{stack.tail()}"
     seen = client.joint_states.count
     time.sleep(0.5)
     assert client.joint_states.count > seen, "the driver stopped publishing"
