@@ -1,5 +1,7 @@
 """Forward kinematics (assembler_ros.core.fk): round trips, Jacobian, failures, the batched chain FK."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -251,6 +253,36 @@ def test_chain_fk_starts_from_rest(config):
 def test_chain_fk_rejects_wrong_shapes(config, shape):
     with pytest.raises(ValueError, match="6 finite positive leg lengths per SP"):
         chain_forward_kinematics(config.sps, np.full(shape, 0.48))
+
+
+def test_chain_fk_rejects_wrong_warm_starts(config):
+    lengths = np.full((config.num_sps, 6), 0.48)
+    for starts in (np.eye(4), np.tile(np.eye(4), (3, 1, 1)), np.zeros((4, 3, 3))):
+        with pytest.raises(ValueError, match="one \\(4, 4\\) warm start per SP"):
+            chain_forward_kinematics(config.sps, lengths, starts)
+    with pytest.raises(ValueError, match="one \\(4, 4\\) warm start per SP"):
+        forward_kinematics(config.sp(0), lengths[0], np.eye(3))
+
+
+def test_chain_fk_with_a_singular_sp_in_the_batch_equals_sp_by_sp(config):
+    """An SP whose top joints coincide has a singular length Jacobian (six concurrent
+    legs): Newton stops there at once, alone or batched, and the others are unaffected."""
+    degenerate = dataclasses.replace(config.sp(1), joints_top=np.zeros((6, 3)))
+    sps = [config.sp(0), degenerate, config.sp(2)]
+    rng = np.random.default_rng(9)
+    targets = [random_valid_poses(sp, rng, 1)[0] for sp in (sps[0], sps[2])]
+    lengths = np.array([leg_lengths(sps[0], targets[0]), np.full(6, 0.45), leg_lengths(sps[2], targets[1])])
+    starts = np.array([perturb(targets[0], rng, 0.01, 0.05), sps[1].T_bottom_top_rest,
+                       perturb(targets[1], rng, 0.01, 0.05)])
+    batched = chain_forward_kinematics(sps, lengths, starts)
+    for sp, lj, start, b in zip(sps, lengths, starts, batched):
+        alone = forward_kinematics(sp, lj, start)
+        assert (b.status, b.iterations, b.residual) == (alone.status, alone.iterations, alone.residual)
+        np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
+    assert batched[0].status is FKStatus.CONVERGED and batched[2].status is FKStatus.CONVERGED
+    _, steps, _ = fk._newton(sps, lengths, starts)
+    assert steps[1] == 0  # stopped at its singular start
+    assert np.linalg.matrix_rank(length_jacobian(degenerate, starts[1])) < 6
 
 
 def test_chain_fk_rejects_a_bad_length_anywhere(config):

@@ -1,8 +1,8 @@
 """Forward kinematics: each SP's top-plate pose from its six leg lengths.
 
-Newton-Raphson (batched over the SPs of a chain) warm-started from a given pose (the previous solution when tracking a
-moving robot), with a damped least-squares fallback (scipy's Levenberg-Marquardt)
-from the same start. The result always carries a status: a failure is reported, never
+Newton-Raphson (batched over the SPs of a chain) warm-started from a given pose (the
+previous solution when tracking a moving robot), with a damped least-squares fallback
+(scipy's Levenberg-Marquardt) from the same start. The result always carries a status: a failure is reported, never
 replaced by the rest ("home") pose.
 """
 
@@ -150,7 +150,9 @@ def chain_forward_kinematics(
     if lengths.shape != (len(sps), 6) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
         raise ValueError(f"FK needs 6 finite positive leg lengths per SP ({len(sps)} SPs), got {lengths}")
     start = (np.array([sp.T_bottom_top_rest for sp in sps]) if T_start is None
-             else np.asarray(T_start, dtype=float).reshape(len(sps), 4, 4))
+             else np.asarray(T_start, dtype=float))
+    if start.shape != (len(sps), 4, 4):
+        raise ValueError(f"FK needs one (4, 4) warm start per SP ({len(sps)} SPs), got shape {start.shape}")
     T, its, residual = _newton(sps, lengths, start)
     return tuple(FKResult(T[i], FKStatus.CONVERGED, int(its[i]), float(residual[i])) if residual[i] < FK_TOL
                  else _least_squares(sps[i], lengths[i], start[i], (T[i], int(its[i]), float(residual[i])))
