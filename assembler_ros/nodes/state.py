@@ -2,8 +2,8 @@
 
 Thin on purpose: JointState -> (N, 6) leg lengths, per-SP forward kinematics
 (``core.fk.chain_forward_kinematics``: Newton-Raphson warm-started from the last solution,
-the rest pose at first), the model's leg forces at that pose (``core.statics``) against the load cells. Interfaces
-(relative names, node ``state``):
+the rest pose at first), the model's leg forces at that pose (``core.statics``) against the
+load cells. Interfaces (relative names, node ``state``):
 
 - sub ``joint_states`` sensor_msgs/JointState (leg driver): joints ``sp<i>_leg<j>`` in any
   order, position m, effort N (compression positive);
@@ -147,7 +147,7 @@ class StateNode(Node):
         """s, JointState received (rmw timestamp) to its plates published, of up to the last FK_WINDOW poses."""
         return list(self._latencies)
 
-    def _on_joint_state(self, msg: JointState, info: Any) -> None:
+    def _on_joint_state(self, msg: JointState, info: dict[str, int]) -> None:  # info: rclpy's MessageInfo
         settings = self.params.settings
         stamp: Time = msg.header.stamp
         t0 = time.perf_counter()
