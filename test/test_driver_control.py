@@ -19,6 +19,7 @@ from assembler_ros.sim.simulator import SimConfig, Simulator
 
 pytestmark = pytest.mark.usefixtures("leak_check")
 PROTO = load_protocol()
+SEND_JITTER = 1.05  # a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms
 
 
 class Rig:
@@ -59,16 +60,18 @@ class Rig:
         assert result.ok, result.message
         return duration
 
-    def sent_setpoints(self):
-        """(K, 24) m: every complete set of HostSetpoint frames seen on the bus so far."""
-        groups, rows = {}, []
+    def sent_setpoints(self, times: bool = False):
+        """(K, 24) m: every complete set of HostSetpoint frames seen on the bus since the last
+        call; with ``times``, (K,) s bus timestamps of each set's last frame first."""
+        groups, rows, stamps = {}, [], []
         while (msg := self.sniffer.recv(timeout=0)) is not None:
             frame = PROTO.decode(msg)
             if isinstance(frame, P.SetpointFrame):
                 groups[frame.group] = frame.positions
                 if frame.group == 7 and len(groups) == 8:
                     rows.append(np.concatenate([groups[g] for g in range(8)]))
-        return np.array(rows)
+                    stamps.append(msg.timestamp)
+        return (np.array(stamps), np.array(rows)) if times else np.array(rows)
 
 
 @pytest.fixture
@@ -126,8 +129,10 @@ def test_stop_brakes_holds_and_latches_until_enable(rig, wait_until, leg_motion)
     assert snap.goals[-1].state is GoalState.CANCELED and snap.latch.text == "stopped by request"
     wait_until(lambda: np.array_equal(r.snap().setpoints, snap.setpoints) and r.snap().setpoint_stamp >
                snap.setpoint_stamp + 2 * r.config.period, 1.0, "holding")
-    speeds = np.abs(np.diff(r.sent_setpoints()[:, 0])) / r.config.period
-    assert speeds[-1] == 0.0 and np.max(speeds) <= r.config.velocity_max * 1.01
+    # over the real time between sets: a late control cycle samples the ramp further on
+    t, sent = r.sent_setpoints(times=True)
+    speeds = np.abs(np.diff(sent[:, 0])) / np.diff(t)
+    assert speeds[-1] == 0.0 and np.max(speeds) <= r.config.velocity_max * SEND_JITTER
     _, points = leg_motion(snap.positions, start, r.config.velocity_max)
     assert r.driver.submit(LEG_NAMES, points).ok
     refused = r.driver.execute()
