@@ -19,6 +19,7 @@ from assembler_ros.nodes.conversions import (
     joint_order,
     joint_trajectory_msg,
     joint_values,
+    linear_leg_move,
     markers_msg,
     path_msg,
     plate_frame,
@@ -204,3 +205,17 @@ def test_joint_values_refuse_nan_and_wrong_lengths():
     msg.position[7] = math.nan
     with pytest.raises(ConversionError, match=r"position of \['sp1_leg1'\] is not finite"):
         joint_values(msg, "position", order, names)
+
+
+def test_linear_leg_move_runs_the_furthest_leg_at_the_speed():
+    start, goal = np.full(24, 0.45), np.full(24, 0.45)
+    goal[5] += 0.02
+    goal[9] -= 0.01
+    names = [f"sp{i // 6}_leg{i % 6}" for i in range(24)]
+    msg = linear_leg_move(names, start, goal, 0.01)
+    assert list(msg.joint_names) == names and len(msg.points) == 2
+    first, last = msg.points
+    assert (first.time_from_start.sec, first.time_from_start.nanosec) == (0, 0)
+    assert last.time_from_start.sec + 1e-9 * last.time_from_start.nanosec == pytest.approx(2.0)  # 0.02 m at 0.01 m/s
+    assert list(first.positions) == start.tolist() and list(last.positions) == goal.tolist()
+    assert not first.velocities and not last.velocities  # positions only: the driver interpolates linearly

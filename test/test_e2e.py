@@ -22,14 +22,14 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 from std_msgs.msg import Header
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from assembler_ros import launch
 from assembler_ros.client import StackClient, StackError, pose_stamped
 from assembler_ros.core.config import load_config
 from assembler_ros.core.transforms import rotation_angle
 from assembler_ros.nodes.common import STATE_QOS
-from assembler_ros.nodes.conversions import duration_msg, pose_array_to_plates
+from assembler_ros.nodes.conversions import linear_leg_move, pose_array_to_plates
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -128,12 +128,9 @@ def _leg_move(stack: Stack, trajectory: JointTrajectory) -> JointTrajectory:
     straight line in leg space at half velocity_max."""
     js = stack.client.joint_states.msg
     measured = dict(zip(js.name, js.position))
-    start = np.array([measured[n] for n in trajectory.joint_names])
-    goal = np.array(trajectory.points[0].positions)
-    duration = max(float(np.max(np.abs(goal - start))) / (0.5 * load_config().velocity_max), 0.1)
-    return JointTrajectory(joint_names=list(trajectory.joint_names), points=[
-        JointTrajectoryPoint(positions=start.tolist(), time_from_start=duration_msg(0.0)),
-        JointTrajectoryPoint(positions=goal.tolist(), time_from_start=duration_msg(duration))])
+    start = [measured[n] for n in trajectory.joint_names]
+    return linear_leg_move(trajectory.joint_names, start, trajectory.points[0].positions,
+                           0.5 * load_config().velocity_max)
 
 
 def test_plan_trajectory_then_execute_ends_at_the_planned_plates_with_the_planned_forces(stack):

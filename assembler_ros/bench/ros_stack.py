@@ -4,7 +4,8 @@ Each part starts the nodes it needs as deployed (``assembler_ros.launch``) and t
 through a StackClient, on a ROS domain picked for the run: 1. ``/planner/plan_pose`` round
 trip (target p50 <= 100 ms); 2. the state node fed JointStates at each of ``--rates``
 (target >= 100 Hz, <= 2 ms), each rate then the same for ``bench.relay`` (the floor: no
-FK); 3. CAN feedback -> /state/plates with the leg driver (``simulate:=true``). Prints the tables, writes ``results.md`` with command, machine, load.
+FK); 3. CAN feedback -> /state/plates with the leg driver (``simulate:=true``). Prints the
+tables, writes ``results.md`` with command, machine, load.
 """
 
 from __future__ import annotations
@@ -25,12 +26,11 @@ from typing import IO, Any, Callable
 import numpy as np
 import yaml
 from action_msgs.msg import GoalStatus
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray
 from nav_msgs.srv import GetPlan
 from rclpy.utilities import get_rmw_implementation_identifier
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from assembler_ros.bench import machine_line, write_results
 from assembler_ros.can.legs import LEG_NAMES
@@ -43,6 +43,7 @@ from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import make_transform, rotvec_to_matrix, taa_to_transform
 from assembler_ros.launch import Launch, NodeSpec, packaged_config_dir, stack
 from assembler_ros.nodes.common import STATE_QOS
+from assembler_ros.nodes.conversions import linear_leg_move
 
 DEFAULT_OUT = "bench/results/ros_stack"
 PLAN_P50_TARGET = 0.100  # s, plan_pose round trip p50
@@ -278,11 +279,7 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
     def move(goal: np.ndarray) -> str:
         """Send and execute a linear move from the measured lengths to ``goal``; its goal id."""
         start = np.array(client.joint_states.msg.position)
-        duration = float(np.max(np.abs(goal - start))) / (0.8 * velocity_max)
-        end = Duration(sec=int(duration), nanosec=int((duration - int(duration)) * 1e9))
-        accepted = client.send_trajectory(JointTrajectory(joint_names=list(LEG_NAMES), points=[
-            JointTrajectoryPoint(positions=start.tolist(), time_from_start=Duration()),
-            JointTrajectoryPoint(positions=goal.tolist(), time_from_start=end)]))
+        accepted = client.send_trajectory(linear_leg_move(LEG_NAMES, start, goal, 0.8 * velocity_max))
         client.execute()
         return accepted.rsplit(" ", 1)[1]  # "accepted as goal <uuid>"
 
@@ -411,8 +408,8 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], floor: l
         "Node latency mean: its `latency_ms_mean` (JointState rmw receive to plates published, in the node, last "
         "100, /diagnostics); node FK mean: its `fk_ms_mean`; node CPU: the node's process, share of one core. "
         "Row `relay`: `assembler_ros.bench.relay` in the state node's place, run right after it at each rate; it "
-        "answers each JointState with fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): the floor "
-        "of this latency on this machine.", "",
+        "answers each JointState with fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): "
+        "the floor of this latency on this machine.", "",
         *state_rows, "",
         "## 3. End to end: CAN feedback frame to published plate poses", "",
         f"Leg driver (`simulate:=true`: simulator in its process on python-can's virtual bus; rate_hz "

@@ -13,7 +13,8 @@ _SMALL = 1e-8  # rad: below this, Rodrigues uses its Taylor series
 
 
 def skew(v: np.ndarray) -> np.ndarray:
-    """[v], the (..., 3, 3) cross-product matrices of (..., 3) vectors: ``skew(v) @ u == cross(v, u)``."""
+    """[v], the (..., 3, 3) cross-product matrices of (..., 3) vectors:
+    ``skew(v) @ u == cross(v, u)``."""
     v = np.asarray(v, dtype=float)
     K = np.zeros(v.shape + (3,))
     K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
@@ -118,4 +119,3 @@ def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 def rotation_angle(R: np.ndarray) -> float:
     """Angle in [0, pi] rad of a rotation matrix."""
     return float(np.linalg.norm(matrix_to_rotvec(R)))
-

@@ -136,6 +136,16 @@ def joint_trajectory_msg(arrays: JointTrajectoryArrays) -> JointTrajectory:
     return JointTrajectory(header=Header(frame_id=BASE_FRAME), joint_names=list(arrays.joint_names), points=points)
 
 
+def linear_leg_move(joint_names: list[str], start: np.ndarray, goal: np.ndarray, speed: float) -> JointTrajectory:
+    """A two-point JointTrajectory, positions only (the driver interpolates linearly): ``start``
+    (M,) m at t = 0 to ``goal`` (M,) m, the leg moving furthest at ``speed`` m/s > 0."""
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    duration = max(float(np.max(np.abs(goal - start))) / speed, 1e-3)  # a trajectory needs a duration
+    return JointTrajectory(joint_names=list(joint_names), points=[
+        JointTrajectoryPoint(positions=start.tolist(), time_from_start=duration_msg(0.0)),
+        JointTrajectoryPoint(positions=goal.tolist(), time_from_start=duration_msg(duration))])
+
+
 def plate_trajectory_msg(plates: np.ndarray, times: np.ndarray) -> MultiDOFJointTrajectory:
     """MultiDOFJointTrajectory of the moving plates: (K, N + 1, 4, 4) waypoint stacks at
     (K,) s; joint ``plate<i>`` (i = 1..N) carries plate i's pose in base_link. No
