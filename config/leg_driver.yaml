@@ -14,8 +14,10 @@ leg_driver:
     path_tolerance: 0.005     # m, measured vs commanded while executing
     goal_tolerance: 0.0001    # m, measured vs final point for success
     command_timeout: 1.0      # s, for all 24 actuators to confirm an enable
+    trajectory_duration_max: 600.0  # s, longest trajectory accepted
+    trajectory_points_max: 2000     # most points a trajectory may have
     thread_priority: 50       # SCHED_FIFO priority of the control thread; 0 = normal scheduling
     assembler_config: ""      # robot description file; "" = packaged config/assembler.yaml
-    publish_rate_hz: 50.0     # joint_states and setpoints publishing
-    diagnostics_period: 1.0   # s between periodic /diagnostics (plus one on every change)
+    publish_rate_hz: 50.0     # Hz, joint_states and setpoints publishing; 1 .. rate_hz
+    diagnostics_period: 1.0   # s between periodic /diagnostics (plus one on every change); 0.01 .. 3600
     simulate: false           # run the simulator in this process (interface virtual only)

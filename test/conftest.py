@@ -84,7 +84,7 @@ def leak_check():
     assert not opened, f"virtual CAN channels left open: {opened}"
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def wait_until():
     """``wait_until(predicate, timeout, what)``: poll every 10 ms; fail naming ``what``
     after ``timeout`` s. Returns the predicate's last (truthy) value."""

@@ -90,3 +90,21 @@ def test_quick_stop_conditions_come_first():
     m.received["feedback"][:] = NOW - 1.0
     m.forces[0] = 1000.0
     assert check(m)[0].action is Action.QUICK_STOP
+
+
+def test_a_leg_lagging_behind_its_recent_setpoints_is_on_the_path():
+    """The path error was |measured - last setpoint|: feedback up to 3 cycles old at 0.025 m/s ate
+    0.75 mm of the tolerance (a re-plan was aborted at 5.02 mm with ~3.3 mm of normal lag). Now
+    the error is the distance to the range of the last 3 sets; a leg off that range still trips."""
+    m = healthy()
+    m.positions[:] = 0.48
+    step = CFG.velocity_max * CFG.period  # 0.25 mm a cycle
+    recent = 0.48 + step * np.arange(2, 5)[:, None] * np.ones(24)  # the leg 2 cycles behind the oldest
+    tight = CFG.replace(path_tolerance=0.0003)
+    moving = Execution(1.0, 2.0, recent)
+    assert [c for c in monitor(m, NOW, tight, 0.1, Mode.EXECUTING, [], 0, "", moving)
+            if c.text.startswith("path")][0].text.startswith("path tolerance: sp0_leg0 is 0.50 mm")
+    m.positions[:] = 0.48 + 2 * step  # at the oldest recent set: lagging, on the path
+    assert monitor(m, NOW, tight, 0.1, Mode.EXECUTING, [], 0, "", moving) == []
+    last_only = Execution(1.0, 2.0, recent[-1])  # the old reference flags the same lag
+    assert monitor(m, NOW, tight, 0.1, Mode.EXECUTING, [], 0, "", last_only) != []

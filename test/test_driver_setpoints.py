@@ -46,3 +46,20 @@ def test_brake_decelerates_at_the_limit_to_rest():
     assert round(0.025 / (a * dt)) <= steps <= round(0.025 / (a * dt)) + 1  # 0.025 / a s, plus a crumb
     v0 = np.linspace(-0.025, 0.025, 24)
     np.testing.assert_allclose(p - start, np.sign(v0) * v0 ** 2 / (2 * a), atol=a * dt ** 2 / 2)  # last step
+
+
+def test_a_brake_step_after_a_frozen_loop_travels_at_most_the_stopping_distance():
+    """A 2 s freeze while moving at velocity_max: one step of the old ramp (0.5 v dt) went 25 mm.
+    The exact ramp goes v^2 / (2 a) = 3.125 mm however long the gap, and the control loop
+    caps the step's interval at step_interval_max, which the guard enforces."""
+    p, v = np.full(24, 0.48), np.full(24, CFG.velocity_max)
+    stop_distance = CFG.velocity_max ** 2 / (2 * CFG.acceleration_max)
+    p2, v2 = brake(p, v, 2.0, CFG.acceleration_max)
+    np.testing.assert_allclose(p2 - p, stop_distance, rtol=1e-12)
+    assert not np.any(v2)
+    capped = CFG.step_interval_max
+    p3, _ = brake(p, v, capped, CFG.acceleration_max)
+    assert setpoint_violation(p3, p, 2.0, CFG) is None
+    assert np.all(p3 - p <= CFG.velocity_max * capped)
+    # the guard: a step sized by the whole 2 s gap is a jump, refused
+    assert re.search("above velocity_max", setpoint_violation(p2, p, 2.0, CFG))

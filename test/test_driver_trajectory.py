@@ -102,3 +102,36 @@ def test_a_length_the_wire_rounds_onto_a_limit_is_at_the_limit():
     beyond = np.where(np.arange(24) == 3, CFG.length_max + 1e-6, 0.48)
     with pytest.raises(TrajectoryError, match="position of sp0_leg3 0.580435 m is outside"):
         validate(LEG_NAMES, pts((0.0, beyond), (1.0, beyond)), CFG)
+
+
+@pytest.mark.parametrize("points, reason", [
+    (pts((0.0, MID), (float(2 ** 31 - 1), MID)), r"the last point is at 2\.14748e\+09 s, beyond "
+                                                 r"trajectory_duration_max 600 s"),
+    ([TrajectoryPoint(1e-3 * (k + 1), list(MID)) for k in range(CFG.trajectory_points_max + 1)],
+     "2001 points, more than trajectory_points_max 2000"),
+])
+def test_oversized_trajectories_are_rejected_before_any_allocation(points, reason, monkeypatch):
+    # the curve is never built: sized by the duration, it could not be (2^31 s: 8.6e11 samples)
+    monkeypatch.setattr(Plan, "__init__", lambda *a: pytest.fail("the curve was built"))
+    with pytest.raises(TrajectoryError, match=reason):
+        validate(LEG_NAMES, points, CFG)
+
+
+def test_the_longest_accepted_trajectory_is_checked_in_chunks():
+    """At trajectory_duration_max the sample grid is 240,000 samples: evaluated CHECK_CHUNK at a time."""
+    from assembler_ros.driver import trajectory
+
+    calls = []
+    sample = Plan.sample
+
+    def counting(self, t):
+        calls.append(np.size(t))
+        return sample(self, t)
+
+    end = CFG.trajectory_duration_max
+    rows = pts((0.0, MID), (end / 2, MID + 0.002), (end, MID))
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(Plan, "sample", counting)
+        validate(LEG_NAMES, rows, CFG)
+    assert max(calls) <= trajectory.CHECK_CHUNK
+    assert sum(calls) >= end / CFG.period * trajectory.SAMPLES_PER_CYCLE

@@ -292,3 +292,9 @@ def test_request_while_busy_is_refused_and_the_node_stays_responsive(ros):
         assert len(done.plan.poses) > 2
     finally:
         assert set_parameter(ros, "method", "auto").successful
+
+
+def test_a_diagnostics_period_that_overflows_the_timer_is_refused(config):
+    """diagnostics_period 1e12 s passed the rules and killed the planner: int64 ns overflow."""
+    with pytest.raises(ConfigError, match=r"diagnostics_period: must lie in \[0.01, 3600\] \(s\)"):
+        planner_settings({**NODE_DEFAULTS, "diagnostics_period": 1e12}, config)

@@ -27,6 +27,8 @@ STALE_CYCLES = 3  # feedback / load-cell data older than this many cycles -> sto
 STATUS_STALE_PERIODS = 3  # actuator status older than this many status periods -> stop and hold
 TIMEOUT_FACTOR = 1.1  # execution running past TIMEOUT_FACTOR * duration + TIMEOUT_MARGIN -> abort
 TIMEOUT_MARGIN = 0.5  # s
+TRAJECTORY_DURATION_CAP = 3600.0  # s: the validation's grid, checked in chunks, stays under 15 M samples
+TRAJECTORY_POINTS_CAP = 10_000  # building the curve of this many points holds the GIL about 30 ms
 LIMIT_SLACK = 0.5e-6  # m: half the wire's 1 um step; a length that rounds onto a limit is at the limit
 
 
@@ -49,6 +51,8 @@ class DriverConfig:
         path_tolerance: m, measured vs commanded length while executing (beyond: abort).
         goal_tolerance: m, measured vs final length for success.
         command_timeout: s, for the actuators to confirm an enable.
+        trajectory_duration_max: s, longest trajectory accepted; trajectory_points_max: most
+            points accepted. Both bound the validation's work and memory before it starts.
         thread_priority: SCHED_FIFO priority of the control thread (1..99; 0 = normal
             scheduling), as ros2_control's controller manager; without the privilege the
             driver warns and runs with normal scheduling.
@@ -67,6 +71,8 @@ class DriverConfig:
     path_tolerance: float = 0.005
     goal_tolerance: float = 0.0001
     command_timeout: float = 1.0
+    trajectory_duration_max: float = 600.0
+    trajectory_points_max: int = 2_000
     thread_priority: int = 50
     length_min: float = 0.38044
     length_max: float = 0.580434
@@ -84,8 +90,13 @@ class DriverConfig:
         if isinstance(self.thread_priority, bool) or not isinstance(self.thread_priority, int) \
                 or not 0 <= self.thread_priority <= 99:
             raise ConfigError(f"thread_priority: expected an integer in [0, 99], got {self.thread_priority!r}")
+        if isinstance(self.trajectory_points_max, bool) or not isinstance(self.trajectory_points_max, int) \
+                or not 2 <= self.trajectory_points_max <= TRAJECTORY_POINTS_CAP:
+            raise ConfigError(f"trajectory_points_max: expected an integer in [2, {TRAJECTORY_POINTS_CAP}], "
+                              f"got {self.trajectory_points_max!r}")
         for name in ("rate_hz", "max_bus_load", "velocity_max", "acceleration_max", "start_tolerance",
-                     "path_tolerance", "goal_tolerance", "command_timeout", "length_min", "length_max", "force_limit"):
+                     "path_tolerance", "goal_tolerance", "command_timeout", "trajectory_duration_max",
+                     "length_min", "length_max", "force_limit"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ConfigError(f"{name}: expected a finite number > 0, got {v!r}")
@@ -105,6 +116,9 @@ class DriverConfig:
                               f"{protocol.force_full_scale} N, or an overload could not be seen")
         if self.command_timeout > 10:
             raise ConfigError(f"command_timeout: at most 10 s, got {self.command_timeout}")
+        if self.trajectory_duration_max > TRAJECTORY_DURATION_CAP:
+            raise ConfigError(f"trajectory_duration_max: at most {TRAJECTORY_DURATION_CAP:g} s, "
+                              f"got {self.trajectory_duration_max}")
         load = self.bus_load
         if not load.ok:
             raise ConfigError(f"rate_hz: {self.rate_hz} Hz refused: {load.describe()}")
@@ -113,6 +127,13 @@ class DriverConfig:
     def period(self) -> float:
         """s, one control cycle."""
         return 1.0 / self.rate_hz
+
+    @property
+    def step_interval_max(self) -> float:
+        """s, the longest interval one setpoint step may span (STALE_CYCLES periods). After a
+        longer gap the actuators have been holding their last setpoint (or quick-stopped), so
+        a step sized by the whole gap would be a jump, not the continuation of a motion."""
+        return STALE_CYCLES * self.period
 
     def outside_limits(self, lengths: np.ndarray) -> np.ndarray:
         """Mask of ``lengths`` (..., 24) m beyond [length_min, length_max] by more than

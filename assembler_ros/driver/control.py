@@ -45,7 +45,7 @@ from assembler_ros.can.protocol import (
     ProtocolError,
     StatusFrame,
 )
-from assembler_ros.driver.config import DriverConfig, packaged_protocol
+from assembler_ros.driver.config import STALE_CYCLES, DriverConfig, packaged_protocol
 from assembler_ros.driver.measurements import Measurements
 from assembler_ros.driver.safety import TRACKING, Action, Condition, Execution, Level, Mode, monitor
 from assembler_ros.driver.setpoints import brake, setpoint_violation
@@ -172,6 +172,7 @@ class LegDriver:
         self._hold: np.ndarray | None = None
         self._sent: np.ndarray | None = None
         self._sent_v = np.zeros(NUM_LEGS)
+        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=STALE_CYCLES)  # for the path check
         self._sent_t = 0.0
         self._sent_stamp = 0.0
         self._plan: Plan | None = None
@@ -261,7 +262,14 @@ class LegDriver:
             return [e for e in self._events if e[0] > seq]
 
     def submit(self, joint_names: Sequence[str], points: Sequence[TrajectoryPoint]) -> Result:
-        """Validate a trajectory (in the caller's thread) and load it for :meth:`execute`."""
+        """Validate a trajectory (in the caller's thread) and load it for :meth:`execute`.
+
+        The busy check comes first: a trajectory sent during an execution is rejected at
+        once, before any of its points is read (the loop checks again when loading)."""
+        if self._snapshot.mode is Mode.EXECUTING:
+            busy = self._call(self._h_busy)
+            if not busy.ok:
+                return busy
         try:
             trajectory = validate(joint_names, points, self.config)
         except TrajectoryError as e:
@@ -281,6 +289,9 @@ class LegDriver:
                           (f" (last rejected: {self._last_rejection})" if self._last_rejection else ""))
         if hold is None:
             return Result(False, f"not enabled (mode {self._mode.value}): call enable first")
+        mismatch = self._start_mismatch(loaded[0], self._snapshot.positions)
+        if mismatch is not None:  # before the curve check, which would blame the speed
+            return self.reject(mismatch)
         try:
             plan = Plan(loaded[0], hold)
             plan.check(self.config)
@@ -422,7 +433,7 @@ class LegDriver:
         self._serve_requests(now)
         execution = None
         if self._mode is Mode.EXECUTING:
-            execution = Execution(now - self._t0, self._plan.duration, self._sent)
+            execution = Execution(now - self._t0, self._plan.duration, np.array(self._recent))
         self._conditions = monitor(self._meas, now, self.config, self._status_period, self._mode,
                                    self._bus_faults, self._tx_failed_cycles, self._tx_error, execution)
         self._bus_faults = []
@@ -524,7 +535,8 @@ class LegDriver:
                     return self._hold, zero
             return p, v
         if self._mode is Mode.STOPPING:
-            p, v = brake(self._sent, self._sent_v, now - self._sent_t, self.config.acceleration_max)
+            dt = min(now - self._sent_t, self.config.step_interval_max)  # the guard's cap: no jump after a freeze
+            p, v = brake(self._sent, self._sent_v, dt, self.config.acceleration_max)
             if not np.any(v):
                 self._hold = p
                 self._set_mode(Mode.HOLD)
@@ -542,6 +554,7 @@ class LegDriver:
             if self._mode is Mode.STOPPING:
                 self._set_mode(Mode.HOLD)
         self._sent, self._sent_v, self._sent_t, self._sent_stamp = p, v, now, time.time()
+        self._recent.append(p)
         for msg in self.protocol.setpoints(p):
             self._send(msg)
 
@@ -622,11 +635,28 @@ class LegDriver:
         self._event(Level.WARN, reason)
         return Result(False, reason)
 
+    def _start_mismatch(self, trajectory: Trajectory, measured: np.ndarray) -> str | None:
+        """Why ``trajectory`` cannot start from the ``measured`` (24,) m lengths, or None."""
+        error = np.abs(trajectory.positions[0] - measured)
+        k = int(np.nanargmax(error)) if np.any(np.isfinite(error)) else 0
+        if not error[k] <= self.config.start_tolerance:
+            return (f"trajectory rejected at execute: its start is {1e3 * error[k]:.3f} mm from the measured "
+                    f"length of {names_of([k])} (start_tolerance {1e3 * self.config.start_tolerance:g} mm): "
+                    f"it was planned from another pose than the robot's; plan again from the measured one")
+        return None
+
+    def _h_busy(self, now: float) -> Result:
+        """The busy rejection of a trajectory sent during an execution (Result ok if none runs)."""
+        if self._mode is not Mode.EXECUTING:
+            return Result(True, "not executing")
+        left = self._plan.duration - (now - self._t0)
+        return self._h_reject(now, f"trajectory rejected: busy executing another ({max(left, 0):.2f} s "
+                                   f"left); stop it first or wait (one trajectory at a time)")
+
     def _h_load(self, now: float, trajectory: Trajectory) -> Result:
-        if self._mode is Mode.EXECUTING:
-            left = self._plan.duration - (now - self._t0)
-            return self._h_reject(now, f"trajectory rejected: busy executing another ({max(left, 0):.2f} s "
-                                       f"left); stop it first or wait (one trajectory at a time)")
+        busy = self._h_busy(now)
+        if not busy.ok:
+            return busy
         if self._loaded is not None:
             self._set_goal(self._loaded[1], GoalState.CANCELED, "replaced by a newer trajectory before execute")
         goal_id = uuid.uuid4().bytes
@@ -649,12 +679,9 @@ class LegDriver:
         blocking = [c.text for c in self._conditions if c.action is not Action.NONE]
         if blocking:
             return Result(False, "unsafe to start: " + "; ".join(blocking))
-        error = np.abs(loaded[0].positions[0] - self._meas.positions)
-        k = int(np.argmax(error))
-        if error[k] > self.config.start_tolerance:
-            reason = (f"trajectory rejected at execute: its start is {1e3 * error[k]:.3f} mm from the measured "
-                      f"length of {names_of([k])} (start_tolerance {1e3 * self.config.start_tolerance:g} mm)")
-            return self._h_reject(now, reason)
+        mismatch = self._start_mismatch(loaded[0], self._meas.positions)
+        if mismatch is not None:
+            return self._h_reject(now, mismatch)
         self._plan, self._t0 = plan, now
         self._goal_id = loaded[1]
         self._loaded = None  # a trajectory runs once
@@ -699,6 +726,7 @@ class LegDriver:
         if reason is not None:
             return Result(False, f"cannot enable: cannot hold the measured lengths: {reason}")
         self._hold, self._sent = hold, None  # holding where the legs are is never a jump
+        self._recent.clear()
         self._command = _PendingCommand(Command.ENABLE)
         self._enable_future = fut
         self._set_mode(Mode.ENABLING)

@@ -65,7 +65,12 @@ class Condition:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Execution:
-    """An execution in progress: elapsed and planned duration s, setpoints (24,) m now."""
+    """An execution in progress: elapsed and planned duration s; setpoints (W, 24) m, the
+    last W sets sent, oldest first (or (24,), the last alone).
+
+    The measured lengths answer a heartbeat that went out after the last set, and under load
+    up to STALE_CYCLES cycles late: a leg anywhere between its recent setpoints lags, it does
+    not leave the path. Its path error is the distance to that range."""
 
     elapsed: float
     duration: float
@@ -152,7 +157,8 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
 
 def _execution(m: Measurements, e: Execution, config: DriverConfig) -> list[Condition]:
     out = []
-    error = np.abs(m.positions - e.setpoints)
+    recent = np.atleast_2d(e.setpoints)
+    error = np.maximum(np.maximum(np.min(recent, axis=0) - m.positions, m.positions - np.max(recent, axis=0)), 0.0)
     k = int(np.nanargmax(error)) if np.any(np.isfinite(error)) else 0
     if error[k] > config.path_tolerance:
         out.append(Condition(Level.ERROR, Action.HOLD,

@@ -10,6 +10,11 @@ or all absent), finite values, strictly increasing times from >= 0, positions in
 rest, and then samples the interpolated curve to check it stays inside the limits
 between the points too. The first error found is raised as :class:`TrajectoryError`.
 
+The point count and the duration are bounded (``trajectory_points_max``,
+``trajectory_duration_max``) before anything is allocated, and the curve is checked in
+chunks of CHECK_CHUNK samples, so validating the largest accepted trajectory never holds
+the GIL (which the control loop needs) for more than a few ms at a time.
+
 Interpolation (:class:`Plan`) follows joint_trajectory_controller: linear with positions
 only, cubic Hermite with velocities, quintic with accelerations (scipy BPoly). Execution
 starts at the driver's current (held) setpoint at t = 0, at rest; a first point at
@@ -22,13 +27,14 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.interpolate import BPoly
+from scipy.interpolate import BPoly, PPoly
 
 from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS, leg_index, leg_name
 from assembler_ros.driver.config import DriverConfig
 
 REST_VELOCITY = 1e-6  # m/s: an end (or t = 0 start) velocity below this counts as at rest
 SAMPLES_PER_CYCLE = 4  # the interpolated curve is checked this densely per control period
+CHECK_CHUNK = 2048  # samples evaluated per numpy call of the check (a few ms of GIL at most)
 
 
 class TrajectoryError(ValueError):
@@ -106,11 +112,13 @@ def _joint_order(joint_names: Sequence[str]) -> list[int]:
 def validate(joint_names: Sequence[str], points: Sequence[TrajectoryPoint], config: DriverConfig) -> Trajectory:
     """A checked :class:`Trajectory`, or TrajectoryError with the first problem found."""
     order = _joint_order(joint_names)
-    if len(points) == 0:
-        raise TrajectoryError("no points: a trajectory needs at least one")
+    check_size(len(points), config)
     times = np.array([float(p.time_from_start) for p in points])
     if not np.all(np.isfinite(times)):
         raise TrajectoryError("time_from_start is not finite")
+    if times[-1] > config.trajectory_duration_max:
+        raise TrajectoryError(f"the last point is at {times[-1]:.6g} s, beyond trajectory_duration_max "
+                              f"{config.trajectory_duration_max:g} s")
     if times[0] < 0:
         raise TrajectoryError(f"point 0: time_from_start {times[0]} s is negative")
     steps = np.diff(times)
@@ -140,6 +148,16 @@ def validate(joint_names: Sequence[str], points: Sequence[TrajectoryPoint], conf
     traj = Trajectory(times, positions, velocities, accelerations)
     Plan(traj, positions[0]).check(config)  # the curve between the points, from its own start
     return traj
+
+
+def check_size(num_points: int, config: DriverConfig) -> None:
+    """TrajectoryError unless 1 <= ``num_points`` <= trajectory_points_max: checked first,
+    before a point is read."""
+    if num_points == 0:
+        raise TrajectoryError("no points: a trajectory needs at least one")
+    if num_points > config.trajectory_points_max:
+        raise TrajectoryError(f"{num_points} points, more than trajectory_points_max "
+                              f"{config.trajectory_points_max}")
 
 
 def _check_bounds(positions: np.ndarray, config: DriverConfig, where) -> None:
@@ -172,8 +190,10 @@ class Plan:
         self.trajectory = trajectory
         self.duration = trajectory.duration
         self.final = trajectory.positions[-1].copy()
-        self._curve = BPoly.from_derivatives(np.concatenate([[0.0], times]),
-                                             np.concatenate([np.stack(start_derivatives)[None], knots]))
+        bernstein = BPoly.from_derivatives(np.concatenate([[0.0], times]),
+                                           np.concatenate([np.stack(start_derivatives)[None], knots]))
+        # the same polynomials in the power basis: evaluated by Horner, far faster for quintics
+        self._curve = PPoly.from_bernstein_basis(bernstein)
         self._speed = self._curve.derivative()
 
     def sample(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -185,11 +205,13 @@ class Plan:
         """TrajectoryError if the curve leaves the leg limits or exceeds velocity_max anywhere
         on a grid of SAMPLES_PER_CYCLE samples per control period plus the knots."""
         grid = np.arange(0.0, self.duration, config.period / SAMPLES_PER_CYCLE)
-        t = np.unique(np.concatenate([grid, self.trajectory.times, [self.duration]]))
-        p, v = self.sample(t)
-        _check_bounds(p, config, lambda k: f"interpolated at t = {t[k]:.3f} s")
-        k, j = np.unravel_index(np.argmax(np.abs(v)), v.shape)
-        if abs(v[k, j]) > config.velocity_max:
-            raise TrajectoryError(f"interpolated at t = {t[k]:.3f} s: {leg_name(j)} moves at "
-                                  f"{abs(v[k, j]):.6g} m/s, above velocity_max {config.velocity_max} m/s "
-                                  f"(slow the trajectory down)")
+        t_all = np.unique(np.concatenate([grid, self.trajectory.times, [self.duration]]))
+        for start in range(0, len(t_all), CHECK_CHUNK):
+            t = t_all[start:start + CHECK_CHUNK]
+            p, v = self.sample(t)
+            _check_bounds(p, config, lambda k: f"interpolated at t = {t[k]:.3f} s")
+            k, j = np.unravel_index(np.argmax(np.abs(v)), v.shape)
+            if abs(v[k, j]) > config.velocity_max:
+                raise TrajectoryError(f"interpolated at t = {t[k]:.3f} s: {leg_name(j)} moves at "
+                                      f"{abs(v[k, j]):.6g} m/s, above velocity_max {config.velocity_max} m/s "
+                                      f"(slow the trajectory down)")

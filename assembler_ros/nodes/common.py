@@ -25,6 +25,9 @@ STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durabil
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 SPIN_PERIOD = 0.1  # s: the longest a BackgroundSpinner takes to notice stop()
+#: s, the range of a node timer's period: rclpy keeps it in int64 ns (1e12 s overflows and
+#: kills the node), and a Python timer much faster than 100 Hz takes the GIL from the work.
+TIMER_PERIOD_MIN, TIMER_PERIOD_MAX = 0.01, 3600.0
 
 S = TypeVar("S")
 

@@ -52,6 +52,8 @@ from assembler_ros.core.trust_region import TrustRegionSettings
 from assembler_ros.nodes.common import (
     LATCHED_QOS,
     STATE_QOS,
+    TIMER_PERIOD_MAX,
+    TIMER_PERIOD_MIN,
     BackgroundSpinner,
     ValidatedParameters,
     diagnostic_array,
@@ -129,7 +131,8 @@ def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> Planner
         ("trust.max_steps", lambda v: _integer(v) and v > 0, "must be an integer > 0"),
         ("waypoint_spacing", lambda v: _number(v) and v > 0, "must be a finite number > 0 (m)"),
         ("measured_pose_timeout", lambda v: _number(v) and v > 0, "must be a finite number > 0 (s)"),
-        ("diagnostics_period", lambda v: _number(v) and v > 0, "must be a finite number > 0 (s)"),
+        ("diagnostics_period", lambda v: _number(v) and TIMER_PERIOD_MIN <= v <= TIMER_PERIOD_MAX,
+         f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] (s)"),
     ]
     for name, ok, rule in rules:
         if not ok(values[name]):
