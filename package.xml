@@ -33,6 +33,12 @@
        (casadi-pip -> casadi, python3-cantools-pip -> cantools). -->
   <exec_depend>casadi-pip</exec_depend>
   <exec_depend>python3-cantools-pip</exec_depend>
+  <!-- Batches on a Dask cluster (assembler_ros/batch.py; used only when a
+       scheduler is given). Keys named as the Debian/Ubuntu packages: rosdistro's
+       python.yaml has none for dask yet; until it does, give rosdep install
+       skip-keys for these two and apt install python3-dask python3-distributed. -->
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

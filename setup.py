@@ -37,6 +37,8 @@ setup(
         'cantools',
         'casadi',
         'tqdm',
+        'dask',
+        'distributed',
     ],
     zip_safe=True,
     maintainer='assembler_ros maintainers',
@@ -56,5 +58,7 @@ setup(
             'assembler_sim = assembler_ros.nodes.sim:main',
             'assembler_client = assembler_ros.client:main',
         ],
+        # can.Bus(interface='ipc', channel=...): the simulator's bus between processes
+        'can.interface': ['ipc = assembler_ros.sim.ipc_bus:IpcBus'],
     },
 )

@@ -18,6 +18,7 @@ from typing import Any, Callable, Iterable, Iterator, TextIO
 import numpy as np
 from tqdm import tqdm
 
+from assembler_ros import batch
 from assembler_ros.core import datasets
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.core.evaluation import PoseReport, evaluate
@@ -109,8 +110,9 @@ def _write_lines(path: str | None, docs: Iterable[dict]) -> None:
             out.close()
 
 
-def _progress(items: list, desc: str) -> Iterable:
-    return tqdm(items, desc=desc, file=sys.stderr, disable=len(items) < 2, leave=False)
+def _command_line(fallback: str) -> str:
+    """The command as typed (for a report's header), else ``fallback`` (called from Python)."""
+    return "assembler " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("assembler") else fallback
 
 
 # --- commands ----------------------------------------------------------------
@@ -141,16 +143,48 @@ def _goals_from_args(args: argparse.Namespace) -> list[np.ndarray]:
         raise UsageError(str(e)) from None
 
 
+def _init_task(config: AssemblerConfig, item: tuple[str, np.ndarray]) -> dict:
+    """A batch task: (method, goal) -> the initialiser's pose document."""
+    method, goal = item
+    result = INITIALISERS[method](config, goal)
+    return to_document(evaluate(config, result.T_base_plate, _goal_matrix(goal)))
+
+
+def _run_goals(args: argparse.Namespace, config: AssemblerConfig, task: Callable, goals: list[np.ndarray],
+               items: list, row: Callable[[np.ndarray, Any], dict], desc: str) -> None:
+    """Many goals through the batch seam: ``row(goal, task result)`` to the output as each
+    finishes, with its ``index``; ``--resume`` keeps the rows already there."""
+    scheduler = batch.parse_scheduler(args.scheduler, args.workers)
+    if args.resume and args.output in (None, "-"):
+        raise UsageError("--resume: needs -o FILE (the file to complete)")
+    with batch.connect(scheduler) as cluster:  # first: a bad --scheduler leaves the output untouched
+        if args.output in (None, "-"):
+            out, done = sys.stdout, {}
+        else:
+            out, done = batch.open_rows(args.output, args.resume)
+        try:
+            for k, r in done.items():
+                if k >= len(goals):
+                    raise UsageError(f"{args.output}: row index {k} but only {len(goals)} goals; cannot resume")
+                batch.check_goal(r, goals[k], args.output)
+            todo = [(k, item) for k, item in enumerate(items) if k not in done]
+            with tqdm(total=len(items), initial=len(done), desc=desc, file=sys.stderr,
+                      disable=len(items) < 2, leave=False) as bar:
+                for k, result in batch.run(cluster, task, config, todo):
+                    batch.write_row(out, k, row(goals[k], result))
+                    bar.update(1)
+        finally:
+            if out is not sys.stdout:
+                out.close()
+
+
 def cmd_init(args: argparse.Namespace, config: AssemblerConfig) -> int:
-    initialise = INITIALISERS[args.method]
     goals = _goals_from_args(args)
-
-    def docs() -> Iterator[dict]:
-        for goal in _progress(goals, f"init {args.method}"):
-            result = initialise(config, goal)
-            yield to_document(evaluate(config, result.T_base_plate, _goal_matrix(goal)))
-
-    _write_lines(args.output, docs())
+    if args.goals is None:
+        _write_lines(args.output, [_init_task(config, (args.method, goals[0]))])
+        return 0
+    _run_goals(args, config, _init_task, goals, [(args.method, g) for g in goals],
+               lambda goal, doc: {"goal": goal.tolist(), **doc}, f"init {args.method}")
     return 0
 
 
@@ -184,21 +218,11 @@ def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
     options = OptOptions(enforce_force_max=args.enforce_force_max)
     requests = [multistart.PoseRequest(g, args.init, args.starts, args.formulation, options, seed=k)
                 for k, g in enumerate(goals)]
-    if len(requests) == 1:
-        results = iter([multistart.solve_parallel_starts(config, requests[0], args.workers)])
-    else:
-        results = multistart.solve_many(config, requests, args.workers)
-    bar = tqdm(total=len(requests), desc="pose", file=sys.stderr, disable=len(requests) < 2, leave=False)
-
-    def docs() -> Iterator[dict]:
-        for goal, result in zip(goals, results):
-            bar.update(1)
-            yield result.to_document(goal)
-
-    try:
-        _write_lines(args.output, docs())
-    finally:
-        bar.close()
+    if args.goals is None:  # one goal: its starts in parallel
+        _write_lines(args.output, [multistart.solve_parallel_starts(config, requests[0], args.workers)
+                                   .to_document(goals[0])])
+        return 0
+    _run_goals(args, config, multistart.solve, goals, requests, lambda goal, r: r.to_document(goal), "pose")
     return 0
 
 
@@ -237,20 +261,41 @@ def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
     return 0 if result.status.value == "ok" else 1
 
 
+def cmd_rom(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros import rom  # casadi: loaded only by the commands that optimise
+
+    settings = rom.RomSettings(args.shells, args.points, args.orientations, args.perturbation, tuple(args.centre),
+                               args.radius, args.alpha, tuple(sorted(set(args.payloads))))
+    try:
+        settings.check()
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    return rom.main(config, settings, Path(args.out), batch.parse_scheduler(args.scheduler, args.workers),
+                    args.resume, _command_line("assembler rom"))
+
+
 def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
     for name in ("n", "starts", "workers"):
         if getattr(args, name, 1) < 1:
             raise UsageError(f"--{name}: need at least 1, got {getattr(args, name)}")
-    command = "assembler " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("assembler") else f"assembler bench {args.bench}"
+    command = _command_line(f"assembler bench {args.bench}")
     data_dir = Path(args.datasets) if args.datasets else None
     if args.bench == "poses":
         from assembler_ros.bench import poses
 
         return poses.main(config, args.n, args.seed, args.starts, args.workers, args.literal_n,
-                          Path(args.out), data_dir, command)
+                          Path(args.out), data_dir, command, args.scheduler)
+    if args.bench == "batch":
+        from assembler_ros.bench import batch as batch_bench
+
+        if args.repeats < 1:
+            raise UsageError(f"--repeats: need at least 1, got {args.repeats}")
+        return batch_bench.main(config, args.n, args.seed, args.workers, args.schedulers, args.repeats,
+                                Path(args.out), data_dir, command)
     from assembler_ros.bench import trajectories
 
-    return trajectories.main(config, args.n, args.seed, args.workers, Path(args.out), data_dir, command)
+    return trajectories.main(config, args.n, args.seed, args.workers, Path(args.out), data_dir, command,
+                             args.scheduler)
 
 
 def _print_report(name: str, report: PoseReport, config: AssemblerConfig, note: str) -> None:
@@ -306,6 +351,17 @@ def _goal_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--goals", metavar="FILE", help="JSON Lines, each record with a 'goal' key")
 
 
+SCHEDULER_HELP = ("where many goals run: local:N (an embedded Dask cluster of N worker processes) or "
+                  "tcp://HOST:PORT (a running Dask scheduler); default: a process pool of --workers")
+
+
+def _batch_options(parser: argparse.ArgumentParser, resume: bool = True) -> None:
+    parser.add_argument("--scheduler", metavar="SPEC", help=SCHEDULER_HELP)
+    if resume:
+        parser.add_argument("--resume", action="store_true",
+                            help="keep the rows already in the output file, run only the missing goals")
+
+
 def _parser() -> argparse.ArgumentParser:
     # SUPPRESS: the options may stand before or after the command without the
     # subcommand's defaults overwriting a value given before it.
@@ -323,6 +379,8 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("init", parents=[common], help="an initialiser's pose for a goal")
     _goal_options(i)
     i.add_argument("--method", choices=sorted(INITIALISERS), default="same")
+    i.add_argument("--workers", type=int, default=1, help="processes over the goals of a file (default: 1)")
+    _batch_options(i)
     i.add_argument("-o", "--output", metavar="FILE")
     i.set_defaults(run=cmd_init)
 
@@ -342,6 +400,7 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument("--enforce-force-max", action="store_true", help="constrain max |force| <= f_max (M18)")
     o.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="processes: over goals for a file, over starts for one goal (default: all cores)")
+    _batch_options(o)
     o.add_argument("-o", "--output", metavar="FILE")
     o.set_defaults(run=cmd_pose)
 
@@ -353,12 +412,34 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("-o", "--output", metavar="FILE", help="the trajectory document (default: stdout)")
     t.set_defaults(run=cmd_trajectory)
 
+    r = sub.add_parser("rom", parents=[common], help="range of motion (Section 5.4): SIK and OPT on shells of "
+                                                     "goals, reachable volumes, payload capacity")
+    r.add_argument("--shells", type=int, default=6, help="concentric spheres of positions (default: 6)")
+    r.add_argument("--points", type=int, default=300,
+                   help="positions on the outermost sphere; inner ones in proportion to their area (default: 300)")
+    r.add_argument("--orientations", type=int, default=3,
+                   help="orientations per position: the nominal one and perturbations of it (default: 3)")
+    r.add_argument("--perturbation", type=float, default=0.35, metavar="RAD",
+                   help="angle of the perturbed orientations from the nominal one (default: 0.35)")
+    r.add_argument("--centre", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"),
+                   help="centre of the spheres, m, base frame (default: the base origin)")
+    r.add_argument("--radius", type=float, metavar="M", help="outermost sphere (default: the whole reach)")
+    r.add_argument("--alpha", type=float, metavar="M", help="alpha-shape radius (default: 1.5 sample spacings)")
+    r.add_argument("--payloads", nargs="+", type=float, default=[], metavar="KG",
+                   help="OPT again under each payload mass: the payload-capacity curve")
+    r.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    _batch_options(r)
+    r.add_argument("--out", metavar="DIR", default="rom", help="rom.jsonl, summary.json/.md, PNGs (default: rom)")
+    r.set_defaults(run=cmd_rom)
+
     b = sub.add_parser("bench", parents=[common], help="benchmarks that reproduce the paper's tables")
     bsub = b.add_subparsers(dest="bench", required=True, metavar="BENCH")
     benches = {
         "poses": ("Tables 1-2, Figures 7-8: GEN, SIK and OPT on the datasets", "goals per dataset"),
         "trajectories": ("Table 3, Figures 10-11: trust region vs naive on consecutive dataset poses",
                          "poses (= start/goal pairs) per dataset"),
+        "batch": ("goals/s of the batch seam: the default process pool vs a Dask LocalCluster, same goals",
+                  "Uniform goals"),
     }
     for name, (text, n_help) in benches.items():
         bp = bsub.add_parser(name, parents=[common], help=text)
@@ -371,9 +452,17 @@ def _parser() -> argparse.ArgumentParser:
         if name == "poses":
             bp.add_argument("--starts", type=int, default=4, help="multi-start size for goals one start leaves over f_max")
             bp.add_argument("--literal-n", type=int, default=100, help="goals per dataset solved with both formulations")
+        if name == "batch":
+            bp.add_argument("--schedulers", nargs="+", default=["pool", "local:2"], metavar="SPEC",
+                            help="pool (the default process pool of --workers), local:N or tcp://HOST:PORT")
+            bp.add_argument("--repeats", type=int, default=1, help="runs per scheduler, taken in turn")
+        else:
+            _batch_options(bp, resume=False)
     # listed for --help; main() hands `bench driver ...` to bench.driver before parsing
     bsub.add_parser("driver", help="leg driver + simulator cycle timing at 100 and 200 Hz "
                                    "(options: assembler bench driver --help)")
+    bsub.add_parser("soak", help="random motions of the simulated robot, every safety stop counted "
+                                 "(options: assembler bench soak --help)")
 
     m = sub.add_parser("demo", parents=[common], help="the main job: rest and bent-over stacks, checked")
     m.set_defaults(run=cmd_demo)
@@ -396,10 +485,14 @@ def main(argv: list[str] | None = None) -> int:
         from assembler_ros.bench import driver
 
         return driver.main(argv[2:])
+    if argv[:2] == ["bench", "soak"]:  # its own options, as bench driver
+        from assembler_ros.bench import soak
+
+        return soak.main(argv[2:])
     args = _parser().parse_args(argv)
     try:
         return args.run(args, _config(args))
-    except (UsageError, ConfigError, DocumentError) as e:
+    except (UsageError, ConfigError, DocumentError, batch.BatchError) as e:
         print(f"assembler: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -2,15 +2,15 @@
 
 ``launch/sim.py`` and ``launch/hardware.py`` are thin scripts over :func:`main`:
 
-- ``sim``: leg_driver with the simulator in its process (``simulate:=true`` on python-can's
-  ``virtual`` bus, which only reaches within one process), state, planner;
+- ``sim``: leg_driver with the simulator in a process of its own (``simulate:=true``; both
+  on the ``ipc`` bus, ``sim.ipc_bus``), state, planner;
 - ``hardware``: leg_driver on SocketCAN ``can0`` (``--channel`` to change), state, planner.
 
 One process per node, each with its parameter file from ``config/`` (``--config-dir`` for
 another set) and the overrides here; their output is relayed line by line, prefixed with
-the node's name. Ctrl-C or SIGTERM stops the planner and state node, then the leg driver
-(whose safe stop brakes and holds the legs), each with SIGINT and a bounded wait before
-SIGTERM and SIGKILL. If the leg driver exits on its own the rest are stopped; a planner or
+the node's name. Ctrl-C or SIGTERM signals the leg driver first (its safe stop brakes and
+holds the legs, on its own), then the planner and state node at once, all with SIGINT and a
+bounded wait before SIGTERM and SIGKILL: no other node's shutdown delays the brake. If the leg driver exits on its own the rest are stopped; a planner or
 state node that dies is reported and the driver runs on. Exit status: 0 after a clean
 stop of every node, else 1.
 """
@@ -24,14 +24,16 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import IO, Sequence
 
 from assembler_ros.core.config import default_config_path
 
-#: Stop order: the planner and state node first, the leg driver (the safe stop) last.
+#: Signal order: the leg driver (the safe stop brakes the legs) first, then the rest at once.
 DRIVER = "leg_driver"
-STOP_ORDER = ("planner", "state", DRIVER)
+STOP_ORDER = (DRIVER, "planner", "state")
+EXIT_POLL = 0.02  # s between looks at the stopping processes
 STOP_TIMEOUT = 10.0  # s after SIGINT before SIGTERM, then as long again before SIGKILL
 _PR_SET_PDEATHSIG = 1
 
@@ -61,7 +63,7 @@ def stack(variant: str, config_dir: Path, channel: str | None = None,
         if not (config_dir / f"{name}.yaml").is_file():
             raise FileNotFoundError(f"--config-dir: {config_dir / (name + '.yaml')} not found")
     robot = (("assembler_config", str(assembler_config)),) if assembler_config else ()
-    if variant == "sim":
+    if variant == "sim":  # simulate: the leg driver starts the simulator in a process of its own, on the ipc bus
         bus = (("interface", "virtual"), ("channel", channel or "assembler"), ("simulate", "true"))
     else:
         bus = (("interface", "socketcan"), ("channel", channel or "can0"), ("simulate", "false"))
@@ -134,18 +136,28 @@ class Launch:
                 return
 
     def stop(self, timeout: float = STOP_TIMEOUT) -> dict[str, int]:
-        """Stop every node in STOP_ORDER; their exit statuses."""
-        for name in sorted(self.processes, key=lambda n: STOP_ORDER.index(n) if n in STOP_ORDER else -1):
-            p = self.processes[name]
-            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-                if p.poll() is not None:
-                    break
-                p.send_signal(sig)
-                try:
-                    p.wait(timeout)
-                except subprocess.TimeoutExpired:
-                    self._say(f"{name} still running {timeout:g} s after {sig.name}")
-            self._say(f"{name} stopped (exit {p.returncode})")
+        """Stop every node: SIGINT to all, in STOP_ORDER, then SIGTERM and SIGKILL to those still
+        running ``timeout`` s after the last; each exit is reported as it happens. Their exit
+        statuses."""
+        order = sorted(self.processes, key=lambda n: STOP_ORDER.index(n) if n in STOP_ORDER else len(STOP_ORDER))
+        for name in order:
+            if self.processes[name].poll() is not None:
+                self._say(f"{name} stopped (exit {self.processes[name].returncode})")
+        pending = [n for n in order if self.processes[n].poll() is None]
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if not pending:
+                break
+            self._say(f"stopping: {sig.name} to {', '.join(pending)}")
+            for name in pending:
+                self.processes[name].send_signal(sig)
+            deadline = time.monotonic() + timeout
+            while pending and (sig is signal.SIGKILL or time.monotonic() < deadline):
+                for name in [n for n in pending if self.processes[n].poll() is not None]:
+                    pending.remove(name)
+                    self._say(f"{name} stopped (exit {self.processes[name].returncode})")
+                time.sleep(EXIT_POLL)
+            for name in pending:
+                self._say(f"{name} still running {timeout:g} s after {sig.name}")
         for relay in self._relays:
             relay.join(2.0)
         return {n: p.returncode for n, p in self.processes.items()}

@@ -20,4 +20,4 @@ leg_driver:
     assembler_config: ""      # robot description file; "" = packaged config/assembler.yaml
     publish_rate_hz: 50.0     # Hz, joint_states and setpoints publishing; 1 .. rate_hz
     diagnostics_period: 1.0   # s between periodic /diagnostics (plus one on every change); 0.01 .. 3600
-    simulate: false           # run the simulator in this process (interface virtual only)
+    simulate: false           # start the simulator in a process of its own, on the ipc bus (interface virtual only)

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Start the simulated Assembler: leg_driver with the in-process simulator on
-python-can's virtual bus, state, planner.
+"""Start the simulated Assembler: leg_driver with its simulator process on the
+ipc bus (assembler_ros.sim.ipc_bus), state, planner.
 
     python3 launch/sim.py [--config-dir DIR] [--assembler-config FILE] [--channel CH]
 

@@ -114,6 +114,9 @@ BAD_INPUTS = {
     "infinite goal": (["init", "--goal", "0", "0", "inf", "0", "0", "0"], "NaN or infinite"),
     "negative payload": (["--payload", "-1", "demo"], "payload.mass"),
     "missing file": (["check", "/nonexistent/pose.json"], "cannot read"),
+    "rom zero points": (["rom", "--points", "0"], "--points"),
+    "rom negative payload": (["rom", "--payloads", "5", "-1"], "--payloads"),
+    "rom nan centre": (["rom", "--centre", "nan", "0", "0"], "--centre"),
 }
 
 
@@ -149,3 +152,16 @@ def test_console_script_reports_without_traceback(tmp_path):
     out = subprocess.run([str(exe), "check", str(bad)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert "Traceback" not in out.stderr and out.stderr.startswith("assembler: error:")
+
+
+def test_many_goals_stream_rows_with_their_index(capsys, tmp_path):
+    goals = tmp_path / "goals.jsonl"
+    goals.write_text("\n".join(json.dumps({"goal": g}) for g in (
+        [0, 0, 2.0277404, 0, 0, 0], [0.2, 0.1, 1.9, 0.3, -0.2, 0.1], [0.1, 0.0, 1.8, 0.0, 0.4, 0.0])))
+    for argv in (["pose", "--workers", "1"], ["init", "--method", "sik"]):
+        code, out, _ = run(capsys, *argv, "--goals", str(goals))
+        rows = lines(out)
+        assert code == 0 and sorted(r["index"] for r in rows) == [0, 1, 2]
+        assert all(r["goal"] == json.loads(goals.read_text().splitlines()[r["index"]])["goal"] for r in rows)
+    code, out, err = run(capsys, "init", "--goals", str(goals), "--resume")  # nothing to complete
+    assert code == 2 and out == "" and "--resume: needs -o FILE" in err and len(err.splitlines()) == 1

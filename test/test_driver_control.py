@@ -1,4 +1,9 @@
-"""The control loop with the simulator on a virtual bus, no ROS (assembler_ros.driver.control)."""
+"""The control loop with the simulator, no ROS (assembler_ros.driver.control).
+
+The simulator runs in a process of its own on the ipc bus (its frames never wait for this
+process's GIL), except for the tests that reach into it or need a FaultyBus: those share
+this process and python-can's virtual bus with it (``rig(process=False)``).
+"""
 
 import time
 import uuid
@@ -15,6 +20,7 @@ from assembler_ros.driver.config import driver_config
 from assembler_ros.driver.control import GoalState, LegDriver
 from assembler_ros.driver.safety import Level, Mode
 from assembler_ros.sim.faulty_bus import FaultyBus
+from assembler_ros.sim.process import SimProcess
 from assembler_ros.sim.simulator import SimConfig, Simulator
 
 pytestmark = pytest.mark.usefixtures("leak_check")
@@ -23,14 +29,18 @@ SEND_JITTER = 1.05  # a sent set's bus timestamp trails its control tick by a va
 
 
 class Rig:
-    """Simulator + driver (on a FaultyBus) + a sniffer that records every frame on the bus."""
+    """Simulator + driver + a sniffer that records every frame on the bus. ``process``: the
+    simulator in its own process on the ipc bus; else in this one, the driver on a FaultyBus."""
 
-    def __init__(self, assembler, wait_until, **params):
+    def __init__(self, assembler, wait_until, process=True, **params):
         self.channel = f"drv-{uuid.uuid4().hex[:8]}"
-        self.config = driver_config({"channel": self.channel, **params}, assembler)
-        self.sim = Simulator.open("virtual", self.channel, assembler, SimConfig(force_noise_std=0.1)).start()
-        self.sniffer = can.Bus(interface="virtual", channel=self.channel)
-        self.bus = FaultyBus(self.channel)
+        interface = "ipc" if process else "virtual"
+        self.config = driver_config({"interface": interface, "channel": self.channel, **params}, assembler)
+        settings = SimConfig(force_noise_std=0.1)
+        self.sim = (SimProcess(self.channel, assembler, settings) if process else
+                    Simulator.open("virtual", self.channel, assembler, settings).start())
+        self.sniffer = can.Bus(interface=interface, channel=self.channel)
+        self.bus = can.Bus(interface="ipc", channel=self.channel) if process else FaultyBus(self.channel)
         self.driver = LegDriver(self.config, self.bus, owns_bus=True).start()
         self.wait_until = wait_until
 
@@ -157,7 +167,7 @@ def test_no_automatic_re_enable_after_a_fault_clears(rig, wait_until):
 
 
 def test_enable_that_the_actuators_do_not_confirm_fails_and_disables(rig, monkeypatch):
-    r = rig(command_timeout=0.3)
+    r = rig(process=False, command_timeout=0.3)  # in this process: its bank is monkeypatched
     r.ready()
     monkeypatch.setattr(r.sim._bank, "command", lambda command: None)  # firmware that ignores commands
     result = r.driver.enable(True)
@@ -182,7 +192,7 @@ def test_the_guard_never_sends_a_bad_setpoint(rig, wait_until, leg_motion):
 
 
 def test_transient_send_failure_warns_persistent_one_holds(rig, wait_until):
-    r = rig()
+    r = rig(process=False)  # the driver on a FaultyBus
     r.enable()
     r.bus.fill_tx_buffer()
     snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the transmit fault")
@@ -207,7 +217,7 @@ def test_foreign_and_malformed_frames_are_reported(rig, wait_until):
 
 
 def test_reconfigure_and_safe_stop(rig, config, wait_until, leg_motion):
-    r = rig()
+    r = rig(process=False)  # in this process: the bank's velocities are read
     r.enable()
     assert r.driver.reconfigure(r.config.replace(rate_hz=200.0)).ok
     wait_until(lambda: r.driver.timing().window > 50, 2.0, "cycles at 200 Hz")
@@ -238,3 +248,56 @@ def test_a_late_cycle_reads_the_frames_already_queued(config):
     finally:
         device.shutdown()
         driver.close()
+
+
+def test_a_trajectory_sent_while_executing_is_refused_before_it_is_read(rig, wait_until, leg_motion, monkeypatch):
+    """Validation came before the busy check: a huge trajectory froze the loop, then replaced the motion."""
+    from assembler_ros.driver import control
+
+    r = rig()
+    r.enable()
+    start = r.snap().positions
+    r.move(start + 0.005, leg_motion=leg_motion)
+    running = r.snap().goals[-1].goal_id
+    monkeypatch.setattr(control, "validate", lambda *a: pytest.fail("validated while executing"))
+    busy = r.driver.submit(LEG_NAMES, [])
+    assert not busy.ok and "busy executing another" in busy.message
+    assert r.snap().mode is Mode.EXECUTING and r.snap().goals[-1].goal_id == running
+
+
+def test_the_brake_after_a_frozen_loop_never_steps_past_what_the_actuators_can_do(rig, wait_until, leg_motion):
+    """A frozen control loop (here: a request that sleeps on its thread) while moving at speed:
+    the first brake step was 0.5 v dt, 26.6 mm after a 2 s freeze, and the guard passed it."""
+    from assembler_ros.driver.control import Result
+
+    r = rig()
+    r.enable()
+    start = r.snap().positions
+    r.move(start + 0.02, fraction=0.9, leg_motion=leg_motion)
+    wait_until(lambda: np.max(np.abs(r.snap().setpoint_velocities)) > 0.02, 1.0, "full speed")
+    r.sent_setpoints()  # drop what came before
+    r.driver._call(lambda now: time.sleep(0.3) or Result(True, "frozen"))
+    wait_until(lambda: r.snap().mode is not Mode.EXECUTING and not np.any(r.snap().setpoint_velocities), 2.0,
+               "braked to rest")
+    sent = r.sent_setpoints()
+    steps = np.max(np.abs(np.diff(sent, axis=0)), axis=1)
+    assert np.max(steps) <= r.config.velocity_max * r.config.step_interval_max + 1e-6
+    stop_distance = r.config.velocity_max ** 2 / (2 * r.config.acceleration_max)
+    assert np.max(np.abs(sent[-1] - sent[0])) <= stop_distance + r.config.velocity_max * r.config.period + 1e-6
+
+
+def test_a_start_far_from_the_measured_lengths_is_named_at_execute(rig, leg_motion):
+    """A trajectory planned from a false pose: the reason was 'slow the trajectory down'."""
+    from assembler_ros.driver.trajectory import TrajectoryPoint
+
+    r = rig()
+    r.enable()
+    start = r.snap().positions
+    off = start.copy()
+    off[7] += 0.005
+    points = [TrajectoryPoint(0.05, off.tolist()), TrajectoryPoint(2.0, (off + 0.002).tolist())]
+    assert r.driver.submit(LEG_NAMES, points).ok
+    result = r.driver.execute()
+    assert not result.ok
+    assert "its start is 5.000 mm from the measured length of sp1_leg1" in result.message
+    assert "planned from another pose" in result.message and "slow" not in result.message

@@ -1,7 +1,7 @@
 """End to end: the simulated stack as separate processes over DDS (launch.stack("sim")).
 
-The planner, the state node and the leg driver (with the simulator in its process) run as
-the launch scripts start them; this test talks to them only through topics and services
+The planner, the state node and the leg driver (with its simulator process on the ipc bus)
+run as the launch scripts start them; this test talks to them only through topics and services
 (assembler_ros.client), inside the private network namespace of scripts/test.sh.
 """
 
@@ -101,9 +101,9 @@ def _duration(trajectory) -> float:
 
 def _move(stack: Stack, goal: np.ndarray):
     """Execute a plan to ``goal`` and wait for its end; its trajectory. A staleness stop (the
-    simulator shares the driver's GIL on a 2-vCPU machine, and a late frame trips the 30 ms
-    check as it must) is warned about and the motion re-planned once from the measured pose,
-    as an operator would; any other end fails the test."""
+    driver's process stalled past the 30 ms check on a loaded 2-vCPU machine, which stops it
+    as it must) is warned about and the motion re-planned once from the measured pose, as an
+    operator would; any other end fails the test."""
     for attempt in (1, 2):
         _, trajectory = _execute(stack, goal)
         end = _wait_goal_end(stack.client, 1.1 * _duration(trajectory) + 10.0)
@@ -225,7 +225,7 @@ def test_killing_the_planner_mid_execution_leaves_the_driver_finishing_safely(st
     end = _wait_goal_end(client, 1.1 * _duration(trajectory) + 10.0)
     stale, reason = _stopped_by_staleness(stack)
     if end != 4 and stale:
-        # a late simulator frame (see _move), not the planner's death: the legs go back to the
+        # a staleness stop (see _move), not the planner's death: the legs go back to the
         # planned start without a planner and the same planned trajectory runs again, planner dead
         warnings.warn(f"safety stop during the motion, run again from its start: {reason}")
         client.enable(True)

@@ -81,15 +81,25 @@ def _wait_up(out: Lines, names=("leg_driver", "state", "planner"), timeout=20.0)
     raise AssertionError(f"not every stand-in came up:\n{out.text}")
 
 
-def test_stop_order_is_planner_state_then_the_leg_driver(fake):
+def test_the_leg_driver_is_signalled_first_and_the_rest_at_once(fake):
     out = Lines()
     running = launch.Launch(fake(), out=out).start()
     _wait_up(out)
     codes = running.stop()
     assert codes == {"leg_driver": 0, "state": 0, "planner": 0}, out.text
-    order = [out.text.index(f"[launch] {n} stopped (exit 0)") for n in ("planner", "state", "leg_driver")]
-    assert order == sorted(order), out.text
-    assert "[planner] planner got SIGINT" in out.text
+    assert "[launch] stopping: SIGINT to leg_driver, planner, state" in out.text, out.text
+    assert "[planner] planner got SIGINT" in out.text and "[leg_driver] leg_driver got SIGINT" in out.text
+
+
+def test_a_hung_planner_does_not_delay_the_leg_drivers_brake(fake):
+    """The driver was signalled last: a planner ignoring SIGINT held the brake back 10 s."""
+    out = Lines()
+    running = launch.Launch(fake(planner="stubborn"), out=out).start()
+    _wait_up(out)
+    codes = running.stop(timeout=2.0)
+    assert codes["leg_driver"] == 0 and codes["planner"] == -signal.SIGTERM, out.text
+    assert out.text.index("[launch] leg_driver stopped (exit 0)") < \
+        out.text.index("[launch] planner still running 2 s after SIGINT"), out.text
 
 
 def test_a_node_that_ignores_sigint_gets_sigterm(fake):
@@ -175,7 +185,7 @@ def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_pat
     for name in ("planner", "state", "leg_driver"):
         assert f"[launch] {name} stopped (exit 0)" in text, text
     assert "leg_driver: safe stop from hold: at rest, actuators disabled" in text, text
-    assert text.index("[launch] planner stopped") < text.index("[launch] leg_driver stopped"), text
+    assert "[launch] stopping: SIGINT to leg_driver, planner, state" in text, text
 
 
 @pytest.mark.ros

@@ -1,4 +1,6 @@
-"""The leg_driver node with real rclpy and the simulator in process (private network namespace).
+"""The leg_driver node with real rclpy and the simulator (private network namespace): the node's
+own (``simulate``: a process of its own on the ipc bus), or, for the tests that reach into it or
+fill the bus's transmit buffer, one in this process on python-can's virtual bus.
 
 Must-show of the CAN issue: a trajectory streamed to the simulator ends within 0.1 mm of the
 goal with load-cell efforts equal to the core's statics within the simulated noise; every
@@ -6,6 +8,9 @@ safety behaviour, triggered by its fault, ends in hold with the right diagnostic
 trajectories are rejected with reasons and the node stays alive.
 """
 
+import re
+import subprocess
+import sys
 import time
 import uuid
 
@@ -17,9 +22,12 @@ from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from assembler_ros.can import protocol as P
 from assembler_ros.can.legs import LEG_NAMES
@@ -49,16 +57,24 @@ ENABLE_TRIES = 3  # enables tried before a test gives up (see Stack.enable)
 
 
 class Stack:
-    """Simulator + leg_driver node + a client node, spun by one executor thread."""
+    """Simulator + leg_driver node + a client node, spun by one executor thread. ``process``:
+    the node's simulator process (default SimConfig: noise NOISE); else a simulator in this
+    process, the node on a FaultyBus."""
 
-    def __init__(self, context, assembler, wait_until, params):
+    def __init__(self, context, assembler, wait_until, params, process):
         self.wait_until = wait_until
         self.channel = f"node-{uuid.uuid4().hex[:8]}"
-        self.sim = Simulator.open("virtual", self.channel, assembler, SimConfig(force_noise_std=NOISE)).start()
-        self.bus = FaultyBus(self.channel)
         overrides = [Parameter("channel", value=self.channel), Parameter("publish_rate_hz", value=100.0)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
-        self.node = LegDriverNode(bus=self.bus, context=context, parameter_overrides=overrides)
+        if process:
+            self.bus = None
+            self.node = LegDriverNode(context=context, parameter_overrides=overrides + [Parameter("simulate",
+                                                                                                  value=True)])
+            self.sim = self.node.sim
+        else:
+            self.sim = Simulator.open("virtual", self.channel, assembler, SimConfig(force_noise_std=NOISE)).start()
+            self.bus = FaultyBus(self.channel)
+            self.node = LegDriverNode(bus=self.bus, context=context, parameter_overrides=overrides)
         self.client = rclpy.create_node(f"client_{uuid.uuid4().hex[:8]}", context=context)
         self.joint_states: list[JointState] = []
         self.setpoints: list[JointState] = []
@@ -81,7 +97,8 @@ class Stack:
         wait_until(lambda: self.trajectory_pub.get_subscription_count() > 0, 5.0, "the trajectory subscription")
 
     def close(self):
-        self.bus.fill_tx_buffer(False)
+        if self.bus is not None:
+            self.bus.fill_tx_buffer(False)
         self.node.shutdown()
         self.spinner.stop()
         self.node.destroy_node()
@@ -113,8 +130,8 @@ class Stack:
     def enable(self):
         self.wait_diag(lambda d: not any(kv.key.startswith("condition") and kv.value.startswith("ERROR")
                                          for kv in d.values), "no error condition")
-        # the driver and simulator share this busy test process: a late frame can make the
-        # first try see stale feedback (refused, as it must be); an operator would try again
+        # on a busy machine (and with the simulator in this test process) a late frame can make
+        # the first try see stale feedback (refused, as it must be); an operator would try again
         for _ in range(ENABLE_TRIES):
             response = self.call("enable", True)
             if response.success:
@@ -174,8 +191,8 @@ class Stack:
 def stack(context, config, wait_until):
     made = []
 
-    def make(**params):
-        made.append(Stack(context, config, wait_until, params))
+    def make(process=True, **params):
+        made.append(Stack(context, config, wait_until, params, process))
         return made[-1]
 
     yield make
@@ -266,7 +283,7 @@ def _stick(s):
 ], ids=["stale-feedback", "stale-load-cell", "bus-off", "error-passive", "tx-buffer-full", "actuator-fault",
         "path-tolerance", "execution-timeout"])
 def test_each_fault_aborts_and_holds_with_its_diagnostic(stack, wait_until, inject, params, diagnostic):
-    s = stack(**params)
+    s = stack(process=False, **params)  # assert_holding reads the simulator's bank
     duration = s.start_moving(0.01 * np.where(np.arange(24) % 2, 1, -1), after=0.15)
     inject(s)
     d = s.wait_diag(lambda d: diagnostic in d.message, diagnostic, timeout=duration + 2.0)
@@ -287,7 +304,7 @@ def test_each_fault_aborts_and_holds_with_its_diagnostic(stack, wait_until, inje
 
 
 def test_load_cell_overload_quick_stops(stack, wait_until):
-    s = stack()
+    s = stack(process=False)  # the simulator's bank is read
     s.start_moving(0.015)
     s.sim.spike_load_cell([7], 950.0)
     d = s.wait_diag(lambda d: "quick stop" in d.message, "the quick stop")
@@ -319,7 +336,7 @@ def test_no_automatic_re_enable_after_the_fault_clears(stack, wait_until):
 
 
 def test_stop_service_brakes_and_holds_the_measured_position(stack, wait_until):
-    s = stack()
+    s = stack(process=False)  # assert_holding reads the simulator's bank
     s.start_moving(0.02, fraction=0.9, after=0.3)
     response = s.call("stop")
     assert response.success and "braking" in response.message
@@ -379,3 +396,173 @@ def test_parameters_are_validated_on_declare_and_set(stack, context):
     assert s.node.driver.config.rate_hz == 200.0
     with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match="rate_hz: 400.0 Hz refused"):
         LegDriverNode(context=context, parameter_overrides=[Parameter("rate_hz", value=400.0)])
+
+
+def _raw_trajectory(points) -> JointTrajectory:
+    """A JointTrajectory of (sec, nanosec, positions) rows, the 24 legs in flat order."""
+    return JointTrajectory(joint_names=list(LEG_NAMES), points=[
+        JointTrajectoryPoint(positions=list(p), time_from_start=Duration(sec=sec, nanosec=ns)) for sec, ns, p in points])
+
+
+def test_one_trajectory_ending_at_2_pow_31_s_is_rejected_and_the_driver_lives(stack, wait_until):
+    """It made the validation allocate without bound: MemoryError, the driver exited 1."""
+    s = stack()
+    s.enable()
+    here = s.measured()
+    s.trajectory_pub.publish(_raw_trajectory([(0, 0, here), (2 ** 31 - 1, 0, here)]))
+    s.wait_diag(lambda d: "beyond trajectory_duration_max 600 s" in d.message, "the duration rejection",
+                name="leg_driver: trajectory")
+    assert s.node.driver.running
+    s.move(here + 0.002)
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_SUCCEEDED, 3.0, "SUCCEEDED")
+
+
+PUBLISHER = """
+import sys
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.nodes.common import STATE_QOS
+
+def trajectory(rows):
+    return JointTrajectory(joint_names=list(LEG_NAMES), points=[
+        JointTrajectoryPoint(positions=[0.48] * 24, time_from_start=Duration(sec=sec, nanosec=ns)) for sec, ns in rows])
+
+rclpy.init()
+node = rclpy.create_node("flood")
+pub = node.create_publisher(JointTrajectory, "/leg_driver/trajectory", STATE_QOS)
+messages = [trajectory([(0, 0), (5000, 0)]), trajectory([(0, 1000 * (k + 1)) for k in range(10_000)])]
+while pub.get_subscription_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print("ready", flush=True)
+sys.stdin.readline()
+for msg in messages:
+    pub.publish(msg)
+print("sent", flush=True)
+sys.stdin.readline()
+"""
+
+
+def test_long_and_huge_trajectories_during_a_motion_neither_stall_nor_replace_it(stack, wait_until):
+    """A 5000 s or 1e5-point trajectory sent mid-motion (by another process, as a user would)
+    froze the loop ~2 s (heartbeat-loss quick stop, motion ABORTED) and was then ACCEPTED in
+    its place. Here 1e4 points (2.2 MB): rclpy's take of the bytes holds the GIL ~3 ms a MB,
+    so a 20 MB message still costs a staleness stop (msg_docs/leg_driver.md)."""
+    s = stack()
+    flood = subprocess.Popen([sys.executable, "-c", PUBLISHER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                             text=True)
+    try:
+        assert flood.stdout.readline().strip() == "ready"
+        duration = s.start_moving(0.03, fraction=0.8)
+        running = bytes(s.status[-1].status_list[-1].goal_info.goal_id.uuid)
+        flood.stdin.write("go\n")
+        flood.stdin.flush()
+        assert flood.stdout.readline().strip() == "sent"
+        wait_until(lambda: "busy executing another" in s.node.driver.snapshot().last_rejection or
+                   "not read" in s.node.driver.snapshot().last_rejection, 5.0, "the rejections")
+        wait_until(lambda: s.goal_state() == GoalStatus.STATUS_SUCCEEDED, duration + 3.0, "the motion SUCCEEDED")
+    finally:
+        flood.communicate("\n", timeout=10.0)
+    assert bytes(s.status[-1].status_list[-1].goal_info.goal_id.uuid) == running
+    assert s.node.driver.snapshot().latch is None
+
+
+def test_the_longest_accepted_trajectory_is_validated_without_a_staleness_stop(stack, wait_until):
+    """In hold, 1000 s and 1e5-point trajectories caused staleness stops of 93 ms and 33 ms."""
+    s = stack()
+    s.enable()
+    here = s.measured()
+    limit = s.node.driver.config.trajectory_points_max
+    end = s.node.driver.config.trajectory_duration_max
+    rows = [(int(t), int(round((t - int(t)) * 1e9)), here + 0.001 * np.sin(t / end * np.pi))
+            for t in np.linspace(end / limit, end, limit)]
+    seen = len(s.status)
+    s.trajectory_pub.publish(_raw_trajectory(rows))
+    wait_until(lambda: len(s.status) > seen and s.goal_state() == GoalStatus.STATUS_ACCEPTED, 20.0, "accepted")
+    snap = s.node.driver.snapshot()
+    assert snap.latch is None and snap.mode.value == "hold", snap.message
+
+
+@pytest.mark.parametrize("name, value, reason", [
+    ("publish_rate_hz", 1e-12, r"publish_rate_hz: must lie in \[1, rate_hz = 100\] Hz"),
+    ("publish_rate_hz", 1e5, r"publish_rate_hz: must lie in \[1, rate_hz = 100\] Hz"),
+    ("diagnostics_period", 1e12, r"diagnostics_period: must lie in \[0.01, 3600\] s"),
+    ("trajectory_points_max", 10 ** 6, r"trajectory_points_max: expected an integer in \[2, 10000\]"),
+    ("trajectory_duration_max", 1e9, "trajectory_duration_max: at most 3600 s"),
+])
+def test_timer_and_size_parameters_that_would_crash_or_starve_the_node_are_refused(stack, name, value, reason):
+    """publish_rate_hz 1e-12 overflowed the timer's int64 ns and killed the driver; 1e5 starved
+    the control loop into a staleness stop within 5 s."""
+    s = stack()
+    result = s.node.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful and re.search(reason, result.reason), result.reason
+    assert s.node.driver.running
+
+
+JOINTS = st.one_of(
+    st.permutations(LEG_NAMES).map(list),
+    st.lists(st.sampled_from(list(LEG_NAMES) + ["elbow", "", "sp4_leg0", "sp0_leg6"]), max_size=26),
+)
+VALUES = st.one_of(st.floats(0.37, 0.59), st.floats(allow_nan=True, allow_infinity=True), st.just(0.48))
+POINT = st.fixed_dictionaries({
+    "sec": st.one_of(st.integers(0, 3), st.integers(-2 ** 31, 2 ** 31 - 1)),
+    "nanosec": st.one_of(st.integers(0, 999_999_999), st.integers(0, 2 ** 32 - 1)),
+    "positions": st.one_of(st.lists(VALUES, min_size=24, max_size=24), st.lists(VALUES, max_size=30)),
+    "velocities": st.one_of(st.just([]), st.lists(st.floats(-0.03, 0.03), min_size=24, max_size=24),
+                            st.lists(st.floats(allow_nan=True), max_size=30)),
+    "accelerations": st.one_of(st.just([]), st.lists(st.floats(-1, 1), min_size=24, max_size=24)),
+})
+TRAJECTORY = st.tuples(JOINTS, st.one_of(st.lists(POINT, max_size=6), st.integers(2001, 2100)))
+
+
+def _breaks_a_limit(msg: JointTrajectory, config) -> str | None:
+    """Independently of the driver: why this message must not be accepted, or None."""
+    if sorted(msg.joint_names) != sorted(LEG_NAMES) or not 1 <= len(msg.points) <= config.trajectory_points_max:
+        return "joints or point count"
+    times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+    if any(p.time_from_start.nanosec >= 1e9 for p in msg.points) or times[0] < 0 or times[-1] <= 0 \
+            or times[-1] > config.trajectory_duration_max or any(b <= a for a, b in zip(times, times[1:])):
+        return "times"
+    for p in msg.points:
+        x = np.asarray(p.positions)
+        if x.shape != (24,) or not np.all(np.isfinite(x)) or np.any(x < config.length_min - 1e-6) \
+                or np.any(x > config.length_max + 1e-6):
+            return "positions"
+        if len(p.velocities) and (not np.all(np.isfinite(p.velocities)) or
+                                  np.max(np.abs(p.velocities)) > config.velocity_max):
+            return "velocities"
+    return None
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(case=TRAJECTORY)
+def test_fuzzed_trajectories_never_kill_stall_or_slip_past_the_driver(stack_once, case):
+    """Malformed input fuzz: names, lengths, times, NaN and sizes. The node lives, no accepted
+    trajectory breaks a limit, and no control cycle overruns its period."""
+    s = stack_once
+    names, points = case
+    if isinstance(points, int):  # too many points: 2001..2100 copies of a valid one
+        points = [{"sec": 0, "nanosec": 1000 * (k + 1), "positions": [0.48] * 24, "velocities": [],
+                   "accelerations": []} for k in range(points)]
+    msg = JointTrajectory(joint_names=names, points=[
+        JointTrajectoryPoint(positions=p["positions"], velocities=p["velocities"], accelerations=p["accelerations"],
+                             time_from_start=Duration(sec=p["sec"], nanosec=p["nanosec"])) for p in points])
+    driver = s.node.driver
+    overruns, revision = driver.timing().overruns, driver.snapshot().revision
+    s.node._on_trajectory(serialize_message(msg))  # the subscription's callback, as the executor calls it
+    snap = s.wait_until(lambda: driver.snapshot().revision > revision and driver.snapshot(), 5.0, "an answer")
+    assert driver.running
+    accepted = snap.loaded and snap.goals and snap.goals[-1].state.name == "ACCEPTED" and not snap.last_rejection
+    if accepted:
+        assert _breaks_a_limit(msg, driver.config) is None, snap.goals[-1].text
+    assert driver.timing().overruns == overruns
+
+
+@pytest.fixture(scope="module")
+def stack_once(context, config, wait_until):
+    """One stack for every example: a new node per example would dominate the run."""
+    s = Stack(context, config, wait_until, {}, process=True)
+    yield s
+    s.close()

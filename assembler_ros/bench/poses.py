@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from assembler_ros import batch
 from assembler_ros.core import datasets
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
-from assembler_ros.core.multistart import PoseRequest, best_of, solve_many
+from assembler_ros.core.multistart import PoseRequest, best_of, solve
 from assembler_ros.core.opt import OptResult, OptStatus, optimise
 from assembler_ros.core.pose_document import plates_from_document
 from assembler_ros.core.same_sp import same_sp_init
@@ -76,23 +77,26 @@ def load_or_generate(config: AssemblerConfig, kind: str, n: int, seed: int, data
     return [g for g, _ in stacks], [evaluate(config, p) for _, p in stacks]
 
 
-def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, starts: int, workers: int,
+def _solve_all(cluster: batch.Cluster, config: AssemblerConfig, requests: list[PoseRequest], desc: str) -> list[OptResult]:
+    bar = _bar(len(requests), desc)
+    try:
+        return batch.run_ordered(cluster, solve, config, requests, bar)
+    finally:
+        bar.close()
+
+
+def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, starts: int, cluster: batch.Cluster,
                 literal_n: int, data_dir: Path | None) -> DatasetRun:
     goals, gen = load_or_generate(config, kind, n, seed, data_dir)
     sik = []
     for g in tqdm(goals, desc=f"{kind} SIK", file=sys.stderr, leave=False):
         sik.append(evaluate(config, sik_init(config, g).T_base_plate, taa_to_transform(g)))
-    bar = _bar(n, f"{kind} OPT")
-    opt = []
-    for r in solve_many(config, [PoseRequest(g) for g in goals], workers):
-        opt.append(r)
-        bar.update(1)
-    bar.close()
+    opt = _solve_all(cluster, config, [PoseRequest(g) for g in goals], f"{kind} OPT")
     retry = [k for k, r in enumerate(opt) if not r.report.force_valid]
     multi = list(opt)
-    extra = [PoseRequest(goals[k], starts=starts, seed=k) for k in retry]
-    for k, r in zip(retry, tqdm(solve_many(config, extra, workers), total=len(extra),
-                                desc=f"{kind} multi-start", file=sys.stderr, leave=False)):
+    extra = _solve_all(cluster, config, [PoseRequest(goals[k], starts=starts, seed=k) for k in retry],
+                       f"{kind} multi-start")
+    for k, r in zip(retry, extra):
         multi[k] = best_of([opt[k], r])
     pairs = []
     for g in tqdm(goals[:literal_n], desc=f"{kind} literal vs reduced", file=sys.stderr, leave=False):
@@ -228,17 +232,19 @@ def plot(runs: list[DatasetRun], config: AssemblerConfig, out_dir: Path) -> list
 
 
 def main(config: AssemblerConfig, n: int, seed: int, starts: int, workers: int, literal_n: int,
-         out_dir: Path, data_dir: Path | None, command: str) -> int:
+         out_dir: Path, data_dir: Path | None, command: str, scheduler: str | None = None) -> int:
+    where = batch.parse_scheduler(scheduler, workers)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runs = []
-    for kind in KINDS:
-        print(f"[bench] {kind}: {n} goals", file=sys.stderr)
-        runs.append(run_dataset(config, kind, n, seed, starts, workers, literal_n, data_dir))
+    with batch.connect(where) as cluster:  # one pool for every dataset: models built once per process
+        for kind in KINDS:
+            print(f"[bench] {kind}: {n} goals", file=sys.stderr)
+            runs.append(run_dataset(config, kind, n, seed, starts, cluster, literal_n, data_dir))
     text = format_tables(runs, config, starts)
     header = (f"# assembler bench poses\n\nCommand: `{command}`\n\n"
               f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-              f"{workers} worker process(es); wall time {time.perf_counter() - t0:.0f} s; "
+              f"OPT on {where.describe()}; wall time {time.perf_counter() - t0:.0f} s; "
               f"datasets seed {seed}, payload {config.payload_mass:g} kg, f_max {config.force_max:g} N.\n")
     report = header + "\n" + text + "\n"
     print(report)

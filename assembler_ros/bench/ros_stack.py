@@ -412,11 +412,11 @@ def _document(command: str, header: str, plan: dict, rates: list[dict], floor: l
         "the floor of this latency on this machine.", "",
         *state_rows, "",
         "## 3. End to end: CAN feedback frame to published plate poses", "",
-        f"Leg driver (`simulate:=true`: simulator in its process on python-can's virtual bus; rate_hz "
+        f"Leg driver (`simulate:=true`: its simulator process on the ipc bus; rate_hz "
         f"{e2e['rate_hz']:g}) and state node; the legs sweep +-{1e3 * SWEEP:g} mm at 0.8 x velocity_max "
         f"({e2e['moves']} moves in {e2e['seconds']:.1f} s, `StackClient.send_trajectory` + `execute`). "
         f"{aborts_text} The driver stamps each JointState with the CAN receive time of its newest feedback frame "
-        "(epoch; on the virtual bus, when the simulator sends it), the state node copies it: latency = receipt of "
+        "(epoch; on the ipc bus, when the simulator sends it), the state node copies it: latency = receipt of "
         "`/state/plates` here - stamp. It includes the control cycle that takes the frame in, the wait for the "
         f"driver's publishing timer (publish_rate_hz {e2e['publish_rate_hz']:g}: 0 to "
         f"{1e3 / e2e['publish_rate_hz']:g} ms), DDS to the state node, its executor, FK, statics and publishing, "

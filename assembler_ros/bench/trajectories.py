@@ -11,7 +11,6 @@ numpy core here, independently of the planner.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import os
 import platform
@@ -22,10 +21,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from assembler_ros import batch
 from assembler_ros.bench.poses import KINDS, load_or_generate
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.kinematics import kinematic_violations
-from assembler_ros.core.multistart import PoseRequest, solve_many
+from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
 from assembler_ros.core.trajectory import PathMetrics
@@ -54,13 +54,6 @@ class PairOutcome:
     duration: float  # s, the timed trajectory
 
 
-_WORKER: dict = {}
-
-
-def _init_worker(config: AssemblerConfig, goals: list[np.ndarray], stacks: list[np.ndarray]) -> None:
-    _WORKER.update(config=config, goals=goals, stacks=stacks)
-
-
 def _recheck(config: AssemblerConfig, result, goal: np.ndarray) -> int:
     """Waypoints the numpy core finds invalid in a plan that claims a valid path."""
     if result.status is not PlanStatus.OK:
@@ -71,28 +64,29 @@ def _recheck(config: AssemblerConfig, result, goal: np.ndarray) -> int:
                for k, r in enumerate(reports))
 
 
-def _plan_pair(args: tuple[int, int, str]) -> PairOutcome:
-    a, b, method = args
-    config, goals, stacks = _WORKER["config"], _WORKER["goals"], _WORKER["stacks"]
-    result = plan(config, goals[b], stacks[a], PlanSettings(method=method), goal_plates=stacks[b])
+def _plan_pair(config: AssemblerConfig, job: tuple[np.ndarray, np.ndarray, np.ndarray, str]) -> PairOutcome:
+    """A batch task: (goal (6,), start plates, goal plates (N + 1, 4, 4), method) -> the plan's outcome."""
+    goal, start, goal_plates, method = job
+    result = plan(config, goal, start, PlanSettings(method=method), goal_plates=goal_plates)
     return PairOutcome(result.status.value, result.reason, result.planning_time, result.planned_metrics,
                        result.metrics, 0 if result.path is None else len(result.path.reports),
-                       _recheck(config, result, goals[b]),
+                       _recheck(config, result, goal),
                        0.0 if result.timing is None else result.timing.duration)
 
 
-def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, workers: int, data_dir: Path | None):
+def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, cluster: batch.Cluster,
+                data_dir: Path | None):
     goals, _ = load_or_generate(config, kind, n, seed, data_dir)
     settings = PlanSettings()
     requests = [PoseRequest(g, options=OptOptions(cosine_margin=settings.trust.cosine_margin)) for g in goals]
-    ends = list(tqdm(solve_many(config, requests, workers), total=n, desc=f"{kind} endpoints",
-                     file=sys.stderr, leave=False))
+    with tqdm(total=n, desc=f"{kind} endpoints", file=sys.stderr, leave=False) as bar:
+        ends = batch.run_ordered(cluster, solve, config, requests, bar)
     stacks = [e.report.T_base_plate for e in ends]
     opt_time = np.array([e.solve_time for e in ends])
     jobs = [(k, (k + 1) % n, m) for m in METHODS for k in range(n)]
-    with cf.ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(config, goals, stacks)) as pool:
-        outcomes = list(tqdm(pool.map(_plan_pair, jobs, chunksize=2), total=len(jobs), desc=f"{kind} plans",
-                             file=sys.stderr, leave=False))
+    with tqdm(total=len(jobs), desc=f"{kind} plans", file=sys.stderr, leave=False) as bar:
+        outcomes = batch.run_ordered(cluster, _plan_pair, config,
+                                     [(goals[b], stacks[a], stacks[b], m) for a, b, m in jobs], bar)
     by_method = {}
     for (a, b, m), o in zip(jobs, outcomes):
         by_method.setdefault(m, []).append(dataclasses.replace(o, time=o.time + opt_time[a] + opt_time[b]))
@@ -177,16 +171,18 @@ def plot(results: dict[str, dict[str, list[PairOutcome]]], config: AssemblerConf
 
 
 def main(config: AssemblerConfig, n: int, seed: int, workers: int, out_dir: Path, data_dir: Path | None,
-         command: str) -> int:
+         command: str, scheduler: str | None = None) -> int:
+    where = batch.parse_scheduler(scheduler, workers)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results = {}
-    for kind in KINDS:
-        print(f"[bench] {kind}: {n} pairs x {len(METHODS)} methods", file=sys.stderr)
-        results[kind] = run_dataset(config, kind, n, seed, workers, data_dir)
+    with batch.connect(where) as cluster:  # one pool for every dataset: models built once per process
+        for kind in KINDS:
+            print(f"[bench] {kind}: {n} pairs x {len(METHODS)} methods", file=sys.stderr)
+            results[kind] = run_dataset(config, kind, n, seed, cluster, data_dir)
     header = (f"# assembler bench trajectories\n\nCommand: `{command}`\n\n"
               f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-              f"{workers} worker process(es); wall time {time.perf_counter() - t0:.0f} s; datasets seed {seed}, "
+              f"{where.describe()}; wall time {time.perf_counter() - t0:.0f} s; datasets seed {seed}, "
               f"payload {config.payload_mass:g} kg, f_max {config.force_max:g} N; trust region "
               f"{PlanSettings().trust}.\n")
     report = header + "\n" + format_table(results) + "\n"

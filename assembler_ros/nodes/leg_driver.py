@@ -18,9 +18,12 @@ On SIGINT/SIGTERM the safe stop (brake to rest, disable the actuators) runs in `
 from __future__ import annotations
 
 import os
+import queue
 import sys
+import threading
 import time
 import uuid
+from typing import Any
 
 import can
 import numpy as np
@@ -28,33 +31,74 @@ from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 from unique_identifier_msgs.msg import UUID
 
-from assembler_ros.can.legs import LEG_NAMES
+from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS
 from assembler_ros.can.protocol import ProtocolError
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.driver.config import PARAMETERS, DriverConfig, driver_config
 from assembler_ros.driver.control import LegDriver, Snapshot
 from assembler_ros.driver.safety import Level
-from assembler_ros.driver.trajectory import TrajectoryPoint
-from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, run_node
+from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
+from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, TIMER_PERIOD_MAX, TIMER_PERIOD_MIN, run_node
 from assembler_ros.nodes.conversions import time_msg
-from assembler_ros.sim.simulator import Simulator
+from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
 
 #: Node-only parameters (the driver's own are DriverConfig's fields).
 NODE_DEFAULTS = {
     "assembler_config": "",  # path of the robot description; "" = the packaged config/assembler.yaml
     "publish_rate_hz": 50.0,  # joint_states / setpoints publishing
     "diagnostics_period": 1.0,  # s between periodic /diagnostics and status (plus one on every change)
-    "simulate": False,  # run the simulator in this process on the same virtual channel
+    "simulate": False,  # run the simulator in a process of its own, on the ipc bus of the channel
 }
 EXECUTOR_PRIORITY_DROP = 20  # executor at SCHED_FIFO thread_priority - 20: below the control loop (50) and the
 #                             in-process simulator (40); an equal FIFO priority would never yield the CPU to them
+MESSAGE_ENVELOPE = 65536  # bytes allowed for a trajectory message's header and joint names
+VALIDATION_QUEUE = 2  # trajectories waiting for validation; more are rejected, not queued without bound
+VALIDATION_JOIN = 5.0  # s for the validation thread to finish at shutdown
 RESTART_ONLY = ("interface", "channel", "bitrate", "thread_priority", "assembler_config", "simulate")
 
+
+
+def trajectory_points(msg: JointTrajectory, config: DriverConfig) -> list[TrajectoryPoint]:
+    """The points of a JointTrajectory as plain numbers, in the message's joint order.
+
+    TrajectoryError for too many points (counted before a point is read) or a
+    ``time_from_start.nanosec`` of 1e9 or more."""
+    check_size(len(msg.points), config)
+    points = []
+    for k, p in enumerate(msg.points):
+        if p.time_from_start.nanosec >= 1_000_000_000:
+            raise TrajectoryError(f"point {k}: time_from_start.nanosec {p.time_from_start.nanosec} is not below 1e9")
+        points.append(TrajectoryPoint(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
+                                      list(p.positions), list(p.velocities), list(p.accelerations)))
+    return points
+
+
+def trajectory_bytes_max(points_max: int) -> int:
+    """The largest serialized JointTrajectory (CDR) that can hold ``points_max`` points of
+    NUM_LEGS joints: each point 4 arrays of NUM_LEGS doubles, length and padding, and a
+    Duration; MESSAGE_ENVELOPE for the header and joint names."""
+    return MESSAGE_ENVELOPE + points_max * (4 * (8 + 8 * NUM_LEGS) + 8)
+
+
+def _check_timers(publish_rate_hz: Any, diagnostics_period: Any, rate_hz: Any) -> None:
+    """ConfigError unless the publishing timer runs at 1 Hz .. the control rate (there is
+    no newer snapshot to publish faster, and each tick takes the GIL from the control loop)
+    and diagnostics_period lies in the node timer range."""
+    if not isinstance(rate_hz, (int, float)) or isinstance(rate_hz, bool):
+        return  # DriverConfig names it
+    if isinstance(publish_rate_hz, bool) or not isinstance(publish_rate_hz, (int, float)) \
+            or not 1.0 <= publish_rate_hz <= rate_hz:
+        raise ConfigError(f"publish_rate_hz: must lie in [1, rate_hz = {rate_hz:g}] Hz, got {publish_rate_hz!r}")
+    if isinstance(diagnostics_period, bool) or not isinstance(diagnostics_period, (int, float)) \
+            or not TIMER_PERIOD_MIN <= diagnostics_period <= TIMER_PERIOD_MAX:
+        raise ConfigError(f"diagnostics_period: must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] s, "
+                          f"got {diagnostics_period!r}")
 
 
 class LegDriverNode(Node):
@@ -64,7 +108,7 @@ class LegDriverNode(Node):
     def __init__(self, bus: can.BusABC | None = None, **node_kwargs):
         super().__init__("leg_driver", **node_kwargs)
         self.driver: LegDriver | None = None
-        self.sim: Simulator | None = None
+        self.sim: SimProcess | None = None
         defaults = DriverConfig()
         self._defaults = {**{n: getattr(defaults, n) for n in PARAMETERS}, **NODE_DEFAULTS}
         self._assembler: AssemblerConfig | None = None
@@ -73,20 +117,21 @@ class LegDriverNode(Node):
         values = {n: self.get_parameter(n).value for n in self._defaults}
         self._assembler = load_config(values["assembler_config"] or None)
         config = driver_config({n: values[n] for n in PARAMETERS}, self._assembler)
-        bus = bus or can.Bus(interface=config.interface, channel=config.channel)
+        # simulate: this driver and the simulator's own process share the channel's ipc bus
+        bus = bus or can.Bus(interface=IPC_INTERFACE if values["simulate"] else config.interface,
+                             channel=config.channel)
         try:
             if values["simulate"]:  # after the bus, so the driver hears the simulator's first status
-                self.sim = Simulator.open("virtual", config.channel, self._assembler)
-            # the driver's start collects and freezes the heap (tens of ms holding the GIL):
-            # before the simulator runs, or its first answers would come late and look stale
+                self.sim = SimProcess(config.channel, self._assembler)
             self.driver = LegDriver(config, bus, owns_bus=True).start()
-            if self.sim is not None:
-                self.sim.start()
         except Exception:
             if self.sim is not None:
                 self.sim.close()
             bus.shutdown()
             raise
+        self._validation_queue: queue.Queue[bytes | None] = queue.Queue(maxsize=VALIDATION_QUEUE)
+        self._validator = threading.Thread(target=self._validate_forever, name="trajectory-validation", daemon=True)
+        self._validator.start()
         self._last_feedback = 0.0
         self._last_setpoint = 0.0
         self._last_revision = -1
@@ -96,13 +141,18 @@ class LegDriverNode(Node):
         self._setpoint_pub = self.create_publisher(JointState, "~/setpoints", STATE_QOS)
         self._status_pub = self.create_publisher(GoalStatusArray, "~/status", LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
-        self.create_subscription(JointTrajectory, "~/trajectory", self._on_trajectory, STATE_QOS)
+        # raw: rclpy's conversion of a message to Python holds the GIL throughout (a 1e5-point
+        # one stalled the control loop 30+ ms), so the size is checked on the serialized bytes
+        # and only a message that can be a valid trajectory is converted, off the executor
+        self.create_subscription(JointTrajectory, "~/trajectory", self._on_trajectory, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/execute", self._on_execute)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish)
         self.get_logger().info(f"leg driver on {config.interface}:{config.channel} at {config.rate_hz:g} Hz; "
-                               f"{config.bus_load.describe()}" + ("; simulator in process" if self.sim else ""))
+                               f"{config.bus_load.describe()}" +
+                               (f"; simulator process {self.sim.pid} on {IPC_INTERFACE}:{config.channel}"
+                                if self.sim else ""))
 
     # -- parameters --
 
@@ -116,10 +166,9 @@ class LegDriverNode(Node):
             merged = {n: (self.get_parameter(n).value if self.has_parameter(n) else d)
                       for n, d in self._defaults.items()}
             merged.update(changes)
-            if not merged["publish_rate_hz"] > 0 or not merged["diagnostics_period"] > 0:
-                raise ConfigError("publish_rate_hz and diagnostics_period must be > 0")
+            _check_timers(merged["publish_rate_hz"], merged["diagnostics_period"], merged["rate_hz"])
             if merged["simulate"] and merged["interface"] != "virtual":
-                raise ConfigError(f"simulate: the in-process simulator needs interface 'virtual', "
+                raise ConfigError(f"simulate: the simulated bus needs interface 'virtual', "
                                   f"got {merged['interface']!r}")
             assembler = self._assembler or load_config(merged["assembler_config"] or None)
             config = driver_config({n: merged[n] for n in PARAMETERS}, assembler)
@@ -135,16 +184,34 @@ class LegDriverNode(Node):
 
     # -- requests --
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        bad = [k for k, p in enumerate(msg.points) if p.time_from_start.nanosec >= 1_000_000_000]
-        if bad:
-            result = self.driver.reject(f"trajectory rejected: point {bad[0]}: time_from_start.nanosec "
-                                        f"{msg.points[bad[0]].time_from_start.nanosec} is not below 1e9")
-        else:
-            points = [TrajectoryPoint(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
-                                      list(p.positions), list(p.velocities), list(p.accelerations))
-                      for p in msg.points]
-            result = self.driver.submit(list(msg.joint_names), points)
+    def _on_trajectory(self, raw: bytes) -> None:
+        """Hand the serialized message to the validation thread: the executor stays free for
+        execute and stop. A message too large for trajectory_points_max points is rejected
+        unread; at most VALIDATION_QUEUE wait, a further one is rejected at once."""
+        limit = trajectory_bytes_max(self.driver.config.trajectory_points_max)
+        if len(raw) > limit:
+            self.driver.reject(f"trajectory rejected: a {len(raw)}-byte message, more than {limit} bytes "
+                               f"(trajectory_points_max {self.driver.config.trajectory_points_max} points of "
+                               f"{NUM_LEGS} joints): not read")
+            return
+        try:
+            self._validation_queue.put_nowait(raw)
+        except queue.Full:
+            self.driver.reject(f"trajectory rejected: {VALIDATION_QUEUE} trajectories wait for validation; "
+                               f"send it again when they are answered")
+
+    def _validate_forever(self) -> None:
+        while (raw := self._validation_queue.get()) is not None:
+            self._validate(raw)
+
+    def _validate(self, raw: bytes) -> None:
+        try:
+            msg = deserialize_message(raw, JointTrajectory)
+            result = self.driver.submit(list(msg.joint_names), trajectory_points(msg, self.driver.config))
+        except TrajectoryError as e:
+            result = self.driver.reject(f"trajectory rejected: {e}")
+        except Exception as e:  # noqa: BLE001 - one message must never take the driver down
+            result = self.driver.reject(f"trajectory rejected: internal error while validating: {e!r}")
         if result.ok:  # a rejection is a driver event (WARN), logged with the others: not twice
             self._log(Level.OK, result.message)
 
@@ -246,12 +313,17 @@ class LegDriverNode(Node):
     # -- shutdown --
 
     def shutdown(self) -> str:
-        """The safe stop, then close the driver (and the in-process simulator)."""
+        """The safe stop, then close the driver (and the simulator process)."""
         summary = self.driver.safe_stop() if self.driver is not None else "safe stop: no driver"
+        self._validation_queue.put(None)  # after the trajectories already waiting
+        self._validator.join(VALIDATION_JOIN)
         if self.driver is not None:
             self.driver.close()
         if self.sim is not None:
-            self.sim.close()
+            try:
+                self.sim.close()
+            except SimProcessError as e:  # the summary still reaches the log
+                summary += f"; {e}"
         return summary
 
 

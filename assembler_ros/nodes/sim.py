@@ -1,9 +1,9 @@
 """``assembler_sim``: the leg-bus simulator as its own ROS 2 node / process.
 
 Serves the 24 simulated actuators and load cells (``sim.simulator``) on a python-can bus
-shared with the driver's process: SocketCAN ``vcan0`` on Linux (``interface:=socketcan
-channel:=vcan0``); python-can's ``virtual`` bus only reaches the same process, which is
-what ``leg_driver``'s ``simulate`` parameter is for. Parameters (msg_docs/simulator.md):
+shared with the driver's process: ``interface:=ipc`` (``sim.ipc_bus``) or SocketCAN
+``vcan0`` (``interface:=socketcan channel:=vcan0``); ``leg_driver``'s ``simulate``
+parameter starts one without ROS (``sim.process``). Parameters (msg_docs/simulator.md):
 the actuator limits, load-cell noise and offsets, the heartbeat timeout, and the fault
 injections, which take effect when set at run time:
 ``silenced_feedback``, ``silenced_load_cells``, ``stuck_legs``, ``spiked_legs`` with
