@@ -301,3 +301,27 @@ def test_a_start_far_from_the_measured_lengths_is_named_at_execute(rig, leg_moti
     assert not result.ok
     assert "its start is 5.000 mm from the measured length of sp1_leg1" in result.message
     assert "planned from another pose" in result.message and "slow" not in result.message
+
+
+def test_a_host_stall_delays_the_motion_instead_of_stopping_it(rig, wait_until, leg_motion):
+    """The control loop stalled 60 ms (here: a request sleeping on its thread): every leg's
+    feedback looked 60+ ms old and the driver stopped for stale devices that had answered
+    every heartbeat it sent. Now the stall is reported as the host's, the plan clock waits,
+    and the motion reaches its goal; a device that stops answering still trips in 3 cycles."""
+    from assembler_ros.driver.control import Result
+
+    r = rig()
+    r.enable()
+    start = r.snap().positions
+    duration = r.move(start + 0.01, fraction=0.8, leg_motion=leg_motion)
+    wait_until(lambda: np.max(np.abs(r.snap().setpoint_velocities)) > 0.015, 1.0, "moving")
+    r.sent_setpoints()
+    r.driver._call(lambda now: time.sleep(0.06) or Result(True, "stalled"))
+    snap = wait_until(lambda: r.snap().mode is Mode.HOLD and r.snap(), duration + 2.0, "the goal")
+    assert snap.goals[-1].state is GoalState.SUCCEEDED, snap.goals[-1].text
+    assert snap.latch is None and snap.counters["stalls"] >= 1
+    sent = r.sent_setpoints()
+    assert np.max(np.abs(np.diff(sent, axis=0))) <= r.config.velocity_max * r.config.step_interval_max + 1e-6
+    r.sim.silence_feedback([0])
+    wait_until(lambda: r.snap().latch is not None and "ms old (limit 30 ms)" in r.snap().latch.text, 1.0,
+               "a silent device caught")

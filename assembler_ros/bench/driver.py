@@ -28,12 +28,13 @@ from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.core.config import load_config
 from assembler_ros.driver.config import driver_config
 from assembler_ros.driver.control import LegDriver
-from assembler_ros.driver.safety import Mode
+from assembler_ros.driver.safety import Level, Mode
 from assembler_ros.driver.trajectory import TrajectoryPoint
 from assembler_ros.sim.simulator import Simulator
 
 SWEEP = 0.01  # m, each leg's back-and-forth amplitude
 JITTER_TARGET = 1e-3  # s, p99 at 100 Hz
+READY_TIMEOUT = 5.0  # s for the first frames of every leg
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +67,18 @@ def _thread_cpu(native_id: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _healthy(driver: LegDriver, timeout: float = READY_TIMEOUT) -> None:
+    """Wait until every leg has reported and no ERROR condition stands (the start's first
+    frames), or fail: an enable before then is refused."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        snap = driver.snapshot()
+        if np.all(np.isfinite(snap.positions)) and np.all(np.isfinite(snap.forces)) and snap.level < Level.ERROR:
+            return
+        time.sleep(0.02)
+    raise RuntimeError(f"bench: no healthy feedback within {timeout} s: {driver.snapshot().message}")
+
+
 def _sweep(driver: LegDriver) -> tuple[np.ndarray, np.ndarray]:
     """(24,) m the legs are at, and (24,) m SWEEP away (odd legs out, even legs in)."""
     home = driver.snapshot().positions
@@ -81,7 +94,7 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
     driver = LegDriver(config, can.Bus(interface="virtual", channel=channel), owns_bus=True,
                        timing_window=int(rate_hz * seconds) + 10).start()
     try:
-        time.sleep(0.3)  # first status frames
+        _healthy(driver)
         result = driver.enable(True)
         if not result.ok:
             raise RuntimeError(f"bench: enable failed: {result.message}")

@@ -173,6 +173,9 @@ class LegDriver:
         self._sent: np.ndarray | None = None
         self._sent_v = np.zeros(NUM_LEGS)
         self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=STALE_CYCLES)  # for the path check
+        self._asked: collections.deque[float] = collections.deque(maxlen=STALE_CYCLES)  # heartbeat send times
+        self._plan_time = 0.0  # s along the plan: advances at most step_interval_max a cycle
+        self._plan_clock = 0.0  # monotonic s of the last advance
         self._sent_t = 0.0
         self._sent_stamp = 0.0
         self._plan: Plan | None = None
@@ -379,6 +382,9 @@ class LegDriver:
                 skipped = int(late // self.config.period)
                 deadline += skipped * self.config.period
                 self._timer.overran(skipped)
+                self._counters["stalls"] += 1
+                self._notice("stall", f"the control loop stalled {1e3 * late:.0f} ms ({skipped} cycles "
+                                      f"skipped): a motion is delayed, never skipped ahead")
         self._fail_pending("the driver closed")
 
     def _receive_until(self, deadline: float) -> None:
@@ -434,8 +440,9 @@ class LegDriver:
         execution = None
         if self._mode is Mode.EXECUTING:
             execution = Execution(now - self._t0, self._plan.duration, np.array(self._recent))
+        asked = self._asked[0] if len(self._asked) == STALE_CYCLES else -np.inf
         self._conditions = monitor(self._meas, now, self.config, self._status_period, self._mode,
-                                   self._bus_faults, self._tx_failed_cycles, self._tx_error, execution)
+                                   self._bus_faults, self._tx_failed_cycles, self._tx_error, execution, asked)
         self._bus_faults = []
         for key, (t, text, level) in list(self._notices.items()):
             if now - t > NOTICE_HOLD:
@@ -449,6 +456,7 @@ class LegDriver:
         self._send_command(now)
         self._heartbeat = (self._heartbeat + 1) % 256
         self._send(self.protocol.heartbeat(self._heartbeat))
+        self._asked.append(time.monotonic())
         self._tx_failed_cycles = self._tx_failed_cycles + 1 if self._tx_failed else 0
         self._tx_failed = False
         self._snapshot = self._make_snapshot()
@@ -523,14 +531,17 @@ class LegDriver:
         if self._mode is Mode.HOLD:
             return self._hold, zero
         if self._mode is Mode.EXECUTING:
-            elapsed = now - self._t0
-            p, v = self._plan.sample(elapsed)
-            if elapsed >= self._plan.duration:
+            # a late cycle delays the plan instead of jumping along it: the setpoint step stays
+            # within what the guard allows however long the host stalled
+            self._plan_time += min(now - self._plan_clock, self.config.step_interval_max)
+            self._plan_clock = now
+            p, v = self._plan.sample(self._plan_time)
+            if self._plan_time >= self._plan.duration:
                 error = np.abs(self._meas.positions - self._plan.final)
                 if np.all(error <= self.config.goal_tolerance):
                     self._hold = self._plan.final.copy()
                     self._finish_goal(GoalState.SUCCEEDED, f"reached the goal within "
-                                      f"{1e3 * float(np.max(error)):.3f} mm in {elapsed:.2f} s")
+                                      f"{1e3 * float(np.max(error)):.3f} mm in {now - self._t0:.2f} s")
                     self._set_mode(Mode.HOLD)
                     return self._hold, zero
             return p, v
@@ -649,7 +660,7 @@ class LegDriver:
         """The busy rejection of a trajectory sent during an execution (Result ok if none runs)."""
         if self._mode is not Mode.EXECUTING:
             return Result(True, "not executing")
-        left = self._plan.duration - (now - self._t0)
+        left = self._plan.duration - self._plan_time
         return self._h_reject(now, f"trajectory rejected: busy executing another ({max(left, 0):.2f} s "
                                    f"left); stop it first or wait (one trajectory at a time)")
 
@@ -682,7 +693,7 @@ class LegDriver:
         mismatch = self._start_mismatch(loaded[0], self._meas.positions)
         if mismatch is not None:
             return self._h_reject(now, mismatch)
-        self._plan, self._t0 = plan, now
+        self._plan, self._t0, self._plan_time, self._plan_clock = plan, now, 0.0, now
         self._goal_id = loaded[1]
         self._loaded = None  # a trajectory runs once
         self._set_goal(self._goal_id, GoalState.EXECUTING, f"executing {plan.duration:.3f} s")

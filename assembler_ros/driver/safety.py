@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -88,11 +89,14 @@ def _groups(mask: np.ndarray, key: np.ndarray) -> list[np.ndarray]:
     return groups
 
 
-def _stale(m: Measurements, now: float, stream: str, label: str, limit: float) -> list[Condition]:
+def _stale(m: Measurements, now: float, stream: str, label: str, limit: float,
+           asked: float = math.inf) -> list[Condition]:
+    """Legs whose ``stream`` is older than ``limit`` s and was last received before ``asked``
+    (monotonic s): a device that has not answered what the host asked for since."""
     ages = m.ages(stream, now)
     shown = np.round(ages, 3)  # the legs of one frame share an age
     out = []
-    for legs in _groups(ages > limit, shown):
+    for legs in _groups((ages > limit) & (m.received[stream] < asked), shown):
         age = shown[legs[0]]
         text = (f"no {label} received from {names_of(legs)}" if not np.isfinite(age) else
                 f"{label} of {names_of(legs)} is {1e3 * age:.0f} ms old (limit {1e3 * limit:.0f} ms)")
@@ -102,7 +106,7 @@ def _stale(m: Measurements, now: float, stream: str, label: str, limit: float) -
 
 def monitor(m: Measurements, now: float, config: DriverConfig, status_period: float, mode: Mode,
             bus_faults: Sequence[str], tx_failed_cycles: int, tx_error: str,
-            execution: Execution | None) -> list[Condition]:
+            execution: Execution | None, asked: float = math.inf) -> list[Condition]:
     """Every condition in force this cycle, most severe action first.
 
     Args:
@@ -113,6 +117,11 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
         tx_failed_cycles: consecutive cycles with a failed send (STALE_CYCLES of them hold);
             tx_error: the last send error.
         execution: the execution in progress, if any.
+        asked: monotonic s the oldest of the last STALE_CYCLES heartbeats was sent (inf: one
+            every cycle). The devices sample on the heartbeat, so feedback and load-cell data
+            are stale only when older than STALE_CYCLES cycles *and* that many heartbeats went
+            unanswered: a host that stalled and asked nothing meanwhile is not told its
+            devices went silent (the loop reports its own stall).
     """
     out: list[Condition] = []
     # the bus itself first: a dead bus also starves the feedback, and the cause should latch
@@ -125,8 +134,8 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
         out.append(Condition(Level.WARN, Action.NONE, f"CAN transmit failed in the last {tx_failed_cycles} "
                                                       f"cycle(s) ({tx_error})"))
     cycle = config.period
-    out += _stale(m, now, "feedback", "feedback", STALE_CYCLES * cycle)
-    out += _stale(m, now, "load_cell", "load-cell data", STALE_CYCLES * cycle)
+    out += _stale(m, now, "feedback", "feedback", STALE_CYCLES * cycle, asked)
+    out += _stale(m, now, "load_cell", "load-cell data", STALE_CYCLES * cycle, asked)
     out += _stale(m, now, "status", "actuator status", STATUS_STALE_PERIODS * status_period)
     enabled = mode in TRACKING or mode is Mode.ENABLING
     over = np.abs(np.nan_to_num(m.forces)) > config.force_limit

@@ -55,8 +55,8 @@ NODE_DEFAULTS = {
     "diagnostics_period": 1.0,  # s between periodic /diagnostics and status (plus one on every change)
     "simulate": False,  # run the simulator in a process of its own, on the ipc bus of the channel
 }
-EXECUTOR_PRIORITY_DROP = 20  # executor at SCHED_FIFO thread_priority - 20: below the control loop (50) and the
-#                             in-process simulator (40); an equal FIFO priority would never yield the CPU to them
+EXECUTOR_PRIORITY_DROP = 20  # executor and validation thread at SCHED_FIFO thread_priority - 20: below the control
+#                             loop (50) and the simulator (40); an equal FIFO priority would never yield them the CPU
 MESSAGE_ENVELOPE = 65536  # bytes allowed for a trajectory message's header and joint names
 VALIDATION_QUEUE = 2  # trajectories waiting for validation; more are rejected, not queued without bound
 VALIDATION_JOIN = 5.0  # s for the validation thread to finish at shutdown
@@ -201,6 +201,9 @@ class LegDriverNode(Node):
                                f"send it again when they are answered")
 
     def _validate_forever(self) -> None:
+        # the executor's priority: validating holds the GIL in bursts, and a preempted
+        # normal-priority holder would stall the control loop behind any busy process
+        _at_executor_priority(self.driver.config.thread_priority)
         while (raw := self._validation_queue.get()) is not None:
             self._validate(raw)
 
@@ -332,14 +335,22 @@ def _make_node() -> LegDriverNode:
     control loop: a normal-priority thread preempted while holding the GIL would stall the
     control loop (and the in-process simulator) behind every busy process on the machine."""
     node = LegDriverNode()
-    priority = node.driver.config.thread_priority
+    refused = _at_executor_priority(node.driver.config.thread_priority)
+    if refused:
+        node.get_logger().warning(f"executor thread at normal scheduling ({refused}): expect control-loop jitter "
+                                  "when the machine is busy")
+    return node
+
+
+def _at_executor_priority(priority: int) -> str | None:
+    """Put the calling thread at SCHED_FIFO ``priority`` - EXECUTOR_PRIORITY_DROP (nothing for
+    0); the reason if refused."""
     if priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, priority - EXECUTOR_PRIORITY_DROP)))
         except (OSError, AttributeError) as e:
-            node.get_logger().warning(f"executor thread at normal scheduling ({e}): expect control-loop jitter "
-                                      "when the machine is busy")
-    return node
+            return str(e)
+    return None
 
 
 def main(args: list[str] | None = None) -> int:
