@@ -40,7 +40,7 @@ from assembler_ros.nodes.common import STATE_QOS
 from assembler_ros.nodes.conversions import pose_array_to_plates
 from assembler_ros.plotting import plot_execution
 
-POSITION_TOL = 1e-3  # m: final plates vs planned (issue 6)
+POSITION_TOL = 1e-3  # m: final plates vs planned
 ANGLE_TOL = math.radians(0.1)  # rad
 PROGRESS_PERIOD = 1.0  # s between progress lines
 SETTLE = 1.0  # s after the goal is reached, for the state node to publish the final pose

@@ -35,7 +35,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 GOAL = np.array([0.06, -0.04, 1.98, 0.12, -0.08, 0.05])  # a few seconds from rest (m, rad)
 READY = 90.0  # s for three processes to come up on a loaded 2-core CI machine
-POSITION_TOL = 1e-3  # m, final plates vs planned (issue 6)
+POSITION_TOL = 1e-3  # m, final plates vs planned
 ANGLE_TOL = math.radians(0.1)  # rad
 NOISE_STD = 0.2  # N, the simulator's default load-cell noise (SimConfig.force_noise_std)
 FORCE_TOL = 6 * NOISE_STD  # N: a load cell vs the planned / modelled force, noise only

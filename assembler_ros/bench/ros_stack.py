@@ -1,4 +1,4 @@
-"""``python -m assembler_ros.bench.ros_stack``: latencies of the ROS 2 stack over DDS (issue 6).
+"""``python -m assembler_ros.bench.ros_stack``: latencies of the ROS 2 stack over DDS.
 
 Each part starts the nodes it needs as deployed (``assembler_ros.launch``) and talks to them
 through a StackClient, on a ROS domain picked for the run: 1. ``/planner/plan_pose`` round

@@ -1,4 +1,4 @@
-"""``assembler bench soak``: random motions of the simulated robot, every safety stop counted (issue 10).
+"""``assembler bench soak``: random motions of the simulated robot, every safety stop counted.
 
 Two workloads:
 
@@ -187,7 +187,7 @@ def totals(rows: list[dict]) -> dict[str, Any]:
 
 
 def verdicts(t: dict[str, Any]) -> list[str]:
-    """The issue's targets on totals: no stop, every final error below 0.01 mm; and the speed."""
+    """The soak's targets on totals: no stop, every final error below 0.01 mm; and the speed."""
     stops = sum(t["stops"].values())
     error, target = t["final_error_mm_max"], 1e3 * FINAL_ERROR_TARGET
     errors_ok = error is not None and error < target and t["unmeasured"] == 0

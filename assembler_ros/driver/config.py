@@ -22,7 +22,7 @@ from assembler_ros.can.legs import NUM_SPS
 from assembler_ros.can.protocol import Protocol, load_protocol
 from assembler_ros.core.config import AssemblerConfig, ConfigError
 
-#: The issue's fixed safety timings.
+#: Fixed safety timings (msg_docs/leg_driver.md).
 STALE_CYCLES = 3  # feedback / load-cell data older than this many cycles -> stop and hold
 STATUS_STALE_PERIODS = 3  # actuator status older than this many status periods -> stop and hold
 TIMEOUT_FACTOR = 1.1  # execution running past TIMEOUT_FACTOR * duration + TIMEOUT_MARGIN -> abort
