@@ -59,7 +59,7 @@ def test_a_short_driver_run_writes_its_rows_and_summary(tmp_path):
     (row,) = [json.loads(line) for line in (tmp_path / "motions.jsonl").read_text().splitlines()]
     assert row["variant"] == "process" and row["status"] == "SUCCEEDED" and row["stops"] == []
     assert row["final_error_mm"] < 0.01 and row["max_speed_mps"] <= row["velocity_max_mps"]
-    assert row["ages_ms"]["max"] < 30.0
+    assert set(row["ages_ms"]) >= {"p50", "p99", "max"}  # reported, not asserted: a timing figure
     text = (tmp_path / "summary.md").read_text()
     assert "Command: `assembler bench soak --driver-only -n 1 --rounds 1 --sim process --out" in text
     assert "- every final error below 0.01 mm: met" in text

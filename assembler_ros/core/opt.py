@@ -45,6 +45,8 @@ IPOPT_TOL = 1e-8  # scaled KKT tolerance
 IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations in our measurements
 CONSTRAINT_TOL = 1e-10  # m / cosine / scaled N: keeps solver forces within 1e-6 N of numpy
 
+MODELS_KEPT = 16  # robot descriptions whose models stay built: a ROM's payload sweep uses one each
+
 
 class OptStatus(str, enum.Enum):
     OPTIMAL = "optimal"  # valid and max |force| <= f_max
@@ -196,7 +198,7 @@ def _cayley(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + 2 * (K + K @ K) / (1 + w @ w)
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=MODELS_KEPT)
 def reduced_model(config: AssemblerConfig) -> ReducedModel:
     """The model of an Assembler, built on first use and reused (configs hash by identity)."""
     return ReducedModel(config)
