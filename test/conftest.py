@@ -116,3 +116,14 @@ def leg_motion():
         return duration, [TrajectoryPoint(0.0, start.tolist()), TrajectoryPoint(duration, goal.tolist())]
 
     return make
+
+
+@pytest.fixture
+def no_stray_output(capsys):
+    """For a test that checks its exact stderr: collect garbage first, so an earlier test's
+    rclpy task that died at node shutdown does not print 'exception was never retrieved' (its
+    finaliser's line) into this one's output."""
+    import gc
+
+    gc.collect()
+    capsys.readouterr()

@@ -251,6 +251,7 @@ def test_scheduler_nobody_listens_is_exit_2_within_10_s(tmp_path, goals_file):
 
 
 @pytest.mark.parametrize("spec", ["bogus", "local:0", "tcp://127.0.0.1", "tcp://127.0.0.1:99999"])
+@pytest.mark.usefixtures("no_stray_output")
 def test_malformed_scheduler_is_exit_2(capsys, tmp_path, goals_file, spec):
     path, _ = goals_file
     t0 = time.monotonic()

@@ -121,6 +121,7 @@ BAD_INPUTS = {
 
 
 @pytest.mark.parametrize("name", sorted(BAD_INPUTS))
+@pytest.mark.usefixtures("no_stray_output")
 def test_bad_input_is_one_line_exit_2(capsys, name):
     argv, needle = BAD_INPUTS[name]
     code, out, err = run(capsys, *argv)

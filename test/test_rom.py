@@ -126,6 +126,7 @@ def test_rom_command_writes_rows_summary_and_plots_and_resumes(capsys, tmp_path)
     (["--perturbation", "inf"], "--perturbation"),
     (["--scheduler", "local:zero"], "--scheduler"),
 ])
+@pytest.mark.usefixtures("no_stray_output")
 def test_bad_rom_arguments_are_one_line_exit_2(capsys, tmp_path, argv, needle):
     code = main(["rom", *argv, "--out", str(tmp_path / "rom")])
     out, err = capsys.readouterr()
