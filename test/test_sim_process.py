@@ -23,6 +23,8 @@ from test_simulator import answer
 from test_simulator import test_fault_injection_silence_spike_fault_error_frame as check_fault_injection
 from test_simulator import test_stuck_actuator_and_drop_rate as check_stuck_and_drops
 
+SETTLED_TOL = 1e-6  # m: the setpoint is whole micrometres (0.5 um rounding) plus float error
+
 pytestmark = pytest.mark.usefixtures("leak_check")
 
 
@@ -86,7 +88,8 @@ def test_a_leg_driver_on_the_ipc_bus_enables_and_runs_a_trajectory(config, chann
             snap = wait_until(lambda: driver.snapshot().mode is Mode.HOLD and driver.snapshot(), duration + 3.0,
                               "the goal")
             assert snap.goals[-1].state is GoalState.SUCCEEDED, snap.goals[-1].text
-            np.testing.assert_allclose(sim.positions(), goal, atol=1e-6)
+            # HOLD comes on the driver's tolerance; the actuators settle on the last setpoint after it
+            wait_until(lambda: np.max(np.abs(sim.positions() - goal)) <= SETTLED_TOL, 2.0, "the actuators settling")
             np.testing.assert_allclose(snap.forces, sim.true_forces(), atol=6 * 0.1)
             assert driver.safe_stop().endswith("actuators disabled (they hold unpowered)")
     finally:
