@@ -34,13 +34,15 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence, TextIO
 
 import numpy as np
+import yaml
 
-from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.config import AssemblerConfig, default_config_path
 
 CONNECT_TIMEOUT = 4.0  # s: a --scheduler nobody answers is an error well within 10 s
 TASK_RETRIES = 2  # Dask re-runs a chunk whose worker died this many times more
 CHUNKS_PER_SLOT = 8  # enough chunks per worker that the last ones finish together
 MAX_CHUNK = 16  # goals: a killed run loses at most this many per worker in flight
+
 
 _TCP = re.compile(r"^tcp://(?P<host>[^\s:/]+|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})$")
 
@@ -153,15 +155,17 @@ def connect(scheduler: Scheduler) -> Iterator[Cluster]:
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
         return
+    import dask
     import distributed  # only a --scheduler run needs Dask
 
     cluster = None
     if scheduler.kind == "local":
         # Loopback only, no dashboard (it would want bokeh and another port); one thread
         # per process: IPOPT runs single-threaded and models are per process.
-        cluster = distributed.LocalCluster(n_workers=scheduler.workers, threads_per_worker=1, processes=True,
-                                           host="127.0.0.1", dashboard_address=None,
-                                           silence_logs=logging.ERROR)
+        with dask.config.set(worker_settings()):
+            cluster = distributed.LocalCluster(n_workers=scheduler.workers, threads_per_worker=1, processes=True,
+                                               host="127.0.0.1", dashboard_address=None,
+                                               silence_logs=logging.ERROR)
         address = cluster.scheduler_address
     else:
         address = scheduler.address
@@ -181,6 +185,21 @@ def connect(scheduler: Scheduler) -> Iterator[Cluster]:
     finally:
         if cluster is not None:
             cluster.close()
+
+
+def worker_settings() -> dict[str, Any]:
+    """config/dask.yaml as dotted Dask keys (``dask.config.set`` replaces a nested value whole)."""
+    flat: dict[str, Any] = {}
+
+    def walk(prefix: str, node: Any) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                walk(f"{prefix}.{key}" if prefix else str(key), value)
+        else:
+            flat[prefix] = node
+
+    walk("", yaml.safe_load(default_config_path().with_name("dask.yaml").read_text()))
+    return flat
 
 
 def chunk_size(n: int, slots: int) -> int:

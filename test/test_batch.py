@@ -118,6 +118,21 @@ def test_models_are_built_once_per_worker_process_not_per_task(config, goals_fil
     assert all(len(m) == 1 for m in builds.values()), builds  # no task after a process's first built one
 
 
+def _worker_settings(config, item):
+    import dask
+
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_"), dask.config.get("distributed.worker.profile.enabled")
+
+
+@needs_netns
+def test_local_cluster_workers_run_with_glibcs_adaptive_malloc_and_no_profiler(config):
+    # a fixed trim threshold made every MUMPS work array an mmap: solves 25 % slower than in the pool
+    with batch.connect(batch.parse_scheduler("local:2", 2)) as cluster:
+        seen = batch.run_ordered(cluster, _worker_settings, config, list(range(4)))
+    assert set(seen) == {(None, False)}
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # the nanny sets its spawn environment here too
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_run_yields_every_index_once(config, goals_file, workers):
     _, goals = goals_file
