@@ -106,6 +106,31 @@ def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, starts: i
     return DatasetRun(kind, goals, gen, sik, opt, multi, pairs)
 
 
+# --- raw rows ----------------------------------------------------------------
+
+def _report_row(r: PoseReport) -> dict:
+    return {"valid": bool(r.valid), "force_valid": bool(r.force_valid), "max_force": float(r.max_force),
+            "mean_abs_force": _mean_abs(r), "leg_forces": np.asarray(r.leg_forces).ravel().tolist()}
+
+
+def _opt_row(r: OptResult) -> dict:
+    return {"status": r.status.value, "solve_time": r.solve_time, **_report_row(r.report)}
+
+
+def goal_rows(run: DatasetRun) -> list[dict]:
+    """One row per goal: everything Tables 1-2 and Figures 7-8 are computed from (forces in N,
+    flat (N * 6,) leg order, compression positive; times s)."""
+    return [{"dataset": run.kind, "index": k, "goal": np.asarray(g).tolist(), "gen": _report_row(gen),
+             "sik": _report_row(sik), "opt": _opt_row(opt), "multi": _opt_row(multi)}
+            for k, (g, gen, sik, opt, multi) in enumerate(zip(run.goals, run.gen, run.sik, run.opt, run.multi))]
+
+
+def literal_rows(run: DatasetRun) -> list[dict]:
+    """One row per goal of the literal-vs-reduced comparison."""
+    return [{"dataset": run.kind, "index": k, "reduced": _opt_row(ours), "literal": _opt_row(lit)}
+            for k, (ours, lit) in enumerate(run.literal_pairs)]
+
+
 # --- tables ------------------------------------------------------------------
 
 def _mean_abs(r: PoseReport) -> float:
@@ -245,10 +270,15 @@ def main(config: AssemblerConfig, n: int, seed: int, starts: int, workers: int, 
     header = (f"# assembler bench poses\n\nCommand: `{command}`\n\n"
               f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
               f"OPT on {where.describe()}; wall time {time.perf_counter() - t0:.0f} s; "
-              f"datasets seed {seed}, payload {config.payload_mass:g} kg, f_max {config.force_max:g} N.\n")
+              f"datasets seed {seed}, payload {config.payload_mass:g} kg, f_max {config.force_max:g} N. Raw rows: "
+              f"goals.jsonl (one per dataset and goal: GEN, SIK, OPT, multi-start), literal.jsonl "
+              f"(reduced vs literal).\n")
     report = header + "\n" + text + "\n"
     print(report)
     (out_dir / "tables.md").write_text(report)
+    for name, rows_of in (("goals.jsonl", goal_rows), ("literal.jsonl", literal_rows)):
+        with open(out_dir / name, "w") as f:
+            f.writelines(json.dumps(row) + "\n" for run in runs for row in rows_of(run))
     for path in plot(runs, config, out_dir):
         print(f"[bench] wrote {path}", file=sys.stderr)
     return 0
