@@ -1,5 +1,6 @@
 """The pose benchmark's bookkeeping: Table 2 definitions and a tiny end-to-end run."""
 
+import gzip
 import json
 
 import numpy as np
@@ -20,14 +21,14 @@ def test_small_run_writes_tables_and_plots(config, tmp_path):
     assert text.count("| OPT | 3 |") == 3  # OPT valid on every goal
     for name in ("fig7_max_force.png", "fig8_opt_time.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
-    rows = [json.loads(line) for line in (tmp_path / "goals.jsonl").read_text().splitlines()]
+    rows = [json.loads(line) for line in gzip.open(tmp_path / "goals.jsonl.gz", "rt")]
     assert [(r["dataset"], r["index"]) for r in rows] == [(k, i) for k in poses.KINDS for i in range(3)]
     for r in rows:  # the rows carry what the tables are computed from
         for solver in ("gen", "sik", "opt", "multi"):
-            forces = np.abs(r[solver]["leg_forces"])
-            assert r[solver]["max_force"] == forces.max() and r[solver]["mean_abs_force"] == forces.mean()
-        assert r["opt"]["force_valid"] == (r["opt"]["valid"] and r["opt"]["max_force"] <= config.force_max)
-    literal = [json.loads(line) for line in (tmp_path / "literal.jsonl").read_text().splitlines()]
+            assert r[solver]["force_valid"] == (r[solver]["valid"] and r[solver]["max_force"] <= config.force_max)
+            assert 0 < r[solver]["mean_abs_force"] <= r[solver]["max_force"]
+    assert [sum(r["opt"]["valid"] for r in rows if r["dataset"] == k) for k in poses.KINDS] == [3, 3, 3]
+    literal = [json.loads(line) for line in gzip.open(tmp_path / "literal.jsonl.gz", "rt")]
     assert [(r["dataset"], r["index"]) for r in literal] == [(k, 0) for k in poses.KINDS]
 
 

@@ -10,6 +10,7 @@ plots. Times are wall-clock per solve, measured inside the worker that ran it.
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import os
 import platform
@@ -110,7 +111,7 @@ def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, starts: i
 
 def _report_row(r: PoseReport) -> dict:
     return {"valid": bool(r.valid), "force_valid": bool(r.force_valid), "max_force": float(r.max_force),
-            "mean_abs_force": _mean_abs(r), "leg_forces": np.asarray(r.leg_forces).ravel().tolist()}
+            "mean_abs_force": _mean_abs(r)}
 
 
 def _opt_row(r: OptResult) -> dict:
@@ -118,8 +119,8 @@ def _opt_row(r: OptResult) -> dict:
 
 
 def goal_rows(run: DatasetRun) -> list[dict]:
-    """One row per goal: everything Tables 1-2 and Figures 7-8 are computed from (forces in N,
-    flat (N * 6,) leg order, compression positive; times s)."""
+    """One row per goal: everything Tables 1-2 and Figures 7-8 are computed from (forces N,
+    max and mean of |leg force|; times s)."""
     return [{"dataset": run.kind, "index": k, "goal": np.asarray(g).tolist(), "gen": _report_row(gen),
              "sik": _report_row(sik), "opt": _opt_row(opt), "multi": _opt_row(multi)}
             for k, (g, gen, sik, opt, multi) in enumerate(zip(run.goals, run.gen, run.sik, run.opt, run.multi))]
@@ -271,13 +272,13 @@ def main(config: AssemblerConfig, n: int, seed: int, starts: int, workers: int, 
               f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
               f"OPT on {where.describe()}; wall time {time.perf_counter() - t0:.0f} s; "
               f"datasets seed {seed}, payload {config.payload_mass:g} kg, f_max {config.force_max:g} N. Raw rows: "
-              f"goals.jsonl (one per dataset and goal: GEN, SIK, OPT, multi-start), literal.jsonl "
+              f"goals.jsonl.gz (one per dataset and goal: GEN, SIK, OPT, multi-start), literal.jsonl.gz "
               f"(reduced vs literal).\n")
     report = header + "\n" + text + "\n"
     print(report)
     (out_dir / "tables.md").write_text(report)
-    for name, rows_of in (("goals.jsonl", goal_rows), ("literal.jsonl", literal_rows)):
-        with open(out_dir / name, "w") as f:
+    for name, rows_of in (("goals.jsonl.gz", goal_rows), ("literal.jsonl.gz", literal_rows)):
+        with gzip.open(out_dir / name, "wt") as f:
             f.writelines(json.dumps(row) + "\n" for run in runs for row in rows_of(run))
     for path in plot(runs, config, out_dir):
         print(f"[bench] wrote {path}", file=sys.stderr)
