@@ -15,7 +15,7 @@ from assembler_ros.core import datasets, symbolic
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.kinematics import leg_vectors, sp_margins
-from assembler_ros.core.opt import _cayley
+from assembler_ros.core.transforms import cayley
 from assembler_ros.core.same_sp import same_sp_tries
 from assembler_ros.core.statics import leg_forces, leg_jacobian, leg_joints, sp_wrenches
 from assembler_ros.core.transforms import make_transform, rotvec_to_matrix
@@ -237,4 +237,4 @@ def test_cayley_is_rotation_with_half_tangent_angle(cayley_function):
 
 def test_numpy_cayley_twin_matches(cayley_function):
     for w in gibbs_vectors():
-        np.testing.assert_allclose(_cayley(w), np.asarray(cayley_function(w)), rtol=0, atol=ROTATION_TOL)
+        np.testing.assert_allclose(cayley(w), np.asarray(cayley_function(w)), rtol=0, atol=ROTATION_TOL)

@@ -20,10 +20,10 @@ from assembler_ros.core import symbolic
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.config import SPGeometry
 from assembler_ros.core.kinematics import leg_lengths
-from assembler_ros.core.opt import CONSTRAINT_TOL, IPOPT_MU_INIT, _cayley
-from assembler_ros.core.transforms import make_transform
+from assembler_ros.core.transforms import cayley, make_transform
 
 N1_TOL = 1e-9  # m: a least-squares answer this close to the targets reproduces them
+FK_TOL = 1e-14  # IPOPT KKT tolerance: a least-squares fit solved to the last digit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +50,7 @@ class N1Model:
         length = ca.sqrt(ca.sum2(L * L))
         g = ca.vertcat(*cons.values())
         nlp = {"x": x, "p": ca.vertcat(ca.vec(anchor), target), "f": ca.sumsqr(length - target), "g": g}
-        self.solver = symbolic.ipopt("fk_n1", nlp, 200, 1e-14, CONSTRAINT_TOL, IPOPT_MU_INIT)
+        self.solver = symbolic.ipopt("fk_n1", nlp, 200, tol=FK_TOL)
         self.ng = int(g.numel())
 
     def solve(self, sp: SPGeometry, lengths: np.ndarray, T_start: np.ndarray) -> N1Result:
@@ -59,7 +59,7 @@ class N1Model:
                           p=np.concatenate([anchor.ravel(order="F"), lengths]),
                           lbg=np.zeros(self.ng), ubg=np.full(self.ng, np.inf))
         x = np.asarray(sol["x"]).ravel()
-        T = make_transform(anchor @ _cayley(x[3:]), x[:3])
+        T = make_transform(anchor @ cayley(x[3:]), x[:3])
         ok = self.solver.stats()["success"] and bool(np.all(np.isfinite(x)))
         return N1Result(T, float(np.max(np.abs(leg_lengths(sp, T) - lengths))), ok)
 

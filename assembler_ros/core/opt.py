@@ -28,7 +28,6 @@ import dataclasses
 import enum
 import functools
 import time
-from typing import Callable
 
 from assembler_ros.core._casadi import ca
 import numpy as np
@@ -36,14 +35,18 @@ import numpy as np
 from assembler_ros.core import symbolic
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
+from assembler_ros.core.formulation import (
+    FORCE_SCALE,
+    INFEASIBLE,
+    OptOptions,
+    force_bounds,
+    initial_forces,
+    refine,
+    step_solver,
+)
+from assembler_ros.core.opt_literal import literal_model
 from assembler_ros.core.pose_document import to_document
-from assembler_ros.core.statics import leg_forces
-from assembler_ros.core.transforms import make_transform, taa_to_transform
-
-FORCE_SCALE = 100.0  # N per solver unit: forces enter IPOPT as O(1) numbers
-IPOPT_TOL = 1e-8  # scaled KKT tolerance
-IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations in our measurements
-CONSTRAINT_TOL = 1e-10  # m / cosine / scaled N: keeps solver forces within 1e-6 N of numpy
+from assembler_ros.core.transforms import cayley, make_transform, taa_to_transform
 
 MODELS_KEPT = 16  # robot descriptions whose models stay built: a ROM's payload sweep uses one each
 
@@ -53,17 +56,6 @@ class OptStatus(str, enum.Enum):
     OVER_FORCE_MAX = "valid_over_force_max"  # valid, but the best found exceeds f_max
     INFEASIBLE = "infeasible"  # no valid pose found from this start: the goal may be unreachable
     SOLVER_FAILURE = "solver_failure"  # IPOPT kept failing; the pose is not valid
-
-
-@dataclasses.dataclass(frozen=True)
-class OptOptions:
-    """Solver settings (defaults from the paper, 3.4.4)."""
-
-    enforce_force_max: bool = False  # M18: t <= f_max as a constraint
-    cosine_margin: float = 0.0  # kept clear of the leg-angle and plate-rotation bounds (trajectories use a little)
-    max_iterations: int = 2500
-    refine_every: int = 500  # k
-    max_retries: int = 5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,7 +142,7 @@ class ReducedModel:
 
     @functools.lru_cache(maxsize=8)
     def solver(self, max_iter: int) -> ca.Function:
-        return symbolic.ipopt("opt_reduced", self.nlp, max_iter, IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
+        return symbolic.ipopt("opt_reduced", self.nlp, max_iter)
 
     def lbg(self, options: OptOptions) -> np.ndarray:
         return np.concatenate([self.rows.lower(options.cosine_margin), self._tail_lb])
@@ -169,9 +161,14 @@ class ReducedModel:
         plates = [np.eye(4)]
         for k, R_anchor in enumerate(anchors):
             p, g = x[6 * k:6 * k + 3], x[6 * k + 3:6 * k + 6]
-            plates.append(make_transform(R_anchor @ _cayley(g), p))
+            plates.append(make_transform(R_anchor @ cayley(g), p))
         plates.append(T_goal)
         return np.array(plates)
+
+    def start(self, plates: np.ndarray, T_goal: np.ndarray):
+        """(x0, parameters, x -> plates): the interior plates re-anchored at themselves."""
+        x0, anchors = self.pack(plates, initial_forces(self.config, plates))
+        return x0, self.params(T_goal, anchors), lambda x: self.unpack(x, anchors, T_goal)
 
     def forces(self, x: np.ndarray) -> np.ndarray:
         """(N, 6) N, the solver's leg-force variables."""
@@ -184,80 +181,13 @@ class ReducedModel:
                                *[a.ravel(order="F") for a in anchors], [c.payload_mass], c.payload_point])
 
     def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
-        lbx = np.full(self.nx, -np.inf)
-        ubx = np.full(self.nx, np.inf)
-        lbx[-1] = 0.0
-        if options.enforce_force_max:
-            ubx[-1] = self.config.force_max / FORCE_SCALE
-        return lbx, ubx
-
-
-def _cayley(w: np.ndarray) -> np.ndarray:
-    """numpy twin of :func:`symbolic.cayley`."""
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    return np.eye(3) + 2 * (K + K @ K) / (1 + w @ w)
+        return force_bounds(self.config, self.nx, options)
 
 
 @functools.lru_cache(maxsize=MODELS_KEPT)
 def reduced_model(config: AssemblerConfig) -> ReducedModel:
     """The model of an Assembler, built on first use and reused (configs hash by identity)."""
     return ReducedModel(config)
-
-
-def _initial_forces(config: AssemblerConfig, plates: np.ndarray) -> np.ndarray:
-    try:
-        f = leg_forces(config, plates)
-    except np.linalg.LinAlgError:
-        return np.zeros((config.num_sps, 6))
-    return np.where(np.isfinite(f), f, 0.0)
-
-
-_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-_INFEASIBLE = {"Infeasible_Problem_Detected"}
-_CONTINUE = {"Maximum_Iterations_Exceeded"}
-
-
-@dataclasses.dataclass(frozen=True)
-class Step:
-    """One IPOPT run: the plates it ended at, its leg forces (N, 6) in N (None when the
-    iterate is unusable), its return status and iteration count."""
-
-    plates: np.ndarray
-    forces: np.ndarray | None
-    status: str
-    iterations: int
-
-
-def refine(solve_once: Callable[[np.ndarray, int], Step], plates: np.ndarray, options: OptOptions) -> tuple[Step, int, bool]:
-    """The iterative-refinement scheme of 3.4.4 around one formulation.
-
-    Args:
-        solve_once: (plates, max_iter) -> Step; it must re-initialise every auxiliary
-            quantity from the plates it is given (and put the end effector at the goal).
-    Returns:
-        (last usable step, iterations used, converged).
-    """
-    remaining, k, retries, infeasible_streak, used = options.max_iterations, options.refine_every, 0, 0, 0
-    last = Step(plates, None, "Not_Started", 0)
-    while remaining > 0:
-        step = solve_once(last.plates, min(k, remaining))
-        used += step.iterations
-        if step.status in _SUCCESS:
-            return step, used, True
-        if step.status in _CONTINUE:
-            last, remaining, infeasible_streak = step, remaining - step.iterations, 0
-        elif step.status in _INFEASIBLE:
-            infeasible_streak += 1
-            if infeasible_streak == 2:
-                return step, used, False
-            last, remaining = step, remaining - k
-        else:  # solver error: halve k, retry from the last good plates
-            retries += 1
-            if retries > options.max_retries:
-                return dataclasses.replace(last, status=step.status), used, False
-            remaining -= step.iterations
-            k = max(1, k // 2)
-    return last, used, False
 
 
 def optimise(
@@ -280,11 +210,9 @@ def optimise(
         raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal_taa.tolist()}")
     T_goal = taa_to_transform(goal_taa)
     if formulation == "reduced":
-        solve_once = _reduced_solver(config, T_goal, options)
+        solve_once = step_solver(reduced_model(config), T_goal, options)
     elif formulation == "literal":
-        from assembler_ros.core.opt_literal import literal_solver
-
-        solve_once = literal_solver(config, T_goal, options)
+        solve_once = step_solver(literal_model(config), T_goal, options)
     else:
         raise ValueError(f"formulation must be 'reduced' or 'literal', got {formulation!r}")
     t0 = time.perf_counter()  # the model is built once per Assembler: not part of a solve
@@ -305,25 +233,5 @@ def optimise(
                          start, step.status, force_gap=gap)
     counted = {"leg_force"} if options.enforce_force_max else set()  # M18 makes forces a constraint
     binding = tuple(sorted({v.constraint for v in report.violations if v.constraint != "leg_force" or counted}))
-    final = OptStatus.INFEASIBLE if step.status in _INFEASIBLE or converged else OptStatus.SOLVER_FAILURE
+    final = OptStatus.INFEASIBLE if step.status in INFEASIBLE or converged else OptStatus.SOLVER_FAILURE
     return OptResult(final, report, iterations, elapsed, start, step.status, binding, gap)
-
-
-def _reduced_solver(config: AssemblerConfig, T_goal: np.ndarray, options: OptOptions):
-    model = reduced_model(config)
-    model.solver(min(options.refine_every, options.max_iterations))  # build before the clock starts
-    lbx, ubx = model.bounds(options)
-    lbg = model.lbg(options)
-
-    def solve_once(plates: np.ndarray, max_iter: int) -> Step:
-        x0, anchors = model.pack(plates, _initial_forces(config, plates))
-        solver = model.solver(max_iter)
-        sol = solver(x0=x0, p=model.params(T_goal, anchors), lbx=lbx, ubx=ubx, lbg=lbg, ubg=model.ubg)
-        stats = solver.stats()
-        x = np.asarray(sol["x"]).ravel()
-        status, its = stats.get("return_status", "Unknown"), int(stats.get("iter_count", 0))
-        if not np.all(np.isfinite(x)):
-            return Step(plates, None, status, its)
-        return Step(model.unpack(x, anchors, T_goal), model.forces(x), status, its)
-
-    return solve_once

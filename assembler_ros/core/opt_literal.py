@@ -6,7 +6,7 @@ positions (M8), leg vectors, lengths (M1) and CoGs (M9, multiplied through), the
 Jacobian columns (M15, multiplied through), the carried wrenches (eqs. 17-18 read as in
 NOTES.md) and the leg forces with Jt tau = -W in place of M16-M17; the validity
 constraints M10-M12, (23), (24); the epigraph (M16) and objective (M14), M18 on request.
-Forces and wrenches are scaled by ``opt.FORCE_SCALE`` as in the reduced model, so the
+Forces and wrenches are scaled by ``formulation.FORCE_SCALE`` as in the reduced model, so the
 benchmark compares formulations, not scalings. Used through ``opt.optimise(...,
 formulation="literal")``, which applies the same refinement scheme to both.
 """
@@ -20,15 +20,7 @@ from assembler_ros.core._casadi import ca
 import numpy as np
 
 from assembler_ros.core.config import AssemblerConfig
-from assembler_ros.core.opt import (
-    CONSTRAINT_TOL,
-    FORCE_SCALE,
-    IPOPT_MU_INIT,
-    IPOPT_TOL,
-    OptOptions,
-    Step,
-    _initial_forces,
-)
+from assembler_ros.core.formulation import FORCE_SCALE, OptOptions, force_bounds, initial_forces
 from assembler_ros.core.transforms import make_transform
 
 
@@ -163,7 +155,7 @@ class LiteralModel:
         self.x = ca.vertcat(*v.syms)
         self._tau_slices = [v.slices[f"tau_{i}"] for i in range(n)]
         self.nlp = {"x": self.x, "p": params, "f": tmax, "g": ca.vertcat(*v.g)}
-        self.lbg, self.ubg = np.concatenate(v.lbg), np.concatenate(v.ubg)
+        self._lbg, self.ubg = np.concatenate(v.lbg), np.concatenate(v.ubg)
         self.n_plates = n + 1
         self._init_fun = self._initialiser(C1, C2, P, drivers, init_parts)
 
@@ -181,7 +173,11 @@ class LiteralModel:
 
     @functools.lru_cache(maxsize=8)
     def solver(self, max_iter: int) -> ca.Function:
-        return symbolic.ipopt("opt_literal", self.nlp, max_iter, IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
+        return symbolic.ipopt("opt_literal", self.nlp, max_iter)
+
+    def lbg(self, options: OptOptions) -> np.ndarray:
+        """The paper's bounds as they stand: ``cosine_margin`` is a reduced-model setting."""
+        return self._lbg
 
     def initial_x(self, plates: np.ndarray, forces: np.ndarray) -> np.ndarray:
         R = plates[:, :3, :3]
@@ -207,37 +203,16 @@ class LiteralModel:
         return np.concatenate([T_goal[:3, 0], T_goal[:3, 1], T_goal[:3, 3], [c.payload_mass], c.payload_point])
 
     def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
-        nx = int(self.x.numel())
-        lbx, ubx = np.full(nx, -np.inf), np.full(nx, np.inf)
-        lbx[-1] = 0.0
-        if options.enforce_force_max:
-            ubx[-1] = self.config.force_max / FORCE_SCALE
-        return lbx, ubx
+        return force_bounds(self.config, int(self.x.numel()), options)
+
+    def start(self, plates: np.ndarray, T_goal: np.ndarray):
+        """(x0, parameters, x -> plates): every variable initialised from the plates, with
+        base and end effector reset (the re-initialisation of 3.4.4)."""
+        start = plates.copy()
+        start[0], start[-1] = np.eye(4), T_goal
+        return self.initial_x(start, initial_forces(self.config, start)), self.params(T_goal), self.plates_of
 
 
 @functools.lru_cache(maxsize=4)
 def literal_model(config: AssemblerConfig) -> LiteralModel:
     return LiteralModel(config)
-
-
-def literal_solver(config: AssemblerConfig, T_goal: np.ndarray, options: OptOptions):
-    """solve_once(plates, max_iter) for :func:`opt.refine`, on the literal QCQP."""
-    model = literal_model(config)
-    model.solver(min(options.refine_every, options.max_iterations))  # build before the clock starts
-    lbx, ubx = model.bounds(options)
-    params = model.params(T_goal)
-
-    def solve_once(plates: np.ndarray, max_iter: int) -> Step:
-        start = plates.copy()
-        start[0], start[-1] = np.eye(4), T_goal  # re-initialisation resets base and end effector (3.4.4)
-        x0 = model.initial_x(start, _initial_forces(config, start))
-        solver = model.solver(max_iter)
-        sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=model.lbg, ubg=model.ubg)
-        stats = solver.stats()
-        x = np.asarray(sol["x"]).ravel()
-        status, its = stats.get("return_status", "Unknown"), int(stats.get("iter_count", 0))
-        if not np.all(np.isfinite(x)):
-            return Step(plates, None, status, its)
-        return Step(model.plates_of(x), model.forces(x), status, its)
-
-    return solve_once

@@ -167,7 +167,13 @@ def equilibrium_rows(config: AssemblerConfig, plates: list[Pose], tau: ca.SX, fo
                         for i in range(config.num_sps)])
 
 
-def ipopt(name: str, nlp: dict, max_iter: int, tol: float, constraint_tol: float, mu_init: float) -> ca.Function:
+IPOPT_TOL = 1e-8  # scaled KKT tolerance
+IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations in our measurements
+CONSTRAINT_TOL = 1e-10  # m / cosine / scaled N: keeps solver forces within 1e-6 N of numpy
+
+
+def ipopt(name: str, nlp: dict, max_iter: int, tol: float = IPOPT_TOL, constraint_tol: float = CONSTRAINT_TOL,
+          mu_init: float = IPOPT_MU_INIT) -> ca.Function:
     """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``)."""
     opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
             "ipopt.tol": tol, "ipopt.constr_viol_tol": constraint_tol, "ipopt.mu_init": mu_init}

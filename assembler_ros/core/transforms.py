@@ -54,6 +54,17 @@ def rotvec_to_matrix(r: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * (K @ K)
 
 
+def cayley(w: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation from a (3,) Gibbs vector w = tan(angle / 2) * axis (Cayley transform):
+
+        R = I + 2 ([w] + [w]^2) / (1 + w . w)
+
+    The numpy twin of :func:`symbolic.cayley`, which the optimisers' rotations use.
+    """
+    K = skew(w)
+    return np.eye(3) + 2 * (K + K @ K) / (1 + w @ w)
+
+
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     """Log map: the rotation vector of R with angle in [0, pi].
 

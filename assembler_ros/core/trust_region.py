@@ -35,10 +35,10 @@ from assembler_ros.core import symbolic
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.chain import decompose
 from assembler_ros.core.config import AssemblerConfig
-from assembler_ros.core.opt import CONSTRAINT_TOL, FORCE_SCALE, IPOPT_MU_INIT, IPOPT_TOL, _cayley
+from assembler_ros.core.formulation import FORCE_SCALE
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.trajectory import plate_distance
-from assembler_ros.core.transforms import make_transform
+from assembler_ros.core.transforms import cayley, make_transform
 
 VIOLATION_WEIGHT = 1000.0  # tau_viol weight (NOTES.md)
 ROTATION_WEIGHT = 0.25  # E_rot / 4 (T5)
@@ -128,8 +128,7 @@ class StepModel:
         params = ca.vertcat(*[ca.vec(a) for a in R_init], *p_init, *[ca.vec(a) for a in R_goal], *p_goal,
                             lam_force, lam_avg, f_ends, eps_pos, eps_rot_f, payload_mass, payload_point)
         g = ca.vertcat(rows.g, *limits, balance, epigraphs)
-        self.solver = symbolic.ipopt("trust_step", {"x": x, "p": params, "f": objective, "g": g}, 500,
-                                     IPOPT_TOL, CONSTRAINT_TOL, IPOPT_MU_INIT)
+        self.solver = symbolic.ipopt("trust_step", {"x": x, "p": params, "f": objective, "g": g}, 500)
         self.rows = rows
         self._tail = (np.concatenate([np.full(2 * n, -np.inf), np.zeros(6 * n), np.zeros(int(epigraphs.numel()))]),
                       np.concatenate([np.zeros(2 * n), np.zeros(6 * n), np.full(int(epigraphs.numel()), np.inf)]))
@@ -159,7 +158,7 @@ class StepModel:
         ok = bool(self.solver.stats()["success"]) and bool(np.all(np.isfinite(x)))
         plates = [np.eye(4)]
         for k in range(n):
-            plates.append(make_transform(init[k + 1][:3, :3] @ _cayley(x[6 * k + 3:6 * k + 6]), x[6 * k:6 * k + 3]))
+            plates.append(make_transform(init[k + 1][:3, :3] @ cayley(x[6 * k + 3:6 * k + 6]), x[6 * k:6 * k + 3]))
         return np.array(plates), float(x[-3]) * FORCE_SCALE, ok
 
 
