@@ -29,6 +29,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <!-- No apt packages for these: both keys resolve to pip installs
        (casadi-pip -> casadi, python3-cantools-pip -> cantools). -->
   <exec_depend>casadi-pip</exec_depend>

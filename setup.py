@@ -37,6 +37,7 @@ setup(
         'cantools',
         'casadi',
         'tqdm',
+        'matplotlib',
         'dask',
         'distributed',
     ],

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -23,17 +22,14 @@ from assembler_ros.core import datasets
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.pose_document import DocumentError, parse_goal, plates_from_document, to_document
-from assembler_ros.core.same_sp import same_sp_init
+from assembler_ros.core.methods import Formulation, Initialiser, Method, values
+from assembler_ros.core.same_sp import BENT_OVER_GOAL, same_sp_init
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import taa_to_transform
 
-#: The demo's bent-over goal: end effector facing down beside the base. It is the
-#: same-SP stack of four 45 deg tilts about x, so the initialiser reaches it exactly.
-BENT_OVER_GOAL = (0.2104, -1.1687, 0.4985, math.pi, 0.0, 0.0)
-
 INITIALISERS: dict[str, Callable[[AssemblerConfig, np.ndarray], Any]] = {
-    "same": same_sp_init,
-    "sik": sik_init,
+    Initialiser.SAME: same_sp_init,
+    Initialiser.SIK: sik_init,
 }
 
 
@@ -378,7 +374,7 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("init", parents=[common], help="an initialiser's pose for a goal")
     _goal_options(i)
-    i.add_argument("--method", choices=sorted(INITIALISERS), default="same")
+    i.add_argument("--method", choices=values(Initialiser), default=Initialiser.SAME.value)
     i.add_argument("--workers", type=int, default=1, help="processes over the goals of a file (default: 1)")
     _batch_options(i)
     i.add_argument("-o", "--output", metavar="FILE")
@@ -393,10 +389,10 @@ def _parser() -> argparse.ArgumentParser:
 
     o = sub.add_parser("pose", parents=[common], help="force-optimal pose (OPT) for goals")
     _goal_options(o)
-    o.add_argument("--init", choices=sorted(INITIALISERS), default="same", help="the first start")
+    o.add_argument("--init", choices=values(Initialiser), default=Initialiser.SAME.value, help="the first start")
     o.add_argument("--starts", type=int, default=1, metavar="K",
                    help="starts in all: init, the other same-SP reflection, SIK, random perturbations")
-    o.add_argument("--formulation", choices=["reduced", "literal"], default="reduced")
+    o.add_argument("--formulation", choices=values(Formulation), default=Formulation.REDUCED.value)
     o.add_argument("--enforce-force-max", action="store_true", help="constrain max |force| <= f_max (M18)")
     o.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="processes: over goals for a file, over starts for one goal (default: all cores)")
@@ -407,7 +403,7 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("trajectory", parents=[common], help="plan a trajectory between two end-effector poses")
     t.add_argument("--start", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
     t.add_argument("--goal", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
-    t.add_argument("--method", choices=["naive", "trust", "auto"], default="auto")
+    t.add_argument("--method", choices=values(Method), default=Method.AUTO.value)
     t.add_argument("--plot", metavar="FILE.png", help="max leg force and distance to the goal along the path")
     t.add_argument("-o", "--output", metavar="FILE", help="the trajectory document (default: stdout)")
     t.set_defaults(run=cmd_trajectory)

@@ -5,7 +5,7 @@ services, the leg driver's trajectory, execute / stop / enable, and the latest m
 state. Every wait is bounded and a failure raises :class:`StackError` with the reason the
 stack gave (the planner's and leg driver's reasons come on /diagnostics).
 
-``assembler_client`` is its command line (msg_docs/client.md), e.g.::
+``assembler_client`` is its command line (msg_docs/stack.md, "The client"), e.g.::
 
     assembler_client plan-pose --goal 0.2104 -1.1687 0.4985 3.1416 0 0
     assembler_client plan-trajectory --goal 0.2104 -1.1687 0.4985 3.1416 0 0   # from the measured pose
@@ -13,7 +13,7 @@ stack gave (the planner's and leg driver's reasons come on /diagnostics).
     assembler_client echo state/end_effector --count 3
 
 Where ROS is installed from apt the same calls work with ``ros2 service call`` (see
-msg_docs/client.md).
+msg_docs/stack.md).
 """
 
 from __future__ import annotations

@@ -32,9 +32,10 @@ from sensor_msgs.msg import JointState
 
 from assembler_ros import launch
 from assembler_ros.can.legs import LEG_NAMES
-from assembler_ros.cli import BENT_OVER_GOAL
 from assembler_ros.client import StackClient, StackError
 from assembler_ros.core.config import load_config
+from assembler_ros.core.methods import Method, values
+from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.transforms import rotation_angle, taa_to_transform, transform_to_taa
 from assembler_ros.nodes.common import STATE_QOS
 from assembler_ros.nodes.conversions import pose_array_to_plates
@@ -194,7 +195,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m assembler_ros.main_job", description=__doc__.splitlines()[0])
     p.add_argument("--goal", type=float, nargs=6, default=list(BENT_OVER_GOAL),
                    metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="end-effector goal (default: bent over)")
-    p.add_argument("--method", choices=("naive", "trust", "auto"), default="trust")
+    p.add_argument("--method", choices=values(Method), default=Method.TRUST.value)
     p.add_argument("--out", type=Path, default=Path("main_job"), help="folder for forces.png and nodes.log")
     return p
 

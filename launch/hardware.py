@@ -5,7 +5,7 @@
     python3 launch/hardware.py [--config-dir DIR] [--assembler-config FILE] [--channel CH]
 
 Ctrl-C stops every node cleanly; the leg driver's safe stop holds the legs
-(assembler_ros/launch.py, msg_docs/launch.md).
+(assembler_ros/launch.py, msg_docs/stack.md "Launch scripts").
 """
 from assembler_ros.launch import run_script
 

@@ -24,7 +24,8 @@ REQUIRED_EXEC_DEPENDS = {
     'trajectory_msgs', 'nav_msgs', 'visualization_msgs', 'diagnostic_msgs',
     'action_msgs',
     'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-can',
-    'python3-tqdm', 'casadi-pip', 'python3-cantools-pip',
+    'python3-tqdm', 'python3-matplotlib', 'casadi-pip', 'python3-cantools-pip',
+    'python3-dask', 'python3-distributed',
 }
 REQUIRED_TEST_DEPENDS = {'python3-pytest', 'python3-hypothesis', 'python3-catkin-pkg'}
 

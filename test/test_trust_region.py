@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from assembler_ros.cli import BENT_OVER_GOAL
+from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.kinematics import kinematic_violations, sp_margins
 from assembler_ros.core.multistart import PoseRequest, solve

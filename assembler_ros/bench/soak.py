@@ -57,6 +57,7 @@ from assembler_ros.core.chain import compose
 from assembler_ros.core.config import AssemblerConfig, load_config
 from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.kinematics import kinematic_violations
+from assembler_ros.core.methods import Method, values
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import transform_to_taa
 from assembler_ros.driver.config import driver_config
@@ -530,7 +531,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="assembler bench soak", description=__doc__.splitlines()[0])
     p.add_argument("-n", type=int, default=50, help="motions (per variant with --driver-only; default 50)")
     p.add_argument("--seed", type=int, default=1, help="goal seed (default 1)")
-    p.add_argument("--method", choices=("naive", "trust", "auto"), default="auto", help="the planner's (stack)")
+    p.add_argument("--method", choices=values(Method), default=Method.AUTO.value, help="the planner's (stack)")
     p.add_argument("--driver-only", action="store_true", help="no ROS: LegDriver + simulator in this process, "
                    "the simulator as --sim")
     p.add_argument("--sim", nargs="+", choices=("inprocess", "process"), default=["inprocess", "process"],

@@ -25,6 +25,7 @@ from assembler_ros import batch
 from assembler_ros.bench.poses import KINDS, load_or_generate
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.kinematics import kinematic_violations
+from assembler_ros.core.methods import Method
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
@@ -37,7 +38,7 @@ PAPER_TABLE3 = {
     "extreme": {"trust": (99.9, 100, 15.35), "naive": (1.3, 75.1, 8.34)},
     "repeated": {"trust": (99.8, 100, 22.20), "naive": (0.3, 19.7, 9.08)},
 }
-METHODS = ("trust", "naive")
+METHODS = (Method.TRUST.value, Method.NAIVE.value)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -44,6 +44,7 @@ from assembler_ros.core.formulation import (
     refine,
     step_solver,
 )
+from assembler_ros.core.methods import Formulation
 from assembler_ros.core.opt_literal import literal_model
 from assembler_ros.core.pose_document import to_document
 from assembler_ros.core.transforms import cayley, make_transform, taa_to_transform
@@ -196,7 +197,7 @@ def optimise(
     T_init: np.ndarray,
     options: OptOptions = OptOptions(),
     start: str = "given",
-    formulation: str = "reduced",
+    formulation: str = Formulation.REDUCED,
 ) -> OptResult:
     """OPT from one initial stack.
 
@@ -209,9 +210,9 @@ def optimise(
     if goal_taa.shape != (6,) or not np.all(np.isfinite(goal_taa)):
         raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal_taa.tolist()}")
     T_goal = taa_to_transform(goal_taa)
-    if formulation == "reduced":
+    if formulation == Formulation.REDUCED:
         solve_once = step_solver(reduced_model(config), T_goal, options)
-    elif formulation == "literal":
+    elif formulation == Formulation.LITERAL:
         solve_once = step_solver(literal_model(config), T_goal, options)
     else:
         raise ValueError(f"formulation must be 'reduced' or 'literal', got {formulation!r}")

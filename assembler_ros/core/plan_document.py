@@ -1,7 +1,6 @@
 """The trajectory document (JSON) and the 24-leg JointTrajectory layout of a plan.
 
-Schema in msg_docs/trajectory_document.md. Joint names are ``sp<i>_leg<j>`` (0-based),
-SP 0 first, the order of every (N, 6) leg array flattened row by row.
+Schema in msg_docs/trajectory_document.md. Joints are named and ordered as core/joints.py says.
 """
 
 from __future__ import annotations
@@ -11,13 +10,9 @@ from typing import Any
 
 import numpy as np
 
+from assembler_ros.core.joints import joint_names
 from assembler_ros.core.planner import PlanResult
 from assembler_ros.core.pose_document import to_document
-
-
-def joint_names(num_sps: int) -> list[str]:
-    """["sp0_leg0", ..., "sp<N-1>_leg5"]: one prismatic joint per leg."""
-    return [f"sp{i}_leg{j}" for i in range(num_sps) for j in range(6)]
 
 
 @dataclasses.dataclass(frozen=True)

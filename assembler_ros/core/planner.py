@@ -34,10 +34,11 @@ from assembler_ros.core.trajectory import (
     path_metrics,
     path_through,
 )
+from assembler_ros.core.methods import Method, values
 from assembler_ros.core.transforms import taa_to_transform
 from assembler_ros.core.trust_region import TrustRegionSettings, bridge, trust_region_path
 
-METHODS = ("naive", "trust", "auto")
+METHODS = values(Method)
 
 
 class PlanStatus(str, enum.Enum):
@@ -130,10 +131,10 @@ def plan(
         names = ", ".join(sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"}))
         return failed(PlanStatus.GOAL_INFEASIBLE, f"goal pose not valid ({goal_status}): {names}", settings.method)
     T_start, T_goal = start_report.T_base_plate, goal_report.T_base_plate
-    methods = ["naive", "trust"] if settings.method == "auto" else [settings.method]
+    methods = [Method.NAIVE, Method.TRUST] if settings.method == Method.AUTO else [Method(settings.method)]
     result = None
     for method in methods:
-        label = f"auto:{method}" if settings.method == "auto" else method
+        label = f"auto:{method.value}" if settings.method == Method.AUTO else method.value
         result = _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0)
         m = result.planned_metrics
         if result.status is PlanStatus.OK and m.valid and m.force_valid and m.behaved:
@@ -143,7 +144,7 @@ def plan(
 
 def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0) -> PlanResult:
     iterations = 0
-    if method == "naive":
+    if method is Method.NAIVE:
         planned_poses, interpolators, join = [T_start, T_goal], (interpolate_legs,), None
     else:
         tr = trust_region_path(config, T_start, T_goal, settings.trust)
@@ -159,7 +160,7 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
                                                   interpolators, join)
     bridges = len(poses) - len(planned_poses)
     metrics = path_metrics(config, path)
-    planned = metrics if method == "naive" else path_metrics(
+    planned = metrics if method is Method.NAIVE else path_metrics(
         config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)))
     if broken is not None or not path.valid:
         k = path.first_invalid()

@@ -19,6 +19,10 @@ from assembler_ros.core.transforms import make_transform, rotvec_to_matrix
 
 MAX_TILT = math.pi / 3  # rad: the shared SP translation must be within 60 deg of vertical
 
+#: The demo's bent-over goal (TAA, m and rad): end effector facing down beside the base. It is
+#: the same-SP stack of four 45 deg tilts about x, so this initialiser reaches it exactly.
+BENT_OVER_GOAL = (0.2104, -1.1687, 0.4985, math.pi, 0.0, 0.0)
+
 
 @dataclasses.dataclass(frozen=True)
 class SameSPResult:
