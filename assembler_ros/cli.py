@@ -154,6 +154,7 @@ def _run_goals(args: argparse.Namespace, config: AssemblerConfig, task: Callable
     if args.resume and args.output in (None, "-"):
         raise UsageError("--resume: needs -o FILE (the file to complete)")
     with batch.connect(scheduler) as cluster:  # first: a bad --scheduler leaves the output untouched
+        done: dict[int, dict]
         if args.output in (None, "-"):
             out, done = sys.stdout, {}
         else:

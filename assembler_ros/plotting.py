@@ -18,7 +18,7 @@ def plot_trajectory(config: AssemblerConfig, result: PlanResult, path: str | Pat
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if result.path is None:
+    if result.path is None or result.metrics is None or result.planned_metrics is None:
         raise ValueError(f"nothing to plot: {result.status.value} ({result.reason})")
     reports = result.path.reports
     x = result.timing.times if result.timing is not None else np.arange(len(reports))

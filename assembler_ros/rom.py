@@ -150,7 +150,8 @@ def _compose_rotvec(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def rom_goals(config: AssemblerConfig, settings: RomSettings) -> list[RomGoal]:
     """Every goal in row order: shell by shell, position by position, nominal orientation first."""
     offsets = np.vstack([np.zeros((1, 3)), settings.perturbation * fibonacci_sphere(settings.orientations - 1)])
-    goals, position = [], 0
+    goals: list[RomGoal] = []
+    position = 0
     for r, points in shells(settings, outer_radius(config, settings)):
         for p in points:
             nominal = nominal_rotvec(p)

@@ -5,10 +5,12 @@ import dataclasses
 import numpy as np
 import pytest
 
+from assembler_ros import batch
+
 from assembler_ros.core import datasets, multistart
 from assembler_ros.core.chain import decompose
 from assembler_ros.core.kinematics import end_effector_error
-from assembler_ros.core.multistart import PoseRequest, best_of, initial_stacks, perturb, solve, solve_many
+from assembler_ros.core.multistart import PoseRequest, best_of, initial_stacks, perturb, solve
 from assembler_ros.core.opt import optimise
 from assembler_ros.core.same_sp import same_sp_init
 from assembler_ros.core.sik import sik_init
@@ -152,12 +154,13 @@ def test_more_starts_no_worse(config, goal):
     assert one.max_force == pytest.approx(direct.max_force, abs=PARALLEL_TOL)
 
 
-def test_solve_many_parallel_matches_serial(config):
+def test_solve_in_parallel_processes_matches_serial(config):
     goals = [g for g, _ in datasets.generate(config, "extreme", 4, seed=0)[0]]
     assert len({tuple(g) for g in goals}) == 4  # four different goals, so order is checkable
     requests = [PoseRequest(g) for g in goals]
-    serial = list(solve_many(config, requests, workers=1))
-    parallel = list(solve_many(config, requests, workers=2))
+    serial = [solve(config, r) for r in requests]
+    with batch.connect(batch.parse_scheduler(None, 2)) as cluster:  # the one seam for many goals
+        parallel = batch.run_ordered(cluster, solve, config, requests)
     assert len(parallel) == len(serial) == len(goals)
     for goal, s, p in zip(goals, serial, parallel):
         assert p.status == s.status

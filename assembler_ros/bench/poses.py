@@ -200,7 +200,7 @@ def format_tables(runs: list[DatasetRun], config: AssemblerConfig, starts: int) 
                      f"{1e3 * np.median(lit):.1f} ms | {np.median(lit) / np.median(ours):.2f} | "
                      f"{lit.mean() / ours.mean():.2f} | {agree} of {both} |")
     gaps = np.array([r.force_gap for run in runs for r in run.opt if r.report.valid])
-    statuses = {}
+    statuses: dict[str, int] = {}
     for run in runs:
         for r in run.opt:
             statuses[r.status.value] = statuses.get(r.status.value, 0) + 1

@@ -88,7 +88,7 @@ def run_dataset(config: AssemblerConfig, kind: str, n: int, seed: int, cluster: 
     with tqdm(total=len(jobs), desc=f"{kind} plans", file=sys.stderr, leave=False) as bar:
         outcomes = batch.run_ordered(cluster, _plan_pair, config,
                                      [(goals[b], stacks[a], stacks[b], m) for a, b, m in jobs], bar)
-    by_method = {}
+    by_method: dict[str, list[PairOutcome]] = {}
     for (a, b, m), o in zip(jobs, outcomes):
         by_method.setdefault(m, []).append(dataclasses.replace(o, time=o.time + opt_time[a] + opt_time[b]))
     return by_method
@@ -114,10 +114,10 @@ def format_table(results: dict[str, dict[str, list[PairOutcome]]]) -> str:
             paper = PAPER_TABLE3[kind][method]
             lines.append(
                 f"| {kind.capitalize() if method == 'trust' else ''} | {method} | {len(outs)} | {len(ok)} | "
-                f"{_pct(o.status == 'ok' and o.planned.behaved for o in outs):.1f} ({paper[0]}) | "
-                f"{_pct(o.status == 'ok' and o.planned.force_valid for o in outs):.1f} ({paper[1]}) | "
-                f"{_pct(o.status == 'ok' and o.executed.behaved for o in outs):.1f} | "
-                f"{_pct(o.status == 'ok' and o.executed.force_valid for o in outs):.1f} | "
+                f"{_pct(o.status == 'ok' and o.planned is not None and o.planned.behaved for o in outs):.1f} ({paper[0]}) | "
+                f"{_pct(o.status == 'ok' and o.planned is not None and o.planned.force_valid for o in outs):.1f} ({paper[1]}) | "
+                f"{_pct(o.status == 'ok' and o.executed is not None and o.executed.behaved for o in outs):.1f} | "
+                f"{_pct(o.status == 'ok' and o.executed is not None and o.executed.force_valid for o in outs):.1f} | "
                 f"{t.mean():.2f} s ({paper[2]} s) | {np.median(t):.2f} s | {np.percentile(t, 95):.2f} s | "
                 f"{sum(o.mislabelled for o in outs)} |")
     lines += ["", "Failures by status, and the paths:", ""]

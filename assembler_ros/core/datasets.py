@@ -84,7 +84,8 @@ def sp_pose_pool(
     rejected: collections.Counter, progress=None,
 ) -> tuple[np.ndarray, int]:
     """(size, 4, 4) valid SP poses and the number of candidates tried."""
-    pool, tried = [], 0
+    pool: list[np.ndarray] = []
+    tried = 0
     while len(pool) < size:
         tried += 1
         T, reason = _sp_rejection(config, rng.uniform(config.length_min, config.length_max, 6), extreme)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-from typing import Iterator
 
 import numpy as np
 
@@ -95,23 +94,10 @@ def _init_worker(config: AssemblerConfig) -> None:
     _WORKER_CONFIG = config
 
 
-def _solve_in_worker(request: PoseRequest) -> OptResult:
-    return solve(_WORKER_CONFIG, request)
-
-
 def _start_in_worker(args: tuple[PoseRequest, str, np.ndarray]) -> OptResult:
     request, name, plates = args
+    assert _WORKER_CONFIG is not None, "the pool's initializer sets the config"
     return optimise(_WORKER_CONFIG, request.goal, plates, request.options, name, request.formulation)
-
-
-def solve_many(config: AssemblerConfig, requests: list[PoseRequest], workers: int = 1) -> Iterator[OptResult]:
-    """Results in request order; with workers > 1, goals run in parallel processes."""
-    if workers <= 1:
-        for r in requests:
-            yield solve(config, r)
-        return
-    with cf.ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(config,)) as pool:
-        yield from pool.map(_solve_in_worker, requests, chunksize=4)
 
 
 def solve_parallel_starts(config: AssemblerConfig, request: PoseRequest, workers: int) -> OptResult:

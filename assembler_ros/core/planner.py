@@ -17,11 +17,13 @@ import dataclasses
 import enum
 import functools
 import time
+from typing import Callable
 
 import numpy as np
 
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import evaluate
+from assembler_ros.core.methods import Method, values
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions, OptResult
 from assembler_ros.core.timing import Timing, time_parameterise
@@ -29,12 +31,12 @@ from assembler_ros.core.trajectory import (
     WAYPOINT_SPACING,
     Path,
     PathMetrics,
+    Interpolation,
     interpolate_legs,
     interpolate_sp_poses,
     path_metrics,
     path_through,
 )
-from assembler_ros.core.methods import Method, values
 from assembler_ros.core.transforms import taa_to_transform
 from assembler_ros.core.trust_region import TrustRegionSettings, bridge, trust_region_path
 
@@ -128,22 +130,22 @@ def plan(
     else:
         goal_report, goal_status = evaluate(config, np.asarray(goal_plates, dtype=float), T_goal_ee), "given"
     if not goal_report.valid:
-        names = ", ".join(sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"}))
-        return failed(PlanStatus.GOAL_INFEASIBLE, f"goal pose not valid ({goal_status}): {names}", settings.method)
+        broken = ", ".join(sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"}))
+        return failed(PlanStatus.GOAL_INFEASIBLE, f"goal pose not valid ({goal_status}): {broken}", settings.method)
     T_start, T_goal = start_report.T_base_plate, goal_report.T_base_plate
     methods = [Method.NAIVE, Method.TRUST] if settings.method == Method.AUTO else [Method(settings.method)]
-    result = None
     for method in methods:
         label = f"auto:{method.value}" if settings.method == Method.AUTO else method.value
         result = _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0)
         m = result.planned_metrics
-        if result.status is PlanStatus.OK and m.valid and m.force_valid and m.behaved:
+        if result.status is PlanStatus.OK and m is not None and m.valid and m.force_valid and m.behaved:
             break
     return result
 
 
 def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0) -> PlanResult:
     iterations = 0
+    interpolators: tuple[Callable[..., Interpolation], ...]
     if method is Method.NAIVE:
         planned_poses, interpolators, join = [T_start, T_goal], (interpolate_legs,), None
     else:
@@ -164,7 +166,11 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
         config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)))
     if broken is not None or not path.valid:
         k = path.first_invalid()
-        where = f"waypoint {k}" if k is not None else f"between poses {broken - 1} and {broken}"
+        if k is not None:
+            where = f"waypoint {k}"
+        else:  # every waypoint valid: a join broke
+            assert broken is not None
+            where = f"between poses {broken - 1} and {broken}"
         names = sorted({v.constraint for v in path.reports[k].violations}) if k is not None else ["no FK solution"]
         return PlanResult(PlanStatus.INVALID_WAYPOINT, f"{where}: {', '.join(names)}", label, path, None, metrics,
                           planned, time.perf_counter() - t0, iterations)

@@ -126,7 +126,8 @@ def interpolate_legs(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarr
     l_from, l_to = chain_leg_lengths(config, T_from), chain_leg_lengths(config, T_to)
     steps = max(1, math.ceil(float(np.max(np.abs(l_to - l_from))) / spacing))
     rel = decompose(T_from)
-    out, fallbacks = [], 0
+    out: list[np.ndarray] = []
+    fallbacks = 0
     for s in range(1, steps):
         target = l_from + (l_to - l_from) * (s / steps)
         for i, fk in enumerate(chain_forward_kinematics(config.sps, target, rel)):
@@ -219,7 +220,7 @@ class _Joined:
 def _join(config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolators, bridge, depth) -> _Joined:
     """Join ``start`` to ``T_to``: the first interpolator valid throughout, else a bridge
     and both halves joined again (``depth`` levels), else the first interpolator's try."""
-    first = None
+    first: _Joined | None = None
     for interpolate in interpolators:
         seg = interpolate(config, start.T_base_plate, T_to, spacing)
         seg_reports = [evaluate(config, p) for p in seg.plates[:-1]] + [evaluate(config, seg.plates[-1], goal)]
@@ -239,4 +240,5 @@ def _join(config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolat
                 both = head + _join(config, head.reports[-1], T_to, goal, spacing, interpolators, bridge, depth - 1)
                 if both.valid:
                     return both
+    assert first is not None, "no interpolator given"
     return first
