@@ -41,6 +41,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.transforms import taa_to_transform, transform_to_taa
 from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, BackgroundSpinner
 from assembler_ros.nodes import conversions
@@ -257,8 +258,8 @@ def pose_stamped(taa: np.ndarray | None) -> PoseStamped:
 # -- command line --
 
 def _goal(values: list[float]) -> np.ndarray:
-    goal = np.array(values, dtype=float)
-    if not np.all(np.isfinite(goal)):
+    goal = finite_array(values)
+    if goal is None:
         raise StackError(f"--goal: need 6 finite numbers (x y z m, rx ry rz rad), got {values}")
     return goal
 

@@ -28,11 +28,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from action_msgs.msg import GoalStatus
 from sensor_msgs.msg import JointState
 
 from assembler_ros import launch
 from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.client import StackClient, StackError
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import load_config
 from assembler_ros.core.methods import Method, values
 from assembler_ros.core.same_sp import BENT_OVER_GOAL
@@ -46,7 +48,8 @@ ANGLE_TOL = math.radians(0.1)  # rad
 PROGRESS_PERIOD = 1.0  # s between progress lines
 SETTLE = 1.0  # s after the goal is reached, for the state node to publish the final pose
 ATTEMPTS = 3  # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
-TERMINAL = {4: "SUCCEEDED", 5: "CANCELED", 6: "ABORTED"}  # action_msgs/GoalStatus
+TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED", GoalStatus.STATUS_CANCELED: "CANCELED",
+            GoalStatus.STATUS_ABORTED: "ABORTED"}
 
 
 class Recorder:
@@ -110,7 +113,8 @@ def _follow(client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarr
         time.sleep(0.05)
         now = time.monotonic()
         status = client.driver_status.msg
-        ours = status.status_list[-1].status if status and status.status_list else 0
+        ours = (status.status_list[-1].status if status and status.status_list
+                else GoalStatus.STATUS_UNKNOWN)
         if ours in TERMINAL and now - t0 > 0.2:
             outcome = TERMINAL[ours]
         elif now > deadline:
@@ -202,8 +206,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    goal = np.array(args.goal, dtype=float)
-    if not np.all(np.isfinite(goal)):
+    goal = finite_array(args.goal)
+    if goal is None:
         print(f"main_job: error: --goal needs 6 finite numbers, got {args.goal}", file=sys.stderr)
         return 2
     config = load_config()

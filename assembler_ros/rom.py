@@ -28,6 +28,7 @@ from scipy.spatial import Delaunay, QhullError
 from tqdm import tqdm
 
 from assembler_ros import batch
+from assembler_ros.core.checks import finite_array, is_finite_number
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import evaluate
 from assembler_ros.core.fk import forward_kinematics
@@ -63,16 +64,16 @@ class RomSettings:
         for name in ("shells", "points", "orientations"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name}: need at least 1, got {getattr(self, name)}")
-        if not (math.isfinite(self.perturbation) and self.perturbation >= 0):
+        if not (is_finite_number(self.perturbation) and self.perturbation >= 0):
             raise ValueError(f"--perturbation: need a finite angle >= 0 rad, got {self.perturbation}")
-        if len(self.centre) != 3 or not all(math.isfinite(c) for c in self.centre):
+        if finite_array(self.centre, (3,)) is None:
             raise ValueError(f"--centre: need 3 finite numbers (m), got {list(self.centre)}")
         for name in ("radius", "alpha"):
             v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
+            if v is not None and not (is_finite_number(v) and v > 0):
                 raise ValueError(f"--{name}: need a finite length > 0 m, got {v}")
         for m in self.payloads:
-            if not (math.isfinite(m) and m >= 0):
+            if not (is_finite_number(m) and m >= 0):
                 raise ValueError(f"--payloads: need finite masses >= 0 kg, got {m}")
 
 

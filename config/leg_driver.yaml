@@ -8,7 +8,7 @@ leg_driver:
     interface: virtual        # python-can interface: socketcan on the robot
     channel: assembler        # can0 on the robot
     bitrate: 1000000          # bit/s of the bus (set on the interface: ip link set can0 type can bitrate 1000000)
-    rate_hz: 100.0            # control loop; refused if the worst-case bus load exceeds max_bus_load
+    rate_hz: 100.0            # Hz, control loop; refused if the worst-case bus load exceeds max_bus_load
     max_bus_load: 0.7         # share of the bitrate
     start_tolerance: 0.001    # m, first trajectory point vs measured lengths
     path_tolerance: 0.005     # m, measured vs commanded while executing

@@ -1,10 +1,15 @@
 """Leg-driver settings and their validation (assembler_ros.driver.config)."""
 
+import dataclasses
+
 import pytest
 import yaml
 
 from assembler_ros.core.config import ConfigError
-from assembler_ros.driver.config import PARAMETERS, DriverConfig, driver_config
+from assembler_ros.driver.config import PARAMETERS as TABLE
+from assembler_ros.driver.config import ROBOT_FIELDS, DriverConfig, driver_config
+
+PARAMETERS = TABLE.names
 
 
 def test_defaults_are_valid_and_match_config_leg_driver_yaml(config):
@@ -56,3 +61,11 @@ def test_unknown_parameters_and_other_robots_are_refused(config):
     with pytest.raises(ConfigError, match="carries 4 SPs, the config has 3"):
         driver_config({}, config.replace(num_sps=3, plate_masses=[1.0] * 4))
     assert DriverConfig().replace(rate_hz=200.0).bus_load.load == pytest.approx(0.6657)
+
+
+def test_a_bare_config_has_the_packaged_robots_limits_and_they_are_no_parameters(config):
+    bare = DriverConfig()
+    assert {f: getattr(bare, f) for f in ROBOT_FIELDS} == {f: getattr(config, a) for f, a in ROBOT_FIELDS.items()}
+    assert ROBOT_FIELDS["force_limit"] == "force_max"
+    assert not set(ROBOT_FIELDS) & set(PARAMETERS)
+    assert set(PARAMETERS) | set(ROBOT_FIELDS) == {f.name for f in dataclasses.fields(DriverConfig)}

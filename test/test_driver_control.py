@@ -17,7 +17,8 @@ from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.can.protocol import ActuatorState, load_protocol
 from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.driver.config import driver_config
-from assembler_ros.driver.control import GoalState, LegDriver
+from assembler_ros.driver.control import LegDriver
+from assembler_ros.driver.goals import GoalState
 from assembler_ros.driver.safety import Level, Mode
 from assembler_ros.sim.faulty_bus import FaultyBus
 from assembler_ros.sim.process import SimProcess
@@ -268,7 +269,7 @@ def test_a_trajectory_sent_while_executing_is_refused_before_it_is_read(rig, wai
 def test_the_brake_after_a_frozen_loop_never_steps_past_what_the_actuators_can_do(rig, wait_until, leg_motion):
     """A frozen control loop (here: a request that sleeps on its thread) while moving at speed:
     the first brake step was 0.5 v dt, 26.6 mm after a 2 s freeze, and the guard passed it."""
-    from assembler_ros.driver.control import Result
+    from assembler_ros.driver.request_queue import Result
 
     r = rig()
     r.enable()
@@ -308,7 +309,7 @@ def test_a_host_stall_delays_the_motion_instead_of_stopping_it(rig, wait_until, 
     feedback looked 60+ ms old and the driver stopped for stale devices that had answered
     every heartbeat it sent. Now the stall is reported as the host's, the plan clock waits,
     and the motion reaches its goal; a device that stops answering still trips in 3 cycles."""
-    from assembler_ros.driver.control import Result
+    from assembler_ros.driver.request_queue import Result
 
     r = rig()
     r.enable()
@@ -325,3 +326,42 @@ def test_a_host_stall_delays_the_motion_instead_of_stopping_it(rig, wait_until, 
     r.sim.silence_feedback([0])
     wait_until(lambda: r.snap().latch is not None and "ms old (limit 30 ms)" in r.snap().latch.text, 1.0,
                "a silent device caught")
+
+
+def idle_driver(config):
+    """A driver whose loop is not started, on a virtual bus of its own (close it)."""
+    channel = f"idle-{uuid.uuid4().hex[:8]}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    return LegDriver(driver_config({"channel": channel}, config), bus, owns_bus=True)
+
+
+def test_execute_reads_the_published_snapshot_not_the_loops_state(config, leg_motion):
+    from assembler_ros.driver.trajectory import validate
+
+    driver = idle_driver(config)
+    try:
+        start = np.full(24, 0.48)
+        _, points = leg_motion(start, start + 0.005, driver.config.velocity_max)
+        trajectory = validate(LEG_NAMES, points, driver.config)
+        driver._loaded = (trajectory, uuid.uuid4().bytes)  # the loop's state, not yet published
+        assert "no trajectory loaded" in driver.execute().message
+        driver._snapshot = driver._make_snapshot()
+        assert driver.snapshot().trajectory is trajectory and driver.snapshot().loaded
+        assert driver.execute().message == "not enabled (mode disabled): call enable first"
+        driver._hold = start  # again not published
+        assert driver.execute().message == "not enabled (mode disabled): call enable first"
+        driver._snapshot = driver._make_snapshot()
+        assert np.array_equal(driver.snapshot().hold, start) and driver.snapshot().hold is not start
+    finally:
+        driver.close()
+
+
+def test_an_illegal_mode_transition_raises_and_leaves_the_mode(config):
+    driver = idle_driver(config)
+    try:
+        driver._set_mode(Mode.DISABLED)  # staying is no transition
+        with pytest.raises(RuntimeError, match="illegal mode transition disabled -> executing"):
+            driver._set_mode(Mode.EXECUTING)
+        assert driver._mode is Mode.DISABLED
+    finally:
+        driver.close()

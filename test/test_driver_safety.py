@@ -5,7 +5,7 @@ import numpy as np
 from assembler_ros.can.protocol import ActuatorState, Fault, FeedbackFrame, LoadCellFrame, StatusFrame
 from assembler_ros.driver.config import DriverConfig
 from assembler_ros.driver.measurements import Measurements
-from assembler_ros.driver.safety import Action, Execution, Level, Mode, monitor
+from assembler_ros.driver.safety import TRACKING, TRANSITIONS, Action, Execution, Level, Mode, monitor
 
 CFG = DriverConfig()  # 100 Hz: data older than 30 ms is stale
 NOW = 10.0
@@ -108,3 +108,20 @@ def test_a_leg_lagging_behind_its_recent_setpoints_is_on_the_path():
     assert monitor(m, NOW, tight, 0.1, Mode.EXECUTING, [], 0, "", moving) == []
     last_only = Execution(1.0, 2.0, recent[-1])  # the old reference flags the same lag
     assert monitor(m, NOW, tight, 0.1, Mode.EXECUTING, [], 0, "", last_only) != []
+
+
+def test_the_transition_table_keeps_the_state_machine_safe():
+    assert set(TRANSITIONS) == set(Mode) and all(m not in to for m, to in TRANSITIONS.items())
+    enabled = set(TRACKING) | {Mode.ENABLING}
+    # a disable is always possible, and an overload quick-stops every enabled mode
+    assert all(Mode.DISABLED in TRANSITIONS[m] for m in set(Mode) - {Mode.DISABLED})
+    assert all(Mode.QUICK_STOPPED in TRANSITIONS[m] for m in enabled)
+    # the actuators track setpoints only after all 24 confirm an enable
+    unpowered = set(Mode) - set(TRACKING)
+    assert {m for m in unpowered if TRANSITIONS[m] & set(TRACKING)} == {Mode.ENABLING}
+    assert all(TRANSITIONS[m] & set(TRACKING) <= {Mode.HOLD} for m in unpowered)
+    # an execution starts only from HOLD; a stop brakes only a motion
+    assert {m for m in Mode if Mode.EXECUTING in TRANSITIONS[m]} == {Mode.HOLD}
+    assert {m for m in Mode if Mode.STOPPING in TRANSITIONS[m]} == {Mode.EXECUTING}
+    # whatever happened, an enable re-arms (or, disabled, starts the way to it)
+    assert all(Mode.ENABLING in TRANSITIONS[m] for m in set(Mode) - {Mode.ENABLING, Mode.EXECUTING})

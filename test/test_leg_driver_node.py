@@ -36,8 +36,9 @@ from assembler_ros.core.chain import compose
 from assembler_ros.core.fk import forward_kinematics
 from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.statics import leg_forces
+from assembler_ros.driver.goals import GoalState
 from assembler_ros.nodes.common import BackgroundSpinner
-from assembler_ros.nodes.leg_driver import LegDriverNode
+from assembler_ros.nodes.leg_driver import PARAMETERS, LegDriverNode
 from assembler_ros.sim.faulty_bus import FaultyBus
 from assembler_ros.sim.simulator import SimConfig, Simulator
 
@@ -204,6 +205,13 @@ def statics_at(config, lengths):
     """(24,) N, the core's leg forces at the FK of measured lengths (24,) m."""
     T = np.array([forward_kinematics(config.sp(i), lengths[6 * i:6 * i + 6]).T_bottom_top for i in range(4)])
     return leg_forces(config, compose(T)).reshape(24)
+
+
+def test_the_driver_goal_states_are_the_goal_status_codes():
+    """The driver spells the codes itself (it imports no ROS); the node publishes them as they are."""
+    codes = {name.removeprefix("STATUS_"): getattr(GoalStatus, name) for name in dir(GoalStatus)
+             if name.startswith("STATUS_")}
+    assert codes == {state.name: state.value for state in GoalState}
 
 
 def test_trajectory_reaches_the_goal_and_efforts_are_the_core_statics(stack, config, random_valid_stack,
@@ -396,6 +404,18 @@ def test_parameters_are_validated_on_declare_and_set(stack, context):
     assert s.node.driver.config.rate_hz == 200.0
     with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match="rate_hz: 400.0 Hz refused"):
         LegDriverNode(context=context, parameter_overrides=[Parameter("rate_hz", value=400.0)])
+
+
+def test_the_table_is_declared_and_described(stack):
+    node = stack(process=False).node
+    rclpy_own = {"use_sim_time", "start_type_description_service"}
+    assert set(node.list_parameters([], 0).names) - rclpy_own == set(PARAMETERS.names)
+    channel, bitrate, rate, period = node.describe_parameters(["channel", "bitrate", "rate_hz",
+                                                               "diagnostics_period"])
+    assert channel.read_only and bitrate.read_only and not rate.read_only
+    assert (bitrate.integer_range[0].from_value, bitrate.integer_range[0].to_value) == (10_000, 1_000_000)
+    assert (rate.floating_point_range[0].from_value, rate.floating_point_range[0].to_value) == (0.0, 1000.0)
+    assert period.description.endswith("[s]") and period.additional_constraints == "must lie in [0.01, 3600] s"
 
 
 def _raw_trajectory(points) -> JointTrajectory:

@@ -28,8 +28,11 @@ from assembler_ros.core.planner import PlanSettings, plan
 from assembler_ros.core.transforms import taa_to_transform
 from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS
 from assembler_ros.nodes.conversions import plates_to_pose_array, pose_stamped
-from assembler_ros.nodes.planner import NODE_DEFAULTS, PlannerNode, planner_settings
+from assembler_ros.nodes.parameters import ValidatedParameters
+from assembler_ros.nodes.planner import PARAMETERS, PlannerNode, planner_settings
 from ros_harness import RosHarness
+
+NODE_DEFAULTS = PARAMETERS.defaults()
 
 pytestmark = pytest.mark.ros
 
@@ -260,6 +263,23 @@ def test_settings_refuse_values_of_the_wrong_type(config, name, value):
     """Over ROS, rclpy's type check refuses these first; the settings refuse them on their own too."""
     with pytest.raises(ConfigError, match=rf"^{name}: "):
         planner_settings({**NODE_DEFAULTS, name: value}, config)
+
+
+def test_the_table_is_declared_and_described_over_the_parameter_services(ros):
+    """What ``ros2 param list`` and ``ros2 param describe`` show: every entry of the table,
+    with its description, range and read_only."""
+    table = ValidatedParameters.declared(PARAMETERS)
+    rclpy_own = {"use_sim_time", "start_type_description_service"}
+    assert set(ros.node.list_parameters([], 0).names) - rclpy_own == set(table.names)
+    client = AsyncParameterClient(ros.probe, "planner")
+    assert client.wait_for_services(timeout_sec=WAIT)
+    got = ros.result(client.describe_parameters(["trust.eps_rot", "assembler_config", "opt.starts"]), WAIT,
+                     "describe").descriptors
+    rot, robot, starts = got
+    assert rot.description.startswith(table["trust.eps_rot"].description) and rot.description.endswith("[rad]")
+    assert (rot.floating_point_range[0].from_value, rot.floating_point_range[0].to_value) == (0.0, math.pi)
+    assert rot.additional_constraints == "must lie in (0, pi] (rad)" and not rot.read_only
+    assert robot.read_only and not starts.read_only and not starts.integer_range  # ">= 1": no upper end
 
 
 def test_good_parameter_is_applied_to_the_next_request(ros):

@@ -13,7 +13,7 @@ import rclpy
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 
-from assembler_ros.nodes.sim import SimNode
+from assembler_ros.nodes.sim import PARAMETERS, SimNode
 
 pytestmark = [pytest.mark.ros, pytest.mark.usefixtures("leak_check")]
 
@@ -88,3 +88,13 @@ def test_the_script_runs_and_stops_on_sigint():
 def test_a_wrong_length_leg_list_at_start_is_a_clear_error(sim_node):
     with pytest.raises(InvalidParameterValueException, match="force_offsets: expected 24 values or none"):
         sim_node(force_offsets=[1.0, 2.0])
+
+
+def test_the_table_is_declared_and_described(sim_node):
+    node = sim_node()
+    rclpy_own = {"use_sim_time", "start_type_description_service"}
+    assert set(node.list_parameters([], 0).names) - rclpy_own == set(PARAMETERS.names)
+    drop, speed, stuck = node.describe_parameters(["drop_rate", "velocity_max", "stuck_legs"])
+    assert (drop.floating_point_range[0].from_value, drop.floating_point_range[0].to_value) == (0.0, 1.0)
+    assert not drop.read_only and speed.read_only and speed.description.endswith("[m/s]")
+    assert stuck.type == Parameter.Type.INTEGER_ARRAY.value and stuck.additional_constraints == "leg indices lie in 0..23"

@@ -23,7 +23,8 @@ from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.plan_document import joint_names
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.nodes.common import STATE_QOS
-from assembler_ros.nodes.state import StateNode
+from assembler_ros.nodes.parameters import ValidatedParameters
+from assembler_ros.nodes.state import PARAMETERS, StateNode
 from ros_harness import RosHarness
 
 pytestmark = pytest.mark.ros
@@ -213,3 +214,13 @@ def test_bad_parameter_is_refused_with_a_reason(ros):
         result = ros.node.set_parameters([Parameter(name, value=bad)])[0]
         assert not result.successful and name in result.reason
         assert ros.node.get_parameter(name).value != bad
+
+
+def test_the_table_is_declared_and_described(ros):
+    table = ValidatedParameters.declared(PARAMETERS)
+    rclpy_own = {"use_sim_time", "start_type_description_service"}
+    assert set(ros.node.list_parameters([], 0).names) - rclpy_own == set(table.names)
+    warn, robot, mass = ros.node.describe_parameters(["force_warn", "assembler_config", "payload.mass"])
+    assert warn.description == f"{table['force_warn'].description} [N]" and not warn.read_only
+    assert warn.additional_constraints == "must be a finite number > 0" and not warn.floating_point_range
+    assert robot.read_only and mass.additional_constraints == "must be a finite number >= 0 (kg)"

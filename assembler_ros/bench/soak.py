@@ -61,7 +61,8 @@ from assembler_ros.core.methods import Method, values
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import transform_to_taa
 from assembler_ros.driver.config import driver_config
-from assembler_ros.driver.control import GoalState, LegDriver
+from assembler_ros.driver.control import LegDriver
+from assembler_ros.driver.goals import TERMINAL, GoalState
 from assembler_ros.driver.trajectory import TrajectoryPoint
 from assembler_ros.nodes.common import STATE_QOS
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess
@@ -84,7 +85,6 @@ ENABLE_TRIES = 3  # enables tried before a motion; a refusal counts as a stop al
 BUSY_LIVE = 20000  # objects the busy thread keeps alive: gc passes walk them, as a real heap's
 CAUSES = ("staleness", "path tolerance", "guard", "other")
 STALENESS = re.compile(r"ms old \(limit \d+ ms\)|^no (feedback|load-cell data|actuator status) received")
-TERMINAL = {4: "SUCCEEDED", 5: "CANCELED", 6: "ABORTED"}  # action_msgs/GoalStatus
 NUMPY_LOOP = ("import os, numpy as np\n"  # one core busy until the bench ends (or dies)
               "parent, a = os.getppid(), np.random.default_rng(0).random((200, 200))\n"
               "while os.getppid() == parent:\n"
@@ -267,7 +267,8 @@ class StackRecorder:
 def _goal_state(client: StackClient, goal_id: str) -> int:
     msg = client.driver_status.msg
     return next((s.status for s in (msg.status_list if msg else [])
-                 if str(uuid.UUID(bytes=bytes(s.goal_info.goal_id.uuid))) == goal_id), 1)
+                 if str(uuid.UUID(bytes=bytes(s.goal_info.goal_id.uuid))) == goal_id),
+                GoalState.ACCEPTED)
 
 
 def _wait(predicate: Callable[[], Any], timeout: float) -> Any:
@@ -318,7 +319,7 @@ def stack_motion(client: StackClient, rec: StackRecorder, goals: Goals, config: 
         goal_id = client.send_trajectory(trajectory).rsplit(" ", 1)[1]  # "accepted as goal <uuid>"
         client.execute()
         state = _wait(lambda: (s := _goal_state(client, goal_id)) in TERMINAL and s, 1.1 * duration + 10.0)
-        status = TERMINAL.get(state, "TIMED OUT")
+        status = GoalState(state).name if state else "TIMED OUT"
     except StackError as e:
         status = f"NOT RUN: {e}"
     time.sleep(SETTLE)

@@ -23,6 +23,7 @@ import cantools
 import numpy as np
 
 from assembler_ros.can.legs import NUM_LEGS, leg_name
+from assembler_ros.core.checks import first_nonfinite
 from assembler_ros.core.config import default_config_path
 
 GROUP_LEGS = 3  # legs per setpoint / feedback / load-cell frame
@@ -67,9 +68,9 @@ MN_PER_N = 1e3
 
 def _to_raw(values: np.ndarray, per_si: float, what: str) -> np.ndarray:
     values = np.asarray(values, dtype=float)
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        raise ProtocolError(f"{what} of {leg_name(int(bad[0]))} is not finite ({values[bad[0]]})")
+    bad = first_nonfinite(values)
+    if bad is not None:
+        raise ProtocolError(f"{what} of {leg_name(bad[0])} is not finite ({values[bad]})")
     return np.rint(values * per_si).astype(np.int64)
 
 

@@ -20,12 +20,13 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 import yaml
 
 from assembler_ros.core.chain import compose
+from assembler_ros.core.checks import finite_array, is_finite_number, is_integer
 from assembler_ros.core.transforms import rot_z, taa_to_transform
 
 
@@ -138,57 +139,45 @@ class AssemblerConfig:
 
 # --- loading ---------------------------------------------------------------
 
-# key -> (expected length or None for a scalar, converter to SI)
+class _Key(NamedTuple):
+    """What a parameter-file key fills: an AssemblerConfig field, from a scalar (``length``
+    None) or a list of ``length`` numbers (-1: checked against num_sps), each made SI by
+    ``convert``."""
+
+    field: str
+    length: int | None = None
+    convert: Callable[[Any], Any] = float
+
+
 _DEG = math.radians
-_SCHEMA: dict[str, tuple[int | None, Any]] = {
-    "num_sps": (None, int),
-    "joints.bottom": (18, None),
-    "joints.top": (18, None),
-    "joints.odd_sp_rotation_deg": (None, _DEG),
-    "rest_pose": (6, None),
-    "leg.length_min": (None, float),
-    "leg.length_max": (None, float),
-    "leg.angle_max_deg": (None, _DEG),
-    "leg.motor_mass": (None, float),
-    "leg.motor_cog": (None, float),
-    "leg.shaft_mass": (None, float),
-    "leg.shaft_cog": (None, float),
-    "leg.force_max": (None, float),
-    "leg.velocity_max": (None, float),
-    "leg.acceleration_max": (None, float),
-    "plate_rotation_max_deg": (None, _DEG),
-    "plate_masses": (-1, None),  # length checked against num_sps
-    "payload.mass": (None, float),
-    "payload.point": (3, None),
-    "gravity": (3, None),
-}
-_FIELD = {
-    "num_sps": "num_sps",
-    "joints.bottom": "joints_bottom",
-    "joints.top": "joints_top",
-    "joints.odd_sp_rotation_deg": "odd_sp_rotation",
-    "rest_pose": "rest_pose",
-    "leg.length_min": "length_min",
-    "leg.length_max": "length_max",
-    "leg.angle_max_deg": "angle_max",
-    "leg.motor_mass": "motor_mass",
-    "leg.motor_cog": "motor_cog",
-    "leg.shaft_mass": "shaft_mass",
-    "leg.shaft_cog": "shaft_cog",
-    "leg.force_max": "force_max",
-    "leg.velocity_max": "velocity_max",
-    "leg.acceleration_max": "acceleration_max",
-    "plate_rotation_max_deg": "rotation_max",
-    "plate_masses": "plate_masses",
-    "payload.mass": "payload_mass",
-    "payload.point": "payload_point",
-    "gravity": "gravity",
+#: Every key under ``assembler.`` (all required).
+_KEYS: dict[str, _Key] = {
+    "num_sps": _Key("num_sps", convert=int),
+    "joints.bottom": _Key("joints_bottom", 18),
+    "joints.top": _Key("joints_top", 18),
+    "joints.odd_sp_rotation_deg": _Key("odd_sp_rotation", convert=_DEG),
+    "rest_pose": _Key("rest_pose", 6),
+    "leg.length_min": _Key("length_min"),
+    "leg.length_max": _Key("length_max"),
+    "leg.angle_max_deg": _Key("angle_max", convert=_DEG),
+    "leg.motor_mass": _Key("motor_mass"),
+    "leg.motor_cog": _Key("motor_cog"),
+    "leg.shaft_mass": _Key("shaft_mass"),
+    "leg.shaft_cog": _Key("shaft_cog"),
+    "leg.force_max": _Key("force_max"),
+    "leg.velocity_max": _Key("velocity_max"),
+    "leg.acceleration_max": _Key("acceleration_max"),
+    "plate_rotation_max_deg": _Key("rotation_max", convert=_DEG),
+    "plate_masses": _Key("plate_masses", -1),
+    "payload.mass": _Key("payload_mass"),
+    "payload.point": _Key("payload_point", 3),
+    "gravity": _Key("gravity", 3),
 }
 
 
 def _key(field: str) -> str:
     """The parameter-file key of a dataclass field, for error messages."""
-    return "assembler." + next(k for k, f in _FIELD.items() if f == field)
+    return "assembler." + next(k for k, e in _KEYS.items() if e.field == field)
 
 
 def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -205,7 +194,7 @@ def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
 def _number(key: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(f"assembler.{key}: expected a number, got {v!r}")
-    if not math.isfinite(v):
+    if not is_finite_number(v):
         raise ConfigError(f"assembler.{key}: must be finite, got {v!r}")
     return float(v)
 
@@ -216,29 +205,29 @@ def config_from_parameters(params: dict[str, Any]) -> AssemblerConfig:
     Every key of the schema is required; unknown keys are errors.
     """
     flat = _flatten(params)
-    unknown = sorted(set(flat) - set(_SCHEMA))
+    unknown = sorted(set(flat) - set(_KEYS))
     if unknown:
         raise ConfigError(f"assembler.{unknown[0]}: unknown key")
-    missing = [k for k in _SCHEMA if k not in flat]
+    missing = [k for k in _KEYS if k not in flat]
     if missing:
         raise ConfigError(f"assembler.{missing[0]}: missing")
     values: dict[str, Any] = {}
-    for key, (length, convert) in _SCHEMA.items():
+    for key, (field, length, convert) in _KEYS.items():
         v = flat[key]
         if length is None:
             if convert is int:
-                if isinstance(v, bool) or not isinstance(v, int):
+                if not is_integer(v):
                     raise ConfigError(f"assembler.{key}: expected an integer, got {v!r}")
-                values[_FIELD[key]] = v
+                values[field] = v
             else:
-                values[_FIELD[key]] = convert(_number(key, v))
+                values[field] = convert(_number(key, v))
             continue
         if not isinstance(v, (list, tuple)):
             raise ConfigError(f"assembler.{key}: expected a list of numbers, got {v!r}")
-        arr = np.array([_number(key, x) for x in v])
+        arr = np.array([convert(_number(key, x)) for x in v])
         if length > 0 and arr.size != length:
             raise ConfigError(f"assembler.{key}: expected {length} numbers, got {arr.size}")
-        values[_FIELD[key]] = arr
+        values[field] = arr
     values["joints_bottom"] = values["joints_bottom"].reshape(6, 3)
     values["joints_top"] = values["joints_top"].reshape(6, 3)
     return AssemblerConfig(**values)
@@ -246,23 +235,23 @@ def config_from_parameters(params: dict[str, Any]) -> AssemblerConfig:
 
 def _validate(c: AssemblerConfig) -> None:
     """Physical checks; each error names the file key."""
-    if isinstance(c.num_sps, bool) or not isinstance(c.num_sps, int):
+    if not is_integer(c.num_sps):
         raise ConfigError(f"assembler.num_sps: expected an integer, got {c.num_sps!r}")
     scalars = ("odd_sp_rotation", "length_min", "length_max", "angle_max", "rotation_max", "motor_mass",
                "motor_cog", "shaft_mass", "shaft_cog", "force_max", "velocity_max", "acceleration_max",
                "payload_mass")
     for name in scalars:
         v = getattr(c, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not is_finite_number(v):
             raise ConfigError(f"{_key(name)}: expected a finite number, got {v!r}")
     for name in _ARRAY_FIELDS:
-        if not np.all(np.isfinite(getattr(c, name))):
+        if finite_array(getattr(c, name)) is None:
             raise ConfigError(f"{_key(name)}: NaN or infinite value in {getattr(c, name).tolist()}")
     if c.num_sps < 1:
         raise ConfigError(f"assembler.num_sps: must be at least 1, got {c.num_sps}")
     for name in ("joints_bottom", "joints_top"):
         a = getattr(c, name)
-        if np.shape(a) != (6, 3) or not np.all(np.isfinite(a)):
+        if finite_array(a, (6, 3)) is None:
             raise ConfigError(f"assembler.joints.{name[7:]}: expected 6 finite x,y,z rows")
     if np.shape(c.plate_masses) != (c.num_sps + 1,):
         raise ConfigError(
@@ -287,7 +276,7 @@ def _validate(c: AssemblerConfig) -> None:
         ("leg.motor_cog", c.motor_cog),
         ("leg.shaft_cog", c.shaft_cog),
     ):
-        if not (math.isfinite(v) and v >= 0):
+        if not (is_finite_number(v) and v >= 0):
             raise ConfigError(f"assembler.{key}: must be finite and >= 0, got {v}")
     if c.motor_cog + c.shaft_cog > c.length_max:
         raise ConfigError("assembler.leg.motor_cog: motor_cog + shaft_cog exceeds length_max")
@@ -298,7 +287,7 @@ def _validate(c: AssemblerConfig) -> None:
     if np.any(c.plate_masses < 0):
         raise ConfigError(f"assembler.plate_masses: negative mass in {list(c.plate_masses)}")
     for key, a in (("payload.point", c.payload_point), ("gravity", c.gravity)):
-        if np.shape(a) != (3,) or not np.all(np.isfinite(a)):
+        if finite_array(a, (3,)) is None:
             raise ConfigError(f"assembler.{key}: expected 3 finite numbers")
     # The rest pose must be a valid pose of every SP, or nothing downstream is.
     for i in range(min(c.num_sps, 2)):

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import SPGeometry
 from assembler_ros.core.kinematics import leg_lengths, leg_vectors
 from assembler_ros.core.transforms import cross, make_transform, matrix_to_rotvec, rotvec_to_matrix
@@ -147,7 +148,7 @@ def chain_forward_kinematics(
         K FKResults, one per SP; check each ``.ok``.
     """
     lengths = np.asarray(lengths, dtype=float)
-    if lengths.shape != (len(sps), 6) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
+    if finite_array(lengths, (len(sps), 6)) is None or np.any(lengths <= 0):
         raise ValueError(f"FK needs 6 finite positive leg lengths per SP ({len(sps)} SPs), got {lengths}")
     start = (np.array([sp.T_bottom_top_rest for sp in sps]) if T_start is None
              else np.asarray(T_start, dtype=float))

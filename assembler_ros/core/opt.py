@@ -33,6 +33,7 @@ from assembler_ros.core._casadi import ca
 import numpy as np
 
 from assembler_ros.core import symbolic
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.formulation import (
@@ -207,7 +208,7 @@ def optimise(
         formulation: "reduced" or "literal".
     """
     goal_taa = np.asarray(goal_taa, dtype=float)
-    if goal_taa.shape != (6,) or not np.all(np.isfinite(goal_taa)):
+    if finite_array(goal_taa, (6,)) is None:
         raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal_taa.tolist()}")
     T_goal = taa_to_transform(goal_taa)
     if formulation == Formulation.REDUCED:

@@ -21,6 +21,7 @@ from typing import Callable
 
 import numpy as np
 
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import evaluate
 from assembler_ros.core.methods import Method, values
@@ -113,7 +114,7 @@ def plan(
         start_report, start_status = evaluate(config, start), "given"
     else:
         raise ValueError(f"start must be a TAA goal (6,) or {config.num_sps + 1} plate poses, got {start.shape}")
-    if not np.all(np.isfinite(goal)) or goal.shape != (6,):
+    if finite_array(goal, (6,)) is None:
         raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal.tolist()}")
 
     def failed(status: PlanStatus, reason: str, method: str) -> PlanResult:

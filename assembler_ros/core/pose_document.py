@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from assembler_ros.core.chain import plates_from_taa, plates_to_taa
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.evaluation import PoseReport
 
 
@@ -51,8 +52,8 @@ def _vector(value: Any, size: int, what: str) -> np.ndarray:
         raise DocumentError(f"{what}: expected a list of {size} numbers, got {value!r}")
     if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in value):
         raise DocumentError(f"{what}: expected numbers, got {value!r}")
-    v = np.array(value, dtype=float)
-    if not np.all(np.isfinite(v)):
+    v = finite_array(value)
+    if v is None:
         raise DocumentError(f"{what}: NaN or infinite value in {value!r}")
     return v
 

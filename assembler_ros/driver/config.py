@@ -3,16 +3,16 @@
 Everything is SI (m, m/s, m/s^2, s, N). The node reads the parameters from
 ``config/leg_driver.yaml`` and the robot's leg limits (``length_min``, ``length_max``,
 ``velocity_max``, ``acceleration_max``, and ``force_max`` as the load-cell limit) from
-``config/assembler.yaml``. Every value is
-checked on construction; an error names the parameter and the reason, and a rate whose
-worst-case bus load exceeds ``max_bus_load`` is refused with the arithmetic.
+``config/assembler.yaml``. Each parameter's entry (type, default, unit, rules, description)
+is its DriverConfig field. Every value is checked on construction; an error names the
+parameter and the reason, and a rate whose worst-case bus load exceeds ``max_bus_load`` is
+refused with the arithmetic.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from typing import Any
 
 import numpy as np
@@ -20,7 +20,8 @@ import numpy as np
 from assembler_ros.can.bus_load import BusLoad, bus_load
 from assembler_ros.can.legs import NUM_SPS
 from assembler_ros.can.protocol import Protocol, load_protocol
-from assembler_ros.core.config import AssemblerConfig, ConfigError
+from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
+from assembler_ros.core.parameters import Param, Rule, Table, integer, number
 
 #: Fixed safety timings (msg_docs/leg_driver.md).
 STALE_CYCLES = 3  # feedback / load-cell data older than this many cycles -> stop and hold
@@ -38,72 +39,82 @@ def packaged_protocol() -> Protocol:
     return load_protocol()
 
 
+@functools.lru_cache(maxsize=None)
+def _packaged_robot() -> AssemblerConfig:
+    """The packaged config/assembler.yaml, loaded once per process."""
+    return load_config()
+
+
+def _parameter(type_: str, default: Any, unit: str, description: str, rules: Rule | tuple[Rule, ...] = (),
+               read_only: bool = False) -> Any:
+    """A field that is a leg_driver parameter: its table entry (the field's name, ``default``
+    and the rest, see core.parameters.Param) rides in the field's metadata."""
+    return dataclasses.field(default=default, metadata={"parameter": dict(
+        type=type_, unit=unit, description=description, rules=rules, read_only=read_only)})
+
+
+def _robot(name: str) -> Any:
+    """A field from the robot description's ``name`` (assembler.leg.*): driver_config passes
+    it from the description the node loaded; a bare DriverConfig() has the packaged one's."""
+    return dataclasses.field(default_factory=lambda: getattr(_packaged_robot(), name), metadata={"robot": name})
+
+
+_POSITIVE = number("expected a finite number > 0", above=0)
+_NON_EMPTY = Rule("expected a non-empty string", lambda v: isinstance(v, str) and bool(v.strip()))
+
+
 @dataclasses.dataclass(frozen=True)
 class DriverConfig:
-    """Validated driver settings; the field names are the node's parameter names.
-
-    Attributes:
-        interface, channel: python-can bus (``socketcan``/``can0`` on the robot).
-        bitrate: bit/s of the bus, for the bus-load check (set on the interface itself).
-        rate_hz: control-loop rate; every setpoint frame and heartbeat goes out once a cycle.
-        max_bus_load: share of the bitrate the worst-case frame load may take.
-        start_tolerance: m, a trajectory's first point vs the measured lengths.
-        path_tolerance: m, measured vs commanded length while executing (beyond: abort).
-        goal_tolerance: m, measured vs final length for success.
-        command_timeout: s, for the actuators to confirm an enable.
-        trajectory_duration_max: s, longest trajectory accepted; trajectory_points_max: most
-            points accepted. Both bound the validation's work and memory before it starts.
-        thread_priority: SCHED_FIFO priority of the control thread (1..99; 0 = normal
-            scheduling), as ros2_control's controller manager; without the privilege the
-            driver warns and runs with normal scheduling.
-        length_min, length_max: m, leg limits (assembler.leg.*).
-        velocity_max, acceleration_max: actuator limits, m/s and m/s^2 (assembler.leg.*):
-            trajectories and the guard; the stop ramp.
-        force_limit: N, load-cell limit (assembler.leg.force_max): above it, quick stop.
+    """Validated driver settings. The fields made with ``_parameter`` are the leg_driver node's
+    parameters of the same names (PARAMETERS); the others are the robot's limits, SI:
+    ``length_min``, ``length_max`` (m), ``velocity_max`` (m/s, trajectories and the guard),
+    ``acceleration_max`` (m/s^2, the stop ramp), ``force_limit`` (N, the load-cell limit,
+    assembler.leg.force_max: above it, quick stop).
     """
 
-    interface: str = "virtual"
-    channel: str = "assembler"
-    bitrate: int = 1_000_000
-    rate_hz: float = 100.0
-    max_bus_load: float = 0.7
-    start_tolerance: float = 0.001
-    path_tolerance: float = 0.005
-    goal_tolerance: float = 0.0001
-    command_timeout: float = 1.0
-    trajectory_duration_max: float = 600.0
-    trajectory_points_max: int = 2_000
-    thread_priority: int = 50
-    length_min: float = 0.38044
-    length_max: float = 0.580434
-    velocity_max: float = 0.025
-    acceleration_max: float = 0.1
-    force_limit: float = 889.644
+    interface: str = _parameter("string", "virtual", "-", "python-can interface (socketcan on the robot)",
+                                _NON_EMPTY, read_only=True)
+    channel: str = _parameter("string", "assembler", "-", "python-can channel (can0 on the robot)", _NON_EMPTY,
+                              read_only=True)
+    bitrate: int = _parameter("int", 1_000_000, "bit/s", "the bus's bitrate, for the bus-load check (set on the "
+                              "interface itself)", integer("expected an integer in [10000, 1000000] bit/s "
+                                                           "(classic CAN)", 10_000, 1_000_000), read_only=True)
+    rate_hz: float = _parameter(
+        "double", 100.0, "Hz", "control-loop rate: every setpoint frame and heartbeat goes out once a cycle; "
+        "refused when the worst-case bus load exceeds max_bus_load",
+        (_POSITIVE, number("at most 1000 Hz, the loop's sleep resolution", high=1000,
+                           form="{name}: {value} Hz is above 1000 Hz, the loop's sleep resolution")))
+    max_bus_load: float = _parameter("double", 0.7, "-", "share of the bitrate the worst-case frame load may take",
+                                     (_POSITIVE, number("a share of the bitrate in (0, 1]", high=1)))
+    start_tolerance: float = _parameter("double", 0.001, "m", "a trajectory's first point vs the measured lengths",
+                                        _POSITIVE)
+    path_tolerance: float = _parameter("double", 0.005, "m", "measured vs commanded length while executing "
+                                       "(beyond: abort)", _POSITIVE)
+    goal_tolerance: float = _parameter("double", 0.0001, "m", "measured vs final length for success", _POSITIVE)
+    command_timeout: float = _parameter("double", 1.0, "s", "for the actuators to confirm an enable",
+                                        (_POSITIVE, number("at most 10 s", high=10)))
+    # Both bound the validation's work and memory before it starts.
+    trajectory_duration_max: float = _parameter(
+        "double", 600.0, "s", "longest trajectory accepted",
+        (_POSITIVE, number(f"at most {TRAJECTORY_DURATION_CAP:g} s", high=TRAJECTORY_DURATION_CAP)))
+    trajectory_points_max: int = _parameter(
+        "int", 2_000, "-", "most points a trajectory may have",
+        integer(f"expected an integer in [2, {TRAJECTORY_POINTS_CAP}]", 2, TRAJECTORY_POINTS_CAP))
+    # As ros2_control's controller manager; without the privilege the driver warns and
+    # runs with normal scheduling.
+    thread_priority: int = _parameter("int", 50, "-", "SCHED_FIFO priority of the control thread, 0 = normal "
+                                      "scheduling", integer("expected an integer in [0, 99]", 0, 99), read_only=True)
+    length_min: float = _robot("length_min")
+    length_max: float = _robot("length_max")
+    velocity_max: float = _robot("velocity_max")
+    acceleration_max: float = _robot("acceleration_max")
+    force_limit: float = _robot("force_max")
 
     def __post_init__(self) -> None:
-        for name in ("interface", "channel"):
-            v = getattr(self, name)
-            if not isinstance(v, str) or not v.strip():
-                raise ConfigError(f"{name}: expected a non-empty string, got {v!r}")
-        if isinstance(self.bitrate, bool) or not isinstance(self.bitrate, int) or not 10_000 <= self.bitrate <= 1_000_000:
-            raise ConfigError(f"bitrate: expected an integer in [10000, 1000000] bit/s (classic CAN), got {self.bitrate!r}")
-        if isinstance(self.thread_priority, bool) or not isinstance(self.thread_priority, int) \
-                or not 0 <= self.thread_priority <= 99:
-            raise ConfigError(f"thread_priority: expected an integer in [0, 99], got {self.thread_priority!r}")
-        if isinstance(self.trajectory_points_max, bool) or not isinstance(self.trajectory_points_max, int) \
-                or not 2 <= self.trajectory_points_max <= TRAJECTORY_POINTS_CAP:
-            raise ConfigError(f"trajectory_points_max: expected an integer in [2, {TRAJECTORY_POINTS_CAP}], "
-                              f"got {self.trajectory_points_max!r}")
-        for name in ("rate_hz", "max_bus_load", "velocity_max", "acceleration_max", "start_tolerance",
-                     "path_tolerance", "goal_tolerance", "command_timeout", "trajectory_duration_max",
-                     "length_min", "length_max", "force_limit"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ConfigError(f"{name}: expected a finite number > 0, got {v!r}")
-        if self.rate_hz > 1000:
-            raise ConfigError(f"rate_hz: {self.rate_hz} Hz is above 1000 Hz, the loop's sleep resolution")
-        if self.max_bus_load > 1:
-            raise ConfigError(f"max_bus_load: a share of the bitrate in (0, 1], got {self.max_bus_load}")
+        PARAMETERS.check({n: getattr(self, n) for n in PARAMETERS.names})
+        for name in ROBOT_FIELDS:
+            if reason := _POSITIVE.reason(name, getattr(self, name)):
+                raise ConfigError(reason)
         if not self.length_min < self.length_max:
             raise ConfigError(f"length_min {self.length_min} m must be below length_max {self.length_max} m")
         protocol = packaged_protocol()
@@ -114,11 +125,6 @@ class DriverConfig:
         if self.force_limit >= protocol.force_full_scale:
             raise ConfigError(f"force_limit {self.force_limit} N must be below the load cells' full scale "
                               f"{protocol.force_full_scale} N, or an overload could not be seen")
-        if self.command_timeout > 10:
-            raise ConfigError(f"command_timeout: at most 10 s, got {self.command_timeout}")
-        if self.trajectory_duration_max > TRAJECTORY_DURATION_CAP:
-            raise ConfigError(f"trajectory_duration_max: at most {TRAJECTORY_DURATION_CAP:g} s, "
-                              f"got {self.trajectory_duration_max}")
         load = self.bus_load
         if not load.ok:
             raise ConfigError(f"rate_hz: {self.rate_hz} Hz refused: {load.describe()}")
@@ -149,16 +155,17 @@ class DriverConfig:
         return dataclasses.replace(self, **changes)
 
 
-#: Fields taken from the robot description (assembler.leg.*), not node parameters.
-ROBOT_FIELDS = {"length_min": "length_min", "length_max": "length_max", "velocity_max": "velocity_max",
-                "acceleration_max": "acceleration_max", "force_limit": "force_max"}
-#: The node's parameters: every other field.
-PARAMETERS = tuple(f.name for f in dataclasses.fields(DriverConfig) if f.name not in ROBOT_FIELDS)
+#: The leg_driver node's parameters that configure the driver (the node adds its own).
+PARAMETERS = Table(*(Param(f.name, default=f.default, **f.metadata["parameter"])
+                     for f in dataclasses.fields(DriverConfig) if "parameter" in f.metadata))
+#: DriverConfig field -> the robot description's (AssemblerConfig) field it comes from.
+ROBOT_FIELDS = {f.name: f.metadata["robot"] for f in dataclasses.fields(DriverConfig) if "robot" in f.metadata}
 
 
 def driver_config(params: dict[str, Any], assembler: AssemblerConfig) -> DriverConfig:
-    """Driver settings from node parameters (a subset of PARAMETERS; the rest default)."""
-    unknown = sorted(set(params) - set(PARAMETERS))
+    """Driver settings from node parameters (a subset of PARAMETERS; the rest default) and
+    the robot description's limits."""
+    unknown = sorted(set(params) - set(PARAMETERS.names))
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown leg_driver parameter")
     if assembler.num_sps != NUM_SPS:

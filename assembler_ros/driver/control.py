@@ -12,6 +12,12 @@ Requests: :meth:`LegDriver.submit` (validate and load a trajectory; one at a tim
 trajectory that arrives while one executes is rejected, one that is loaded but not
 started is replaced), :meth:`execute`, :meth:`stop`, :meth:`enable`,
 :meth:`reconfigure`, :meth:`safe_stop`. Each returns a :class:`Result` with a reason.
+What a caller's thread needs of the driver's state (the busy check, execute's plan) it
+reads from the snapshot.
+
+Its parts: ``request_queue`` (the hand-over to the loop), ``commands`` (the HostCommand
+in flight), ``goals`` (each trajectory's fate), ``safety`` (the modes and their
+transitions, the monitor).
 """
 
 from __future__ import annotations
@@ -19,11 +25,9 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import dataclasses
-import enum
 import gc
 import logging
 import os
-import queue
 import sys
 import threading
 import time
@@ -45,9 +49,12 @@ from assembler_ros.can.protocol import (
     ProtocolError,
     StatusFrame,
 )
+from assembler_ros.driver.commands import HostCommands
 from assembler_ros.driver.config import STALE_CYCLES, DriverConfig, packaged_protocol
+from assembler_ros.driver.goals import Goal, GoalHistory, GoalState
 from assembler_ros.driver.measurements import Measurements
-from assembler_ros.driver.safety import TRACKING, Action, Condition, Execution, Level, Mode, monitor
+from assembler_ros.driver.request_queue import PENDING, RequestQueue, Result
+from assembler_ros.driver.safety import TRACKING, TRANSITIONS, Action, Condition, Execution, Level, Mode, monitor
 from assembler_ros.driver.setpoints import brake, setpoint_violation
 from assembler_ros.driver.timing import CycleTimer, TimingStats
 from assembler_ros.driver.trajectory import Plan, Trajectory, TrajectoryError, TrajectoryPoint, validate
@@ -55,36 +62,8 @@ from assembler_ros.driver.trajectory import Plan, Trajectory, TrajectoryError, T
 log = logging.getLogger(__name__)
 
 NOTICE_HOLD = 2.0  # s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
-GOAL_HISTORY = 10  # goals kept in the status list
-PENDING = object()  # a request answered later by the loop (enable)
 SWITCH_INTERVAL = 0.0005  # s, longest GIL hold another thread gets before yielding to the loop
 DRAIN_LIMIT = 100  # frames handled after a late cycle's deadline (4 cycles of the 25-frame layout)
-
-
-@dataclasses.dataclass(frozen=True)
-class Result:
-    ok: bool
-    message: str
-
-
-class GoalState(enum.IntEnum):
-    """action_msgs/GoalStatus status codes."""
-
-    ACCEPTED = 1
-    EXECUTING = 2
-    SUCCEEDED = 4
-    CANCELED = 5
-    ABORTED = 6
-
-
-@dataclasses.dataclass(frozen=True)
-class Goal:
-    """One trajectory's fate: 16-byte id, state, wall-clock acceptance time (s), reason."""
-
-    goal_id: bytes
-    state: GoalState
-    stamp: float
-    text: str
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -94,8 +73,10 @@ class Snapshot:
     feedback_stamp: epoch s CAN receive time of the oldest of the 24 legs' latest feedback
     and load-cell frames (0 until every leg has both): it advances only when every leg
     has reported again, so a silent leg never passes for a current one. setpoint_stamp:
-    epoch s of the last setpoint send (0 before any). revision grows whenever the mode,
-    latch, goals or last rejection change.
+    epoch s of the last setpoint send (0 before any). hold: the setpoint held in HOLD, where
+    an execution starts (None when nothing is held). trajectory: the one loaded and waiting
+    for execute (the driver's own, never modified), or None. revision grows whenever the
+    mode, latch, goals or last rejection change.
     """
 
     mode: Mode
@@ -109,11 +90,16 @@ class Snapshot:
     setpoints: np.ndarray | None
     setpoint_velocities: np.ndarray | None
     setpoint_stamp: float
+    hold: np.ndarray | None
     goals: tuple[Goal, ...]
-    loaded: bool
+    trajectory: Trajectory | None
     last_rejection: str
     counters: dict
     revision: int
+
+    @property
+    def loaded(self) -> bool:
+        return self.trajectory is not None
 
     @property
     def level(self) -> Level:
@@ -129,15 +115,6 @@ class Snapshot:
         if worst is not None and worst.level > Level.OK:
             return f"{self.mode.value}: {worst.text}"
         return self.mode.value
-
-
-@dataclasses.dataclass
-class _PendingCommand:
-    """A HostCommand resent every status period until every actuator confirms it."""
-
-    command: Command
-    first: float | None = None
-    last: float | None = None
 
 
 class LegDriver:
@@ -157,7 +134,7 @@ class LegDriver:
         self.protocol = protocol or packaged_protocol()
         self._owns_bus = owns_bus
         self._status_period = self.protocol.db.get_message_by_name("ActuatorStatus0").cycle_time / 1000.0
-        self._requests: queue.SimpleQueue = queue.SimpleQueue()
+        self._requests = RequestQueue()
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
         self._timer = CycleTimer(config.period, timing_window)
@@ -180,13 +157,10 @@ class LegDriver:
         self._sent_stamp = 0.0
         self._plan: Plan | None = None
         self._t0 = 0.0
-        self._goal_id: bytes | None = None
-        self._loaded: tuple[Trajectory, bytes] | None = None
-        self._goals: collections.OrderedDict[bytes, Goal] = collections.OrderedDict()
+        self._loaded: tuple[Trajectory, bytes] | None = None  # and its goal id
+        self._goals = GoalHistory()
         self._last_rejection = ""
-        self._command: _PendingCommand | None = None
-        self._enable_future: concurrent.futures.Future | None = None
-        self._answers: list[tuple[concurrent.futures.Future, Result]] = []
+        self._commands = HostCommands(self._requests, self._status_period)
         self._bus_faults: list[str] = []
         self._notices: dict[str, tuple[float, str, Level]] = {}
         self._tx_failed = False
@@ -285,22 +259,23 @@ class LegDriver:
         return Result(False, reason)
 
     def execute(self) -> Result:
-        """Start the loaded trajectory from the held setpoint (planned in the caller's thread)."""
-        loaded, hold = self._loaded, self._hold  # references to immutable data: safe to read
-        if loaded is None:
+        """Start the loaded trajectory from the held setpoint (planned in the caller's thread
+        from the snapshot; the loop checks that neither changed meanwhile)."""
+        snap = self._snapshot
+        if snap.trajectory is None:
             return Result(False, "no trajectory loaded: publish one first" +
-                          (f" (last rejected: {self._last_rejection})" if self._last_rejection else ""))
-        if hold is None:
-            return Result(False, f"not enabled (mode {self._mode.value}): call enable first")
-        mismatch = self._start_mismatch(loaded[0], self._snapshot.positions)
+                          (f" (last rejected: {snap.last_rejection})" if snap.last_rejection else ""))
+        if snap.hold is None:
+            return Result(False, f"not enabled (mode {snap.mode.value}): call enable first")
+        mismatch = self._start_mismatch(snap.trajectory, snap.positions)
         if mismatch is not None:  # before the curve check, which would blame the speed
             return self.reject(mismatch)
         try:
-            plan = Plan(loaded[0], hold)
+            plan = Plan(snap.trajectory, snap.hold)
             plan.check(self.config)
         except TrajectoryError as e:
             return self.reject(f"trajectory rejected at execute: {e}")
-        return self._call(self._h_execute, plan, hold, loaded)
+        return self._call(self._h_execute, plan, snap.hold)
 
     def stop(self, reason: str = "stopped by request") -> Result:
         """Abort any execution, brake to rest at acceleration_max and hold; latches."""
@@ -337,16 +312,11 @@ class LegDriver:
                 f"within {timeout} s (they quick-stop on heartbeat loss)")
 
     def _call(self, fn, *args, fut: concurrent.futures.Future | None = None, timeout: float | None = None) -> Result:
+        """``fn(now, *args)`` on the control thread; its Result."""
         if not self.running:
             return Result(False, "the driver's control loop is not running")
-        fut = fut or concurrent.futures.Future()
-        self._requests.put((fn, args, fut))
-        try:
-            return fut.result(timeout or 10 * self.config.period + 0.5)
-        except concurrent.futures.TimeoutError:
-            if fut.cancel():  # never started: it will not run later behind the caller's back
-                return Result(False, "the control loop did not answer in time")
-            return fut.result(self.config.command_timeout + 1.0)
+        return self._requests.call(fn, args, timeout or 10 * self.config.period + 0.5,
+                                   self.config.command_timeout + 1.0, fut)
 
     # == the loop ======================================================================
 
@@ -385,7 +355,8 @@ class LegDriver:
                 self._counters["stalls"] += 1
                 self._notice("stall", f"the control loop stalled {1e3 * late:.0f} ms ({skipped} cycles "
                                       f"skipped): a motion is delayed, never skipped ahead")
-        self._fail_pending("the driver closed")
+        self._commands.answer_enable(Result(False, "the driver closed"))
+        self._requests.close("the driver closed")
 
     def _receive_until(self, deadline: float) -> None:
         """Handle frames until ``deadline``, then whatever is already queued (bounded): a
@@ -436,7 +407,7 @@ class LegDriver:
         self._notices[key] = (time.monotonic(), text, level)
 
     def _cycle(self, now: float) -> None:
-        self._serve_requests(now)
+        self._requests.serve(now)
         execution = None
         if self._mode is Mode.EXECUTING:
             execution = Execution(now - self._t0, self._plan.duration, np.array(self._recent))
@@ -453,32 +424,16 @@ class LegDriver:
         target = self._setpoints(now)
         if target is not None:
             self._send_setpoints(*target, now)
-        self._send_command(now)
+        command = self._commands.to_send(self._meas, now)
+        if command is not None:
+            self._send(self.protocol.command(command))
         self._heartbeat = (self._heartbeat + 1) % 256
         self._send(self.protocol.heartbeat(self._heartbeat))
         self._asked.append(time.monotonic())
         self._tx_failed_cycles = self._tx_failed_cycles + 1 if self._tx_failed else 0
         self._tx_failed = False
         self._snapshot = self._make_snapshot()
-        answers, self._answers = self._answers, []
-        for fut, result in answers:  # after the snapshot, so a caller sees what it was told
-            fut.set_result(result)
-
-    def _serve_requests(self, now: float) -> None:
-        while True:
-            try:
-                fn, args, fut = self._requests.get_nowait()
-            except queue.Empty:
-                return
-            if not fut.set_running_or_notify_cancel():
-                continue
-            try:
-                result = fn(now, *args)
-            except Exception as e:
-                log.exception("request %s failed", fn.__name__)
-                result = Result(False, f"internal error: {e!r}")
-            if result is not PENDING:
-                self._answers.append((fut, result))
+        self._requests.deliver()  # after the snapshot, so a caller sees what it was told
 
     # -- safety reactions --
 
@@ -508,9 +463,9 @@ class LegDriver:
         if self._mode is Mode.EXECUTING:
             self._finish_goal(GoalState.ABORTED, c.text)
         elif self._mode is Mode.ENABLING:
-            self._fail_enable(c.text)
+            self._abandon_enable(c.text)
         self._set_mode(Mode.QUICK_STOPPED)
-        self._command = _PendingCommand(Command.QUICK_STOP)
+        self._commands.issue(Command.QUICK_STOP)
         self._hold = None
         self._latch_on(c)
 
@@ -578,65 +533,30 @@ class LegDriver:
             self._tx_failed = True
             self._tx_error = str(e)
 
-    # -- commands and enabling --
-
-    def _send_command(self, now: float) -> None:
-        pc = self._command
-        if pc is None:
-            return
-        if pc.first is not None and pc.command is not Command.ENABLE and self._confirmed(pc):
-            self._command = None
-            return
-        if pc.last is None or now - pc.last >= self._status_period:
-            self._send(self.protocol.command(pc.command))
-            pc.first = now if pc.first is None else pc.first
-            pc.last = now
-
-    def _confirmed(self, pc: _PendingCommand) -> bool:
-        seen = np.all(self._meas.received["status"] > pc.first)
-        if pc.command is Command.DISABLE:
-            return bool(seen and np.all(self._meas.states == ActuatorState.DISABLED))
-        return bool(seen and not np.any(self._meas.states == ActuatorState.ENABLED))
+    # -- enabling --
 
     def _progress_enable(self, now: float) -> None:
-        pc = self._command
-        if pc is None or pc.first is None:
+        outcome = self._commands.enable_outcome(self._meas, now, self.config.command_timeout)
+        if outcome is None:
             return
-        if self._meas.all_in_state(ActuatorState.ENABLED, pc.first):
-            self._command = None
-            self._latch = None
-            self._set_mode(Mode.HOLD)
-            self._event(Level.OK, "enabled: holding the measured lengths")
-            self._resolve_enable(Result(True, "enabled: all 24 actuators confirm, holding the measured lengths"))
-        elif now - pc.first > self.config.command_timeout:
-            late = np.flatnonzero(self._meas.states != ActuatorState.ENABLED)
-            self._fail_enable(f"enable not confirmed within {self.config.command_timeout} s by "
-                              f"{names_of(late)} ({self._meas.describe_leg_state(late[0])})")
-
-    def _resolve_enable(self, result: Result) -> None:
-        if self._enable_future is not None:
-            self._answers.append((self._enable_future, result))
-            self._enable_future = None
+        if not outcome.ok:
+            self._fail_enable(outcome.message)
+            return
+        self._latch = None
+        self._set_mode(Mode.HOLD)
+        self._event(Level.OK, "enabled: holding the measured lengths")
+        self._commands.answer_enable(outcome)
 
     def _fail_enable(self, reason: str) -> None:
         self._set_mode(Mode.DISABLED)
-        self._command = _PendingCommand(Command.DISABLE)
+        self._commands.issue(Command.DISABLE)
         self._hold = None
-        self._latch_on(Condition(Level.ERROR, Action.NONE, reason))
-        self._resolve_enable(Result(False, reason))
+        self._abandon_enable(reason)
 
-    def _fail_pending(self, reason: str) -> None:
-        self._resolve_enable(Result(False, reason))
-        for fut, result in self._answers:
-            fut.set_result(result)
-        self._answers = []
-        while True:
-            try:
-                _, _, fut = self._requests.get_nowait()
-            except queue.Empty:
-                return
-            if fut.set_running_or_notify_cancel():
-                fut.set_result(Result(False, reason))
+    def _abandon_enable(self, reason: str) -> None:
+        """Latch ``reason`` and answer the enable request with it (the caller picks the mode)."""
+        self._latch_on(Condition(Level.ERROR, Action.NONE, reason))
+        self._commands.answer_enable(Result(False, reason))
 
     # -- request handlers (control thread; ``now`` first) --
 
@@ -669,34 +589,35 @@ class LegDriver:
         if not busy.ok:
             return busy
         if self._loaded is not None:
-            self._set_goal(self._loaded[1], GoalState.CANCELED, "replaced by a newer trajectory before execute")
+            self._goal_changed(self._goals.set(self._loaded[1], GoalState.CANCELED,
+                                               "replaced by a newer trajectory before execute"))
         goal_id = uuid.uuid4().bytes
         n, duration = len(trajectory.times), trajectory.duration
         self._loaded = (trajectory, goal_id)
         self._last_rejection = ""
-        self._set_goal(goal_id, GoalState.ACCEPTED, f"{n} points, {duration:.3f} s: waiting for execute")
+        self._goal_changed(self._goals.set(goal_id, GoalState.ACCEPTED,
+                                           f"{n} points, {duration:.3f} s: waiting for execute"))
         return Result(True, f"trajectory accepted: {n} points, {duration:.3f} s; call execute to start it")
 
-    def _h_execute(self, now: float, plan: Plan, start: np.ndarray, loaded) -> Result:
-        if self._loaded is not loaded:
+    def _h_execute(self, now: float, plan: Plan, start: np.ndarray) -> Result:
+        if self._loaded is None or self._loaded[0] is not plan.trajectory:
             return Result(False, "the loaded trajectory changed meanwhile: execute again")
         if self._mode is not Mode.HOLD:
             return Result(False, f"cannot execute in mode {self._mode.value}" +
                           (": call enable first" if self._mode is not Mode.EXECUTING else ": one trajectory at a time"))
         if self._latch is not None:
             return Result(False, f"latched after '{self._latch.text}': call enable to re-arm")
-        if self._hold is not start:
+        if self._hold is None or not np.array_equal(self._hold, start):
             return Result(False, "the held setpoint changed meanwhile: execute again")
         blocking = [c.text for c in self._conditions if c.action is not Action.NONE]
         if blocking:
             return Result(False, "unsafe to start: " + "; ".join(blocking))
-        mismatch = self._start_mismatch(loaded[0], self._meas.positions)
+        mismatch = self._start_mismatch(plan.trajectory, self._meas.positions)
         if mismatch is not None:
             return self._h_reject(now, mismatch)
         self._plan, self._t0, self._plan_time, self._plan_clock = plan, now, 0.0, now
-        self._goal_id = loaded[1]
-        self._loaded = None  # a trajectory runs once
-        self._set_goal(self._goal_id, GoalState.EXECUTING, f"executing {plan.duration:.3f} s")
+        goal_id, self._loaded = self._loaded[1], None  # a trajectory runs once
+        self._goal_changed(self._goals.start(goal_id, f"executing {plan.duration:.3f} s"))
         self._set_mode(Mode.EXECUTING)
         return Result(True, f"executing {len(plan.trajectory.times)} points over {plan.duration:.3f} s")
 
@@ -722,9 +643,9 @@ class LegDriver:
             if self._mode is Mode.EXECUTING:
                 self._finish_goal(GoalState.ABORTED, "disabled during execution")
             if self._mode is Mode.ENABLING:
-                self._resolve_enable(Result(False, "disabled while enabling"))
+                self._commands.answer_enable(Result(False, "disabled while enabling"))
             self._set_mode(Mode.DISABLED)
-            self._command = _PendingCommand(Command.DISABLE)
+            self._commands.issue(Command.DISABLE)
             self._hold = None
             return Result(True, "disabling: the actuators stop and hold unpowered")
         if self._mode in (Mode.EXECUTING, Mode.ENABLING):
@@ -738,8 +659,7 @@ class LegDriver:
             return Result(False, f"cannot enable: cannot hold the measured lengths: {reason}")
         self._hold, self._sent = hold, None  # holding where the legs are is never a jump
         self._recent.clear()
-        self._command = _PendingCommand(Command.ENABLE)
-        self._enable_future = fut
+        self._commands.enable(fut)
         self._set_mode(Mode.ENABLING)
         return PENDING
 
@@ -759,24 +679,22 @@ class LegDriver:
 
     def _set_mode(self, mode: Mode) -> None:
         if mode is not self._mode:
+            if mode not in TRANSITIONS[self._mode]:
+                raise RuntimeError(f"illegal mode transition {self._mode.value} -> {mode.value}")
             self._mode = mode
             self._changed()
 
-    def _set_goal(self, goal_id: bytes, state: GoalState, text: str) -> None:
-        stamp = self._goals[goal_id].stamp if goal_id in self._goals else time.time()
-        self._goals[goal_id] = Goal(goal_id, state, stamp, text)
-        self._goals.move_to_end(goal_id)
-        while len(self._goals) > GOAL_HISTORY:
-            self._goals.popitem(last=False)
-        self._changed()
-        self._event(Level.ERROR if state is GoalState.ABORTED else Level.OK,
-                    f"trajectory {uuid.UUID(bytes=goal_id)}: {state.name.lower()}: {text}")
-
     def _finish_goal(self, state: GoalState, text: str) -> None:
-        if self._goal_id is not None:
-            self._set_goal(self._goal_id, state, text)
-            self._goal_id = None
+        """End the executing goal, if any, and its plan."""
+        goal = self._goals.finish(state, text)
+        if goal is not None:
+            self._goal_changed(goal)
         self._plan = None
+
+    def _goal_changed(self, goal: Goal) -> None:
+        self._changed()
+        self._event(Level.ERROR if goal.state is GoalState.ABORTED else Level.OK,
+                    f"trajectory {uuid.UUID(bytes=goal.goal_id)}: {goal.state.name.lower()}: {goal.text}")
 
     def _changed(self) -> None:
         self._revision += 1
@@ -794,7 +712,7 @@ class LegDriver:
             states=m.states.copy(), feedback_stamp=float(min(np.min(m.stamps["feedback"]), np.min(m.stamps["load_cell"]))),
             setpoints=None if self._sent is None else self._sent.copy(),
             setpoint_velocities=None if self._sent is None else self._sent_v.copy(),
-            setpoint_stamp=self._sent_stamp, goals=tuple(self._goals.values()),
-            loaded=self._loaded is not None, last_rejection=self._last_rejection,
-            counters=dict(self._counters), revision=self._revision,
+            setpoint_stamp=self._sent_stamp, hold=None if self._hold is None else self._hold.copy(),
+            goals=self._goals.goals, trajectory=None if self._loaded is None else self._loaded[0],
+            last_rejection=self._last_rejection, counters=dict(self._counters), revision=self._revision,
         )

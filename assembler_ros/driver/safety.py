@@ -1,17 +1,19 @@
 """The driver's modes and its safety monitor.
 
-Modes (the state machine, run by ``control.LegDriver``)::
+Modes (the state machine, run by ``control.LegDriver``; :data:`TRANSITIONS` is its table)::
 
     DISABLED --enable--> ENABLING --all 24 confirm ENABLED--> HOLD --execute--> EXECUTING
+    ENABLING --not confirmed in time, a fault, stop--> DISABLED (latched)
     EXECUTING --goal reached--> HOLD
-    EXECUTING/HOLD --stop, or a HOLD fault--> STOPPING --ramp at rest--> HOLD (latched)
+    EXECUTING --stop, or a HOLD fault--> STOPPING --ramp at rest, or a refused step--> HOLD (latched)
+    HOLD/STOPPING/QUICK_STOPPED --enable (re-arm)--> ENABLING
     any enabled mode --load-cell overload--> QUICK_STOPPED (latched)
     any mode --disable--> DISABLED
 
-A stop or fault *latches*: the driver holds and accepts no trajectory until an explicit
-enable re-arms it (never automatically, whatever clears up). :func:`monitor` evaluates
-every condition each cycle; a condition carries a diagnostic level (diagnostic_msgs
-DiagnosticStatus levels) and the action it demands.
+A stop or fault *latches* (in HOLD that is all it does): the driver holds and accepts no
+trajectory until an explicit enable re-arms it (never automatically, whatever clears up).
+:func:`monitor` evaluates every condition each cycle; a condition carries a diagnostic
+level (diagnostic_msgs DiagnosticStatus levels) and the action it demands.
 """
 
 from __future__ import annotations
@@ -40,6 +42,16 @@ class Mode(str, enum.Enum):
 
 #: Modes in which the actuators are (meant to be) enabled and tracking setpoints.
 TRACKING = (Mode.HOLD, Mode.EXECUTING, Mode.STOPPING)
+
+#: mode -> the modes it may change to: the diagram above (staying in a mode is no change).
+TRANSITIONS: dict[Mode, frozenset[Mode]] = {
+    Mode.DISABLED: frozenset({Mode.ENABLING}),
+    Mode.ENABLING: frozenset({Mode.HOLD, Mode.QUICK_STOPPED, Mode.DISABLED}),
+    Mode.HOLD: frozenset({Mode.EXECUTING, Mode.ENABLING, Mode.QUICK_STOPPED, Mode.DISABLED}),
+    Mode.EXECUTING: frozenset({Mode.HOLD, Mode.STOPPING, Mode.QUICK_STOPPED, Mode.DISABLED}),
+    Mode.STOPPING: frozenset({Mode.HOLD, Mode.ENABLING, Mode.QUICK_STOPPED, Mode.DISABLED}),
+    Mode.QUICK_STOPPED: frozenset({Mode.ENABLING, Mode.DISABLED}),
+}
 
 
 class Level(enum.IntEnum):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from assembler_ros.can.legs import leg_name
+from assembler_ros.core.checks import first_nonfinite
 from assembler_ros.driver.config import DriverConfig
 
 WIRE_SLACK = 1e-6  # m: the wire rounds each setpoint to 1 um, so a step may look 1 um longer
@@ -24,9 +25,9 @@ def setpoint_violation(setpoints: np.ndarray, previous: np.ndarray | None, dt: f
                        config: DriverConfig) -> str | None:
     """Why ``setpoints`` must not be sent, or None. ``previous`` is the last sent set
     (None right after an enable), ``dt`` s the time since it was sent."""
-    bad = np.flatnonzero(~np.isfinite(setpoints))
-    if bad.size:
-        return f"setpoint of {leg_name(int(bad[0]))} is {setpoints[bad[0]]}, not finite"
+    bad = first_nonfinite(setpoints)
+    if bad is not None:
+        return f"setpoint of {leg_name(bad[0])} is {setpoints[bad]}, not finite"
     out = np.flatnonzero(config.outside_limits(setpoints))
     if out.size:
         j = int(out[0])

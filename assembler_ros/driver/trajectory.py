@@ -30,6 +30,7 @@ import numpy as np
 from scipy.interpolate import BPoly, PPoly
 
 from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS, leg_index, leg_name
+from assembler_ros.core.checks import finite_array, first_nonfinite
 from assembler_ros.driver.config import DriverConfig
 
 REST_VELOCITY = 1e-6  # m/s: an end (or t = 0 start) velocity below this counts as at rest
@@ -85,9 +86,9 @@ def _stack(points: Sequence[TrajectoryPoint], field: str, order: list[int]) -> n
         raise TrajectoryError(f"{field}: not numbers") from None
     out = np.empty_like(raw)
     out[:, order] = raw
-    bad = np.argwhere(~np.isfinite(out))
-    if bad.size:
-        k, j = bad[0]
+    bad = first_nonfinite(out)
+    if bad is not None:
+        k, j = bad
         raise TrajectoryError(f"point {k}: {field} of {leg_name(j)} is {out[k, j]}, not finite")
     return out
 
@@ -114,7 +115,7 @@ def validate(joint_names: Sequence[str], points: Sequence[TrajectoryPoint], conf
     order = _joint_order(joint_names)
     check_size(len(points), config)
     times = np.array([float(p.time_from_start) for p in points])
-    if not np.all(np.isfinite(times)):
+    if finite_array(times) is None:
         raise TrajectoryError("time_from_start is not finite")
     if times[-1] > config.trajectory_duration_max:
         raise TrajectoryError(f"the last point is at {times[-1]:.6g} s, beyond trajectory_duration_max "

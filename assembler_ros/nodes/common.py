@@ -1,23 +1,20 @@
-"""What the nodes and the client share: QoS profiles, validated parameters, diagnostics,
-the ``main()`` of a node process and a background spinner."""
+"""What the nodes and the client share: QoS profiles, timer bounds, diagnostics, the
+``main()`` of a node process and a background spinner (parameters: nodes.parameters)."""
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Callable
 
-import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
+from assembler_ros.core.config import ConfigError
 
 #: Streams (measured state, /diagnostics): a late joiner must not take an old sample for a current one.
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -28,66 +25,6 @@ SPIN_PERIOD = 0.1  # s: the longest a BackgroundSpinner takes to notice stop()
 #: s, the range of a node timer's period: rclpy keeps it in int64 ns (1e12 s overflows and
 #: kills the node), and a Python timer much faster than 100 Hz takes the GIL from the work.
 TIMER_PERIOD_MIN, TIMER_PERIOD_MAX = 0.01, 3600.0
-
-S = TypeVar("S")
-
-
-class ValidatedParameters(Generic[S]):
-    """A node's parameters and ``settings``, the immutable snapshot built from them.
-
-    ``assembler_config`` (robot description file, "" = the packaged one) is declared first
-    and fixed for the node's life; ``payload.mass`` (kg) and ``payload.point`` (m, end-effector
-    frame) default to the description's payload; then the node's own ``defaults``. Every
-    set, the declaration with its overrides included, builds new settings from the merged
-    values with ``build(values, config)``, ``config`` being the description with the
-    payload applied; a ValueError (ConfigError) rejects the whole set with its text as the
-    reason, keeping the old values and settings. Readers take ``settings`` once per piece
-    of work, so a set during a solve applies to the next one.
-    """
-
-    def __init__(self, node: Node, defaults: dict[str, Any], build: Callable[[dict[str, Any], AssemblerConfig], S]):
-        node.declare_parameter("assembler_config", "")
-        self.robot = load_config(node.get_parameter("assembler_config").value or None)
-        self._node = node
-        self._build = build
-        self._defaults = {"payload.mass": self.robot.payload_mass,
-                          "payload.point": self.robot.payload_point.tolist(), **defaults}
-        self._config = self.robot
-        self.settings: S  # set by the declaration below, replaced by every accepted set
-        node.add_on_set_parameters_callback(self._on_set)
-        node.declare_parameters("", list(self._defaults.items()))
-
-    def _on_set(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
-        if "assembler_config" in changes:
-            return SetParametersResult(successful=False,
-                                       reason="assembler_config: fixed at start; restart the node to load another")
-        merged = {n: (self._node.get_parameter(n).value if self._node.has_parameter(n) else d)
-                  for n, d in self._defaults.items()}
-        merged.update(changes)
-        try:
-            config = self._with_payload(merged["payload.mass"], merged["payload.point"])
-            settings = self._build(merged, config)
-        except ValueError as e:
-            return SetParametersResult(successful=False, reason=str(e))
-        self._config, self.settings = config, settings
-        return SetParametersResult(successful=True)
-
-    def _with_payload(self, mass: Any, point: Any) -> AssemblerConfig:
-        """The description with this payload; the same object while the payload is unchanged
-        (solver models are cached per config object)."""
-        if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not (math.isfinite(mass) and mass >= 0):
-            raise ConfigError(f"payload.mass: must be a finite number >= 0 (kg), got {mass!r}")
-        try:
-            p = np.asarray(point, dtype=float)
-        except (TypeError, ValueError):
-            p = np.full(1, np.nan)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ConfigError(f"payload.point: expected 3 finite numbers (m, end-effector frame), got {point!r}")
-        for known in (self._config, self.robot):
-            if known.payload_mass == mass and np.array_equal(known.payload_point, p):
-                return known
-        return self.robot.replace(payload_mass=float(mass), payload_point=p)
 
 
 def diagnostic_status(level: bytes, name: str, message: str, values: dict[str, Any] | None = None) -> DiagnosticStatus:

@@ -25,6 +25,7 @@ from trajectory_msgs.msg import (
 )
 from visualization_msgs.msg import Marker, MarkerArray
 
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.plan_document import JointTrajectoryArrays
 from assembler_ros.core.statics import leg_joints
@@ -51,7 +52,7 @@ def plate_frame(i: int) -> str:
 def quaternion_to_matrix(q: Quaternion, what: str) -> np.ndarray:
     """(3, 3) rotation of a unit quaternion; ConversionError naming ``what`` otherwise."""
     v = np.array([q.x, q.y, q.z, q.w], dtype=float)
-    if not np.all(np.isfinite(v)):
+    if finite_array(v) is None:
         raise ConversionError(f"{what}: quaternion (x, y, z, w) {v.tolist()} is not finite")
     norm = float(np.linalg.norm(v))
     if abs(norm - 1.0) > QUATERNION_TOL:
@@ -63,7 +64,7 @@ def quaternion_to_matrix(q: Quaternion, what: str) -> np.ndarray:
 def pose_to_transform(pose: Pose, what: str) -> np.ndarray:
     """(4, 4) transform of a geometry_msgs/Pose (m); ConversionError naming ``what``."""
     p = np.array([pose.position.x, pose.position.y, pose.position.z], dtype=float)
-    if not np.all(np.isfinite(p)):
+    if finite_array(p) is None:
         raise ConversionError(f"{what}: position {p.tolist()} is not finite")
     return make_transform(quaternion_to_matrix(pose.orientation, f"{what}.orientation"), p)
 

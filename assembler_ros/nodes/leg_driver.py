@@ -30,7 +30,6 @@ import numpy as np
 from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -40,27 +39,34 @@ from unique_identifier_msgs.msg import UUID
 from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS
 from assembler_ros.can.protocol import ProtocolError
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
-from assembler_ros.driver.config import PARAMETERS, DriverConfig, driver_config
+from assembler_ros.core.parameters import Param, Table, number
+from assembler_ros.driver.config import PARAMETERS as DRIVER_PARAMETERS
+from assembler_ros.driver.config import DriverConfig, driver_config
 from assembler_ros.driver.control import LegDriver, Snapshot
 from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
 from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, TIMER_PERIOD_MAX, TIMER_PERIOD_MIN, run_node
 from assembler_ros.nodes.conversions import time_msg
+from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
 
-#: Node-only parameters (the driver's own are DriverConfig's fields).
-NODE_DEFAULTS = {
-    "assembler_config": "",  # path of the robot description; "" = the packaged config/assembler.yaml
-    "publish_rate_hz": 50.0,  # joint_states / setpoints publishing
-    "diagnostics_period": 1.0,  # s between periodic /diagnostics and status (plus one on every change)
-    "simulate": False,  # run the simulator in a process of its own, on the ipc bus of the channel
-}
+#: The node's own parameters (the driver's are DriverConfig's fields).
+NODE_PARAMETERS = Table(
+    ASSEMBLER_CONFIG,
+    # A faster timer would only republish the same snapshot, taking the GIL from the control loop.
+    Param("publish_rate_hz", "double", 50.0, "Hz", "joint_states and setpoints publishing; 1 .. rate_hz"),
+    Param("diagnostics_period", "double", 1.0, "s", "between periodic status and /diagnostics (plus one on "
+          "every change)", number(f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] s",
+                                  low=TIMER_PERIOD_MIN, high=TIMER_PERIOD_MAX)),
+    Param("simulate", "bool", False, "-", "run the simulator in a process of its own, on the ipc bus of the "
+          "channel (interface virtual only)", read_only=True),
+)
+PARAMETERS = DRIVER_PARAMETERS + NODE_PARAMETERS
 EXECUTOR_PRIORITY_DROP = 20  # executor and validation thread at SCHED_FIFO thread_priority - 20: below the control
 #                             loop (50) and the simulator (40); an equal FIFO priority would never yield them the CPU
 MESSAGE_ENVELOPE = 65536  # bytes allowed for a trajectory message's header and joint names
 VALIDATION_QUEUE = 2  # trajectories waiting for validation; more are rejected, not queued without bound
 VALIDATION_JOIN = 5.0  # s for the validation thread to finish at shutdown
-RESTART_ONLY = ("interface", "channel", "bitrate", "thread_priority", "assembler_config", "simulate")
 
 
 
@@ -86,22 +92,17 @@ def trajectory_bytes_max(points_max: int) -> int:
     return MESSAGE_ENVELOPE + points_max * (4 * (8 + 8 * NUM_LEGS) + 8)
 
 
-def _check_timers(publish_rate_hz: Any, diagnostics_period: Any, rate_hz: Any) -> None:
+def _check_publish_rate(publish_rate_hz: Any, rate_hz: Any) -> None:
     """ConfigError unless the publishing timer runs at 1 Hz .. the control rate (there is
-    no newer snapshot to publish faster, and each tick takes the GIL from the control loop)
-    and diagnostics_period lies in the node timer range."""
+    no newer snapshot to publish faster, and each tick takes the GIL from the control loop)."""
     if not isinstance(rate_hz, (int, float)) or isinstance(rate_hz, bool):
         return  # DriverConfig names it
     if isinstance(publish_rate_hz, bool) or not isinstance(publish_rate_hz, (int, float)) \
             or not 1.0 <= publish_rate_hz <= rate_hz:
         raise ConfigError(f"publish_rate_hz: must lie in [1, rate_hz = {rate_hz:g}] Hz, got {publish_rate_hz!r}")
-    if isinstance(diagnostics_period, bool) or not isinstance(diagnostics_period, (int, float)) \
-            or not TIMER_PERIOD_MIN <= diagnostics_period <= TIMER_PERIOD_MAX:
-        raise ConfigError(f"diagnostics_period: must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] s, "
-                          f"got {diagnostics_period!r}")
 
 
-class LegDriverNode(Node):
+class LegDriverNode(ParameterNode):
     """The leg driver node. ``bus`` replaces the bus the parameters describe (tests inject a
     ``sim.faulty_bus.FaultyBus``); other keyword arguments go to rclpy's Node."""
 
@@ -109,14 +110,11 @@ class LegDriverNode(Node):
         super().__init__("leg_driver", **node_kwargs)
         self.driver: LegDriver | None = None
         self.sim: SimProcess | None = None
-        defaults = DriverConfig()
-        self._defaults = {**{n: getattr(defaults, n) for n in PARAMETERS}, **NODE_DEFAULTS}
         self._assembler: AssemblerConfig | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.declare_parameters("", list(self._defaults.items()))
-        values = {n: self.get_parameter(n).value for n in self._defaults}
+        values = self.declare_table(PARAMETERS)
         self._assembler = load_config(values["assembler_config"] or None)
-        config = driver_config({n: values[n] for n in PARAMETERS}, self._assembler)
+        config = driver_config({n: values[n] for n in DRIVER_PARAMETERS.names}, self._assembler)
         # simulate: this driver and the simulator's own process share the channel's ipc bus
         bus = bus or can.Bus(interface=IPC_INTERFACE if values["simulate"] else config.interface,
                              channel=config.channel)
@@ -160,18 +158,17 @@ class LegDriverNode(Node):
         changes = {p.name: p.value for p in params}
         try:
             if self.driver is not None:
-                fixed = [n for n in changes if n in RESTART_ONLY]
+                fixed = PARAMETERS.restart_only(changes)
                 if fixed:
                     raise ConfigError(f"{fixed[0]}: cannot change while running, restart the node")
-            merged = {n: (self.get_parameter(n).value if self.has_parameter(n) else d)
-                      for n, d in self._defaults.items()}
-            merged.update(changes)
-            _check_timers(merged["publish_rate_hz"], merged["diagnostics_period"], merged["rate_hz"])
+            merged = self.merged_parameters(changes)
+            NODE_PARAMETERS.check(merged)
+            _check_publish_rate(merged["publish_rate_hz"], merged["rate_hz"])
             if merged["simulate"] and merged["interface"] != "virtual":
                 raise ConfigError(f"simulate: the simulated bus needs interface 'virtual', "
                                   f"got {merged['interface']!r}")
             assembler = self._assembler or load_config(merged["assembler_config"] or None)
-            config = driver_config({n: merged[n] for n in PARAMETERS}, assembler)
+            config = driver_config({n: merged[n] for n in DRIVER_PARAMETERS.names}, assembler)
         except ConfigError as e:
             return SetParametersResult(successful=False, reason=str(e))
         if self.driver is not None:

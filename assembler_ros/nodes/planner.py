@@ -42,8 +42,9 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from assembler_ros.core import multistart
-from assembler_ros.core.config import AssemblerConfig, ConfigError
+from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.opt import OptOptions, OptStatus
+from assembler_ros.core.parameters import Param, Rule, Table, integer, number, one_of
 from assembler_ros.core.plan_document import joint_trajectory
 from assembler_ros.core.planner import METHODS, PlanSettings, PlanStatus, plan
 from assembler_ros.core.trajectory import WAYPOINT_SPACING
@@ -55,7 +56,6 @@ from assembler_ros.nodes.common import (
     TIMER_PERIOD_MAX,
     TIMER_PERIOD_MIN,
     BackgroundSpinner,
-    ValidatedParameters,
     diagnostic_array,
     diagnostic_status,
     run_node,
@@ -70,25 +70,40 @@ from assembler_ros.nodes.conversions import (
     pose_array_to_plates,
     pose_stamped_to_transform,
 )
+from assembler_ros.nodes.parameters import ParameterNode, ValidatedParameters
 
 _TRUST = TrustRegionSettings()
 _OPT = OptOptions()
 
-#: The node's parameters and defaults (payload.mass / payload.point: ValidatedParameters).
-NODE_DEFAULTS: dict[str, Any] = {
-    "method": "auto",  # plan_trajectory: naive | trust | auto
-    "enforce_force_max": _OPT.enforce_force_max,  # plan_pose: |force| <= f_max as a constraint
-    "opt.starts": 1,  # plan_pose: OPT starts (multistart)
-    "opt.max_iterations": _OPT.max_iterations,  # plan_pose: IPOPT iterations over all refinement runs
-    "trust.eps_pos": _TRUST.eps_pos,  # m
-    "trust.eps_rot": _TRUST.eps_rot,  # rad
-    "trust.lambda_force": _TRUST.lambda_force,
-    "trust.lambda_avg": _TRUST.lambda_avg,
-    "trust.max_steps": _TRUST.max_steps,
-    "waypoint_spacing": WAYPOINT_SPACING,  # m of leg motion between waypoints
-    "measured_pose_timeout": 0.5,  # s: an older measured pose is not "current"
-    "diagnostics_period": 1.0,  # s between status reports
-}
+#: The node's own parameters (ValidatedParameters declares assembler_config and payload.* first).
+PARAMETERS = Table(
+    Param("method", "string", "auto", "-", "plan_trajectory: naive, trust, or auto (naive first, the trust region "
+          "when naive is not valid, force-valid and behaved)", one_of(METHODS)),
+    Param("enforce_force_max", "bool", _OPT.enforce_force_max, "-",
+          "plan_pose: |leg force| <= f_max as an OPT constraint (a pose over f_max then fails)",
+          Rule("must be true or false", lambda v: isinstance(v, bool))),
+    Param("opt.starts", "int", 1, "-", "plan_pose: OPT starts (same-SP, reflected same-SP, SIK, random), the best "
+          "valid wins", integer("must be an integer >= 1", 1)),
+    Param("opt.max_iterations", "int", _OPT.max_iterations, "-", "plan_pose: IPOPT iterations over all refinement runs",
+          integer("must be an integer > 0", 1)),
+    Param("trust.eps_pos", "double", _TRUST.eps_pos, "m", "trust-region step bound on each plate's translation",
+          number("must be a finite number > 0 (m)", above=0)),
+    Param("trust.eps_rot", "double", _TRUST.eps_rot, "rad", "trust-region step bound on each plate's rotation",
+          number("must lie in (0, pi] (rad)", above=0, high=math.pi)),
+    Param("trust.lambda_force", "double", _TRUST.lambda_force, "-",
+          "weight of the force terms (lambda_pose = 1 - lambda_force)", number("must lie in (0, 1]", above=0, high=1)),
+    Param("trust.lambda_avg", "double", _TRUST.lambda_avg, "-", "weight of the average |force|",
+          number("must be a finite number >= 0", low=0)),
+    Param("trust.max_steps", "int", _TRUST.max_steps, "-", "step problems per trust-region attempt",
+          integer("must be an integer > 0", 1)),
+    Param("waypoint_spacing", "double", WAYPOINT_SPACING, "m", "largest leg motion between waypoints",
+          number("must be a finite number > 0 (m)", above=0)),
+    Param("measured_pose_timeout", "double", 0.5, "s", "a measured pose older than this is not the current one",
+          number("must be a finite number > 0 (s)", above=0)),
+    Param("diagnostics_period", "double", 1.0, "s", "between status reports (a change applies from the next tick)",
+          number(f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] (s)", low=TIMER_PERIOD_MIN,
+                 high=TIMER_PERIOD_MAX)),
+)
 
 PLAN_RGBA = (0.3, 0.5, 0.9, 0.6)  # planned plates: translucent blue
 
@@ -109,34 +124,9 @@ class PlannerSettings:
     diagnostics_period: float
 
 
-def _integer(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> PlannerSettings:
     """Settings from parameter values; ConfigError naming the first bad parameter."""
-    rules: list[tuple[str, Callable[[Any], bool], str]] = [
-        ("method", lambda v: v in METHODS, f"must be one of {', '.join(METHODS)}"),
-        ("enforce_force_max", lambda v: isinstance(v, bool), "must be true or false"),
-        ("opt.starts", lambda v: _integer(v) and v >= 1, "must be an integer >= 1"),
-        ("opt.max_iterations", lambda v: _integer(v) and v > 0, "must be an integer > 0"),
-        ("trust.eps_pos", lambda v: _number(v) and v > 0, "must be a finite number > 0 (m)"),
-        ("trust.eps_rot", lambda v: _number(v) and 0 < v <= math.pi, "must lie in (0, pi] (rad)"),
-        ("trust.lambda_force", lambda v: _number(v) and 0 < v <= 1, "must lie in (0, 1]"),
-        ("trust.lambda_avg", lambda v: _number(v) and v >= 0, "must be a finite number >= 0"),
-        ("trust.max_steps", lambda v: _integer(v) and v > 0, "must be an integer > 0"),
-        ("waypoint_spacing", lambda v: _number(v) and v > 0, "must be a finite number > 0 (m)"),
-        ("measured_pose_timeout", lambda v: _number(v) and v > 0, "must be a finite number > 0 (s)"),
-        ("diagnostics_period", lambda v: _number(v) and TIMER_PERIOD_MIN <= v <= TIMER_PERIOD_MAX,
-         f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] (s)"),
-    ]
-    for name, ok, rule in rules:
-        if not ok(values[name]):
-            raise ConfigError(f"{name}: {rule}, got {values[name]!r}")
+    PARAMETERS.check(values)
     trust = dataclasses.replace(_TRUST, eps_pos=float(values["trust.eps_pos"]), eps_rot=float(values["trust.eps_rot"]),
                                 lambda_force=float(values["trust.lambda_force"]),
                                 lambda_avg=float(values["trust.lambda_avg"]), max_steps=values["trust.max_steps"])
@@ -169,12 +159,12 @@ class Outcome:
     values: dict[str, Any]
 
 
-class PlannerNode(Node):
+class PlannerNode(ParameterNode):
     """The planner node; keyword arguments go to rclpy's Node (context, parameter_overrides, ...)."""
 
     def __init__(self, **node_kwargs):
         super().__init__("planner", **node_kwargs)
-        self.params: ValidatedParameters[PlannerSettings] = ValidatedParameters(self, NODE_DEFAULTS, planner_settings)
+        self.params: ValidatedParameters[PlannerSettings] = ValidatedParameters(self, PARAMETERS, planner_settings)
         self._busy = threading.Lock()
         self._running: tuple[str, float] | None = None  # (service, monotonic start) of the solve in progress
         self._measured: tuple[np.ndarray, float] | None = None  # (plates, monotonic receive time)

@@ -31,16 +31,16 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from assembler_ros.core.chain import compose
 from assembler_ros.core.config import AssemblerConfig, ConfigError
 from assembler_ros.core.fk import chain_forward_kinematics
+from assembler_ros.core.parameters import Param, Table, number
 from assembler_ros.core.plan_document import joint_names
 from assembler_ros.core.statics import leg_forces
-from assembler_ros.nodes.common import STATE_QOS, ValidatedParameters, diagnostic_array, diagnostic_status, run_node
+from assembler_ros.nodes.common import STATE_QOS, diagnostic_array, diagnostic_status, run_node
 from assembler_ros.nodes.conversions import (
     joint_order,
     joint_values,
@@ -48,14 +48,17 @@ from assembler_ros.nodes.conversions import (
     plates_to_pose_array,
     pose_stamped,
 )
+from assembler_ros.nodes.parameters import ParameterNode, ValidatedParameters
 
-#: The node's parameters and defaults (payload.mass / payload.point: ValidatedParameters).
-NODE_DEFAULTS: dict[str, Any] = {
-    "force_warn": 25.0,  # N: max |measured - model| above this is WARN
-    "force_error": 75.0,  # N: and above this ERROR
-    "diagnostics_period": 1.0,  # s between reports when no level changes
-    "markers_period": 0.1,  # s, at least this between marker publications
-}
+_POSITIVE = number("must be a finite number > 0", above=0)
+#: The node's own parameters (ValidatedParameters declares assembler_config and payload.* first).
+PARAMETERS = Table(
+    Param("force_warn", "double", 25.0, "N", "max |measured - model| above this is WARN; below force_error",
+          _POSITIVE),
+    Param("force_error", "double", 75.0, "N", "and above this ERROR", _POSITIVE),
+    Param("diagnostics_period", "double", 1.0, "s", "between /diagnostics reports when no level changes", _POSITIVE),
+    Param("markers_period", "double", 0.1, "s", "at least this between marker publications", _POSITIVE),
+)
 
 MEASURED_RGBA = (0.7, 0.7, 0.7, 0.9)  # measured plates: grey
 FK_WINDOW = 100  # messages the reported FK time statistics cover
@@ -74,10 +77,7 @@ class StateSettings:
 
 def state_settings(values: dict[str, Any], config: AssemblerConfig) -> StateSettings:
     """Settings from parameter values; ConfigError naming the first bad parameter."""
-    for name in NODE_DEFAULTS:
-        v = values[name]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-            raise ConfigError(f"{name}: must be a finite number > 0, got {v!r}")
+    PARAMETERS.check(values)
     if not values["force_warn"] < values["force_error"]:
         raise ConfigError(f"force_warn: must be below force_error ({values['force_error']!r}), "
                           f"got {values['force_warn']!r}")
@@ -111,12 +111,12 @@ class _NoSolution(ValueError):
     """Forward kinematics found no pose for the measured lengths."""
 
 
-class StateNode(Node):
+class StateNode(ParameterNode):
     """The state node; keyword arguments go to rclpy's Node (context, parameter_overrides, ...)."""
 
     def __init__(self, **node_kwargs):
         super().__init__("state", **node_kwargs)
-        self.params: ValidatedParameters[StateSettings] = ValidatedParameters(self, NODE_DEFAULTS, state_settings)
+        self.params: ValidatedParameters[StateSettings] = ValidatedParameters(self, PARAMETERS, state_settings)
         robot = self.params.robot
         self._names = joint_names(robot.num_sps)
         self._rel = np.array([sp.T_bottom_top_rest for sp in robot.sps])  # FK warm start: the last solution

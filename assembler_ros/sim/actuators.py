@@ -16,6 +16,7 @@ import numpy as np
 
 from assembler_ros.can.legs import NUM_LEGS
 from assembler_ros.can.protocol import ActuatorState, Command, Fault
+from assembler_ros.core.checks import is_finite_number
 
 SUBSTEP = 1e-3  # s, integration step: 1 um of travel at 1 m/s
 
@@ -32,7 +33,7 @@ class ActuatorLimits:
     def __post_init__(self) -> None:
         for name in ("velocity_max", "acceleration_max", "length_min"):
             v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
+            if not (is_finite_number(v) and v > 0):
                 raise ValueError(f"actuator {name} must be finite and > 0, got {v}")
         if not self.length_min < self.length_max:
             raise ValueError(f"actuator stroke needs length_min < length_max, got {self.length_min}, {self.length_max}")

@@ -13,6 +13,7 @@ import numpy as np
 
 from assembler_ros.can.legs import LEGS_PER_SP, NUM_LEGS, NUM_SPS
 from assembler_ros.core.chain import compose
+from assembler_ros.core.checks import finite_array, is_finite_number
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.statics import leg_forces
@@ -40,9 +41,9 @@ class LoadCells:
         if config.num_sps != NUM_SPS:
             raise ValueError(f"the leg bus carries {NUM_SPS} SPs, the config has {config.num_sps}")
         offsets = np.array(offsets, dtype=float)
-        if offsets.shape != (NUM_LEGS,) or not np.all(np.isfinite(offsets)):
+        if finite_array(offsets, (NUM_LEGS,)) is None:
             raise ValueError(f"load-cell offsets: expected {NUM_LEGS} finite numbers, got {offsets.tolist()}")
-        if not (np.isfinite(noise_std) and noise_std >= 0):
+        if not (is_finite_number(noise_std) and noise_std >= 0):
             raise ValueError(f"load-cell noise_std must be finite and >= 0, got {noise_std}")
         self.config = config
         self.noise_std = float(noise_std)

@@ -34,6 +34,7 @@ from assembler_ros.can.protocol import (
     error_frame,
     load_protocol,
 )
+from assembler_ros.core.checks import is_finite_number
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.kinematics import leg_lengths
 from assembler_ros.sim.actuators import ActuatorBank, ActuatorLimits
@@ -64,7 +65,7 @@ class SimConfig:
     thread_priority: int = 40
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.heartbeat_timeout) and self.heartbeat_timeout > 0):
+        if not (is_finite_number(self.heartbeat_timeout) and self.heartbeat_timeout > 0):
             raise ValueError(f"heartbeat_timeout must be finite and > 0, got {self.heartbeat_timeout}")
 
 
