@@ -1,4 +1,4 @@
-"""The one seam for every many-goal command: run a task over goals somewhere, results as they finish.
+"""The one seam for many-goal commands: run a task over goals somewhere, results as they finish.
 
 Where (``--scheduler``, :func:`parse_scheduler`):
 
@@ -62,7 +62,11 @@ class Scheduler:
 
     def describe(self) -> str:
         if self.kind == "pool":
-            return f"local process pool of {self.workers} workers" if self.workers > 1 else "this process"
+            return (
+                f"local process pool of {self.workers} workers"
+                if self.workers > 1
+                else "this process"
+            )
         if self.kind == "local":
             return f"Dask LocalCluster of {self.workers} worker processes"
         return f"Dask scheduler {self.address}"
@@ -75,7 +79,7 @@ def parse_scheduler(spec: str | None, workers: int) -> Scheduler:
     if spec is None or spec == "pool":
         return Scheduler("pool", workers)
     if spec.startswith("local:"):
-        n = spec[len("local:"):]
+        n = spec[len("local:") :]
         if not n.isdigit() or int(n) < 1:
             raise BatchError(f"--scheduler {spec}: local:N needs N >= 1 worker processes")
         return Scheduler("local", int(n))
@@ -105,13 +109,17 @@ def worker_config(config: AssemblerConfig) -> AssemblerConfig:
     return _CONFIGS.setdefault(config_key(config), config)
 
 
-def _run_chunk(task: Callable[[AssemblerConfig, Any], Any], config: AssemblerConfig,
-               chunk: list[tuple[int, Any]]) -> list[tuple[int, Any]]:
+def _run_chunk(
+    task: Callable[[AssemblerConfig, Any], Any],
+    config: AssemblerConfig,
+    chunk: list[tuple[int, Any]],
+) -> list[tuple[int, Any]]:
     config = worker_config(config)
     return [(k, task(config, item)) for k, item in chunk]
 
 
 # --- the cluster ---------------------------------------------------------------
+
 
 @dataclasses.dataclass(frozen=True)
 class Cluster:
@@ -126,7 +134,9 @@ def _inline(fn: Callable, argsets: list[tuple]) -> Iterator[Any]:
     return (fn(*args) for args in argsets)
 
 
-def _futures(submit: Callable, completed: Callable) -> Callable[[Callable, list[tuple]], Iterator[Any]]:
+def _futures(
+    submit: Callable, completed: Callable
+) -> Callable[[Callable, list[tuple]], Iterator[Any]]:
     def map_unordered(fn: Callable, argsets: list[tuple]) -> Iterator[Any]:
         futures = [submit(fn, *args) for args in argsets]
         try:
@@ -163,9 +173,14 @@ def connect(scheduler: Scheduler) -> Iterator[Cluster]:
         # Loopback only, no dashboard (it would want bokeh and another port); one thread
         # per process: IPOPT runs single-threaded and models are per process.
         with dask.config.set(worker_settings()):
-            cluster = distributed.LocalCluster(n_workers=scheduler.workers, threads_per_worker=1, processes=True,
-                                               host="127.0.0.1", dashboard_address=None,
-                                               silence_logs=logging.ERROR)
+            cluster = distributed.LocalCluster(
+                n_workers=scheduler.workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
         address = cluster.scheduler_address
     else:
         address = scheduler.address
@@ -173,12 +188,15 @@ def connect(scheduler: Scheduler) -> Iterator[Cluster]:
         try:
             client = distributed.Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
         except (OSError, TimeoutError) as e:
-            raise BatchError(f"--scheduler {address}: no Dask scheduler answered within "
-                             f"{CONNECT_TIMEOUT:g} s ({type(e).__name__})") from None
+            raise BatchError(
+                f"--scheduler {address}: no Dask scheduler answered within "
+                f"{CONNECT_TIMEOUT:g} s ({type(e).__name__})"
+            ) from None
         try:
             slots = scheduler.workers or max(1, sum(client.nthreads().values()))
             submit = functools.partial(client.submit, pure=False, retries=TASK_RETRIES)
-            completed = functools.partial(distributed.as_completed, loop=client.loop)  # not the default client
+            # not the default client
+            completed = functools.partial(distributed.as_completed, loop=client.loop)
             yield Cluster(_futures(submit, completed), slots)
         finally:
             client.close()
@@ -207,19 +225,28 @@ def chunk_size(n: int, slots: int) -> int:
     return max(1, min(MAX_CHUNK, math.ceil(n / (CHUNKS_PER_SLOT * max(1, slots)))))
 
 
-def run(cluster: Cluster, task: Callable[[AssemblerConfig, Any], Any], config: AssemblerConfig,
-        items: Sequence[tuple[int, Any]]) -> Iterator[tuple[int, Any]]:
+def run(
+    cluster: Cluster,
+    task: Callable[[AssemblerConfig, Any], Any],
+    config: AssemblerConfig,
+    items: Sequence[tuple[int, Any]],
+) -> Iterator[tuple[int, Any]]:
     """``task(config, item)`` for every ``(index, item)``; yields ``(index, result)`` as
     chunks finish (any order, each index once)."""
     items = list(items)
     size = chunk_size(len(items), cluster.slots)
-    chunks = [(task, config, items[i:i + size]) for i in range(0, len(items), size)]
+    chunks = [(task, config, items[i : i + size]) for i in range(0, len(items), size)]
     for done in cluster.map_unordered(_run_chunk, chunks):
         yield from done
 
 
-def run_ordered(cluster: Cluster, task: Callable[[AssemblerConfig, Any], Any], config: AssemblerConfig,
-                items: Sequence[Any], progress=None) -> list[Any]:
+def run_ordered(
+    cluster: Cluster,
+    task: Callable[[AssemblerConfig, Any], Any],
+    config: AssemblerConfig,
+    items: Sequence[Any],
+    progress=None,
+) -> list[Any]:
     """Results of ``task(config, item)`` for every item, in item order (benchmarks).
     progress: optional object with update(k), told of every finished item."""
     out: list[Any] = [None] * len(items)
@@ -231,6 +258,7 @@ def run_ordered(cluster: Cluster, task: Callable[[AssemblerConfig, Any], Any], c
 
 
 # --- result rows -----------------------------------------------------------------
+
 
 def read_rows(path: str | os.PathLike) -> dict[int, dict]:
     """The rows of a results file by index. A torn last line (a killed run's) is cut off
@@ -281,6 +309,12 @@ def write_row(out: TextIO, index: int, row: dict) -> None:
 def check_goal(row: dict, goal: np.ndarray, where: str) -> None:
     """A resumed row must be for the goal its index has now (JSON round-trips floats exactly)."""
     got = row.get("goal")
-    if not (isinstance(got, list) and len(got) == 6 and np.array_equal(np.asarray(got, dtype=float), goal)):
-        raise BatchError(f"{where}: row {row['index']} has goal {got}, expected {goal.tolist()}: "
-                         f"the file was made from other goals; cannot resume")
+    if not (
+        isinstance(got, list)
+        and len(got) == 6
+        and np.array_equal(np.asarray(got, dtype=float), goal)
+    ):
+        raise BatchError(
+            f"{where}: row {row['index']} has goal {got}, expected {goal.tolist()}: "
+            f"the file was made from other goals; cannot resume"
+        )

@@ -21,8 +21,13 @@ from assembler_ros import batch
 from assembler_ros.core import datasets
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.core.evaluation import PoseReport, evaluate
-from assembler_ros.core.pose_document import DocumentError, parse_goal, plates_from_document, to_document
 from assembler_ros.core.methods import Formulation, Initialiser, Method, values
+from assembler_ros.core.pose_document import (
+    DocumentError,
+    parse_goal,
+    plates_from_document,
+    to_document,
+)
 from assembler_ros.core.same_sp import BENT_OVER_GOAL, same_sp_init
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import taa_to_transform
@@ -38,6 +43,7 @@ class UsageError(ValueError):
 
 
 # --- input -------------------------------------------------------------------
+
 
 def _read_text(path: str) -> str:
     if path == "-":
@@ -86,6 +92,7 @@ def _goal_matrix(goal: np.ndarray) -> np.ndarray:
 
 # --- output ------------------------------------------------------------------
 
+
 def _open_out(path: str | None) -> TextIO:
     if path is None or path == "-":
         return sys.stdout
@@ -112,6 +119,7 @@ def _command_line(fallback: str) -> str:
 
 
 # --- commands ----------------------------------------------------------------
+
 
 def cmd_check(args: argparse.Namespace, config: AssemblerConfig) -> int:
     def docs() -> Iterator[dict]:
@@ -146,14 +154,23 @@ def _init_task(config: AssemblerConfig, item: tuple[str, np.ndarray]) -> dict:
     return to_document(evaluate(config, result.T_base_plate, _goal_matrix(goal)))
 
 
-def _run_goals(args: argparse.Namespace, config: AssemblerConfig, task: Callable, goals: list[np.ndarray],
-               items: list, row: Callable[[np.ndarray, Any], dict], desc: str) -> None:
+def _run_goals(
+    args: argparse.Namespace,
+    config: AssemblerConfig,
+    task: Callable,
+    goals: list[np.ndarray],
+    items: list,
+    row: Callable[[np.ndarray, Any], dict],
+    desc: str,
+) -> None:
     """Many goals through the batch seam: ``row(goal, task result)`` to the output as each
     finishes, with its ``index``; ``--resume`` keeps the rows already there."""
     scheduler = batch.parse_scheduler(args.scheduler, args.workers)
     if args.resume and args.output in (None, "-"):
         raise UsageError("--resume: needs -o FILE (the file to complete)")
-    with batch.connect(scheduler) as cluster:  # first: a bad --scheduler leaves the output untouched
+    with batch.connect(
+        scheduler
+    ) as cluster:  # first: a bad --scheduler leaves the output untouched
         done: dict[int, dict]
         if args.output in (None, "-"):
             out, done = sys.stdout, {}
@@ -162,11 +179,19 @@ def _run_goals(args: argparse.Namespace, config: AssemblerConfig, task: Callable
         try:
             for k, r in done.items():
                 if k >= len(goals):
-                    raise UsageError(f"{args.output}: row index {k} but only {len(goals)} goals; cannot resume")
+                    raise UsageError(
+                        f"{args.output}: row index {k} but only {len(goals)} goals; cannot resume"
+                    )
                 batch.check_goal(r, goals[k], args.output)
             todo = [(k, item) for k, item in enumerate(items) if k not in done]
-            with tqdm(total=len(items), initial=len(done), desc=desc, file=sys.stderr,
-                      disable=len(items) < 2, leave=False) as bar:
+            with tqdm(
+                total=len(items),
+                initial=len(done),
+                desc=desc,
+                file=sys.stderr,
+                disable=len(items) < 2,
+                leave=False,
+            ) as bar:
                 for k, result in batch.run(cluster, task, config, todo):
                     batch.write_row(out, k, row(goals[k], result))
                     bar.update(1)
@@ -180,8 +205,15 @@ def cmd_init(args: argparse.Namespace, config: AssemblerConfig) -> int:
     if args.goals is None:
         _write_lines(args.output, [_init_task(config, (args.method, goals[0]))])
         return 0
-    _run_goals(args, config, _init_task, goals, [(args.method, g) for g in goals],
-               lambda goal, doc: {"goal": goal.tolist(), **doc}, f"init {args.method}")
+    _run_goals(
+        args,
+        config,
+        _init_task,
+        goals,
+        [(args.method, g) for g in goals],
+        lambda goal, doc: {"goal": goal.tolist(), **doc},
+        f"init {args.method}",
+    )
     return 0
 
 
@@ -194,8 +226,12 @@ def cmd_dataset(args: argparse.Namespace, config: AssemblerConfig) -> int:
 
     stacks, summary = datasets.generate(config, args.kind, args.n, args.seed, bar)
     records = (
-        {"index": k, "kind": summary.kind.value, "goal": goal.tolist(),
-         "gen": to_document(evaluate(config, plates))}
+        {
+            "index": k,
+            "kind": summary.kind.value,
+            "goal": goal.tolist(),
+            "gen": to_document(evaluate(config, plates)),
+        }
         for k, (goal, plates) in enumerate(stacks)
     )
     _write_lines(args.output, records)
@@ -213,13 +249,29 @@ def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
         raise UsageError(f"--workers: need at least 1, got {args.workers}")
     goals = _goals_from_args(args)
     options = OptOptions(enforce_force_max=args.enforce_force_max)
-    requests = [multistart.PoseRequest(g, args.init, args.starts, args.formulation, options, seed=k)
-                for k, g in enumerate(goals)]
+    requests = [
+        multistart.PoseRequest(g, args.init, args.starts, args.formulation, options, seed=k)
+        for k, g in enumerate(goals)
+    ]
     if args.goals is None:  # one goal: its starts in parallel
-        _write_lines(args.output, [multistart.solve_parallel_starts(config, requests[0], args.workers)
-                                   .to_document(goals[0])])
+        _write_lines(
+            args.output,
+            [
+                multistart.solve_parallel_starts(config, requests[0], args.workers).to_document(
+                    goals[0]
+                )
+            ],
+        )
         return 0
-    _run_goals(args, config, multistart.solve, goals, requests, lambda goal, r: r.to_document(goal), "pose")
+    _run_goals(
+        args,
+        config,
+        multistart.solve,
+        goals,
+        requests,
+        lambda goal, r: r.to_document(goal),
+        "pose",
+    )
     return 0
 
 
@@ -242,10 +294,15 @@ def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
         if out is not sys.stdout:
             out.close()
     m = result.metrics
-    summary = f"{result.method}: {result.status.value} ({result.reason}) in {result.planning_time:.2f} s"
+    summary = (
+        f"{result.method}: {result.status.value} ({result.reason}) in {result.planning_time:.2f} s"
+    )
     if m is not None:
-        summary += (f"; max force {m.max_force:.1f} N (ends {m.max_force_ends:.1f} N), behaved {m.behaved}, "
-                    f"force-valid {m.force_valid}, energy {m.energy:.1f} J")
+        summary += (
+            f"; max force {m.max_force:.1f} N (ends {m.max_force_ends:.1f} N), "
+            f"behaved {m.behaved}, "
+            f"force-valid {m.force_valid}, energy {m.energy:.1f} J"
+        )
     if result.timing is not None:
         summary += f", duration {result.timing.duration:.1f} s"
     print(summary, file=sys.stderr)
@@ -261,14 +318,28 @@ def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
 def cmd_rom(args: argparse.Namespace, config: AssemblerConfig) -> int:
     from assembler_ros import rom  # casadi: loaded only by the commands that optimise
 
-    settings = rom.RomSettings(args.shells, args.points, args.orientations, args.perturbation, tuple(args.centre),
-                               args.radius, args.alpha, tuple(sorted(set(args.payloads))))
+    settings = rom.RomSettings(
+        args.shells,
+        args.points,
+        args.orientations,
+        args.perturbation,
+        tuple(args.centre),
+        args.radius,
+        args.alpha,
+        tuple(sorted(set(args.payloads))),
+    )
     try:
         settings.check()
     except ValueError as e:
         raise UsageError(str(e)) from None
-    return rom.main(config, settings, Path(args.out), batch.parse_scheduler(args.scheduler, args.workers),
-                    args.resume, _command_line("assembler rom"))
+    return rom.main(
+        config,
+        settings,
+        Path(args.out),
+        batch.parse_scheduler(args.scheduler, args.workers),
+        args.resume,
+        _command_line("assembler rom"),
+    )
 
 
 def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
@@ -280,32 +351,60 @@ def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
     if args.bench == "poses":
         from assembler_ros.bench import poses
 
-        return poses.main(config, args.n, args.seed, args.starts, args.workers, args.literal_n,
-                          Path(args.out), data_dir, command, args.scheduler)
+        return poses.main(
+            config,
+            args.n,
+            args.seed,
+            args.starts,
+            args.workers,
+            args.literal_n,
+            Path(args.out),
+            data_dir,
+            command,
+            args.scheduler,
+        )
     if args.bench == "batch":
         from assembler_ros.bench import batch as batch_bench
 
         if args.repeats < 1:
             raise UsageError(f"--repeats: need at least 1, got {args.repeats}")
-        return batch_bench.main(config, args.n, args.seed, args.workers, args.schedulers, args.repeats,
-                                Path(args.out), data_dir, command)
+        return batch_bench.main(
+            config,
+            args.n,
+            args.seed,
+            args.workers,
+            args.schedulers,
+            args.repeats,
+            Path(args.out),
+            data_dir,
+            command,
+        )
     from assembler_ros.bench import trajectories
 
-    return trajectories.main(config, args.n, args.seed, args.workers, Path(args.out), data_dir, command,
-                             args.scheduler)
+    return trajectories.main(
+        config, args.n, args.seed, args.workers, Path(args.out), data_dir, command, args.scheduler
+    )
 
 
 def _print_report(name: str, report: PoseReport, config: AssemblerConfig, note: str) -> None:
     print(f"\n{name} ({note})")
-    print(f"  valid: {report.valid}   force-valid: {report.force_valid}   "
-          f"max |force|: {report.max_force:.2f} N (limit {config.force_max:.2f} N)")
+    print(
+        f"  valid: {report.valid}   force-valid: {report.force_valid}   "
+        f"max |force|: {report.max_force:.2f} N (limit {config.force_max:.2f} N)"
+    )
     for i, (lengths, forces) in enumerate(zip(report.leg_lengths, report.leg_forces)):
-        print(f"  SP {i}: legs " + " ".join(f"{x * 1000:6.1f}" for x in lengths)
-              + " mm | forces " + " ".join(f"{f:8.2f}" for f in forces) + " N")
+        print(
+            f"  SP {i}: legs "
+            + " ".join(f"{x * 1000:6.1f}" for x in lengths)
+            + " mm | forces "
+            + " ".join(f"{f:8.2f}" for f in forces)
+            + " N"
+        )
     kinematic = [v for v in report.violations if v.constraint != "leg_force"]
     if kinematic:
         shown = ", ".join(
-            f"SP {v.sp} leg {v.leg} {v.constraint} {v.margin:+.4f}" if v.leg is not None
+            f"SP {v.sp} leg {v.leg} {v.constraint} {v.margin:+.4f}"
+            if v.leg is not None
             else f"{'SP %d ' % v.sp if v.sp is not None else ''}{v.constraint} {v.margin:+.4f}"
             for v in kinematic[:4]
         )
@@ -316,31 +415,48 @@ def _print_report(name: str, report: PoseReport, config: AssemblerConfig, note: 
 def cmd_demo(args: argparse.Namespace, config: AssemblerConfig) -> int:
     goal = np.array(BENT_OVER_GOAL)
     T_goal = _goal_matrix(goal)
-    print(f"Assembler: {config.num_sps} SPs, payload {config.payload_mass:g} kg, "
-          f"f_max {config.force_max:g} N")
+    print(
+        f"Assembler: {config.num_sps} SPs, payload {config.payload_mass:g} kg, "
+        f"f_max {config.force_max:g} N"
+    )
     print("rest stack:")
     _print_report("rest", evaluate(config, config.rest_plates()), config, "all legs at mid-stroke")
     print(f"\nbent-over goal (x y z m, rx ry rz rad): {' '.join(f'{v:.4f}' for v in goal)}")
     same = same_sp_init(config, goal)
-    _print_report("same-SP initialiser", evaluate(config, same.T_base_plate, T_goal), config,
-                  f"{'reflected' if same.reflected else 'first'} try, "
-                  f"{'accepted' if same.accepted else 'rejected by the 60 deg test'}")
+    _print_report(
+        "same-SP initialiser",
+        evaluate(config, same.T_base_plate, T_goal),
+        config,
+        f"{'reflected' if same.reflected else 'first'} try, "
+        f"{'accepted' if same.accepted else 'rejected by the 60 deg test'}",
+    )
     sik = sik_init(config, goal)
-    _print_report("SIK initialiser", evaluate(config, sik.T_base_plate, T_goal), config,
-                  f"recourse rescaled SPs {list(sik.rescaled)}, could not fix {list(sik.unfixable)}")
+    _print_report(
+        "SIK initialiser",
+        evaluate(config, sik.T_base_plate, T_goal),
+        config,
+        f"recourse rescaled SPs {list(sik.rescaled)}, could not fix {list(sik.unfixable)}",
+    )
     from assembler_ros.core.opt import optimise  # casadi: loaded only where it is used
 
     result = optimise(config, goal, same.T_base_plate, start="same")
-    _print_report("OPT, force-optimal pose", result.report, config,
-                  f"{result.status.value} from the same-SP start: {result.iterations} IPOPT iterations, "
-                  f"{1e3 * result.solve_time:.0f} ms")
-    print(f"\nOPT moves the interior plates so the largest leg force drops from "
-          f"{evaluate(config, same.T_base_plate).max_force:.1f} N to {result.max_force:.1f} N "
-          f"with the end effector still at the goal.")
+    _print_report(
+        "OPT, force-optimal pose",
+        result.report,
+        config,
+        f"{result.status.value} from the same-SP start: {result.iterations} IPOPT iterations, "
+        f"{1e3 * result.solve_time:.0f} ms",
+    )
+    print(
+        f"\nOPT moves the interior plates so the largest leg force drops from "
+        f"{evaluate(config, same.T_base_plate).max_force:.1f} N to {result.max_force:.1f} N "
+        f"with the end effector still at the goal."
+    )
     return 0
 
 
 # --- parser ------------------------------------------------------------------
+
 
 def _goal_options(parser: argparse.ArgumentParser) -> None:
     g = parser.add_mutually_exclusive_group(required=True)
@@ -348,40 +464,66 @@ def _goal_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--goals", metavar="FILE", help="JSON Lines, each record with a 'goal' key")
 
 
-SCHEDULER_HELP = ("where many goals run: local:N (an embedded Dask cluster of N worker processes) or "
-                  "tcp://HOST:PORT (a running Dask scheduler); default: a process pool of --workers")
+SCHEDULER_HELP = (
+    "where many goals run: local:N (an embedded Dask cluster of N worker processes) or "
+    "tcp://HOST:PORT (a running Dask scheduler); default: a process pool of --workers"
+)
 
 
 def _batch_options(parser: argparse.ArgumentParser, resume: bool = True) -> None:
     parser.add_argument("--scheduler", metavar="SPEC", help=SCHEDULER_HELP)
     if resume:
-        parser.add_argument("--resume", action="store_true",
-                            help="keep the rows already in the output file, run only the missing goals")
+        parser.add_argument(
+            "--resume",
+            action="store_true",
+            help="keep the rows already in the output file, run only the missing goals",
+        )
 
 
 def _parser() -> argparse.ArgumentParser:
     # SUPPRESS: the options may stand before or after the command without the
     # subcommand's defaults overwriting a value given before it.
     common = argparse.ArgumentParser(add_help=False, argument_default=argparse.SUPPRESS)
-    common.add_argument("--config", metavar="FILE", help="Assembler parameter file (default: the packaged config/assembler.yaml)")
-    common.add_argument("--payload", metavar="KG", type=float, help="payload mass at the end effector, kg (overrides the config)")
-    p = argparse.ArgumentParser(prog="assembler", description=__doc__.splitlines()[0], parents=[common])
+    common.add_argument(
+        "--config",
+        metavar="FILE",
+        help="Assembler parameter file (default: the packaged config/assembler.yaml)",
+    )
+    common.add_argument(
+        "--payload",
+        metavar="KG",
+        type=float,
+        help="payload mass at the end effector, kg (overrides the config)",
+    )
+    p = argparse.ArgumentParser(
+        prog="assembler", description=__doc__.splitlines()[0], parents=[common]
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    c = sub.add_parser("check", parents=[common], help="validity, leg lengths and forces of pose documents")
-    c.add_argument("file", metavar="FILE", help="a pose document, JSON Lines of them, or a dataset file ('-' = stdin)")
+    c = sub.add_parser(
+        "check", parents=[common], help="validity, leg lengths and forces of pose documents"
+    )
+    c.add_argument(
+        "file",
+        metavar="FILE",
+        help="a pose document, JSON Lines of them, or a dataset file ('-' = stdin)",
+    )
     c.add_argument("-o", "--output", metavar="FILE")
     c.set_defaults(run=cmd_check)
 
     i = sub.add_parser("init", parents=[common], help="an initialiser's pose for a goal")
     _goal_options(i)
     i.add_argument("--method", choices=values(Initialiser), default=Initialiser.SAME.value)
-    i.add_argument("--workers", type=int, default=1, help="processes over the goals of a file (default: 1)")
+    i.add_argument(
+        "--workers", type=int, default=1, help="processes over the goals of a file (default: 1)"
+    )
     _batch_options(i)
     i.add_argument("-o", "--output", metavar="FILE")
     i.set_defaults(run=cmd_init)
 
-    d = sub.add_parser("dataset", parents=[common], help="generate a Uniform, Extreme or Repeated pose dataset")
+    d = sub.add_parser(
+        "dataset", parents=[common], help="generate a Uniform, Extreme or Repeated pose dataset"
+    )
     d.add_argument("--kind", choices=[k.value for k in datasets.Kind], required=True)
     d.add_argument("-n", type=int, required=True, metavar="N", help="number of stacks")
     d.add_argument("--seed", type=int, default=0)
@@ -390,78 +532,187 @@ def _parser() -> argparse.ArgumentParser:
 
     o = sub.add_parser("pose", parents=[common], help="force-optimal pose (OPT) for goals")
     _goal_options(o)
-    o.add_argument("--init", choices=values(Initialiser), default=Initialiser.SAME.value, help="the first start")
-    o.add_argument("--starts", type=int, default=1, metavar="K",
-                   help="starts in all: init, the other same-SP reflection, SIK, random perturbations")
+    o.add_argument(
+        "--init",
+        choices=values(Initialiser),
+        default=Initialiser.SAME.value,
+        help="the first start",
+    )
+    o.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        metavar="K",
+        help="starts in all: init, the other same-SP reflection, SIK, random perturbations",
+    )
     o.add_argument("--formulation", choices=values(Formulation), default=Formulation.REDUCED.value)
-    o.add_argument("--enforce-force-max", action="store_true", help="constrain max |force| <= f_max (M18)")
-    o.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                   help="processes: over goals for a file, over starts for one goal (default: all cores)")
+    o.add_argument(
+        "--enforce-force-max", action="store_true", help="constrain max |force| <= f_max (M18)"
+    )
+    o.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="processes: over goals for a file, over starts for one goal (default: all cores)",
+    )
     _batch_options(o)
     o.add_argument("-o", "--output", metavar="FILE")
     o.set_defaults(run=cmd_pose)
 
-    t = sub.add_parser("trajectory", parents=[common], help="plan a trajectory between two end-effector poses")
-    t.add_argument("--start", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
-    t.add_argument("--goal", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+    t = sub.add_parser(
+        "trajectory", parents=[common], help="plan a trajectory between two end-effector poses"
+    )
+    t.add_argument(
+        "--start", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ")
+    )
+    t.add_argument(
+        "--goal", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ")
+    )
     t.add_argument("--method", choices=values(Method), default=Method.AUTO.value)
-    t.add_argument("--plot", metavar="FILE.png", help="max leg force and distance to the goal along the path")
-    t.add_argument("-o", "--output", metavar="FILE", help="the trajectory document (default: stdout)")
+    t.add_argument(
+        "--plot", metavar="FILE.png", help="max leg force and distance to the goal along the path"
+    )
+    t.add_argument(
+        "-o", "--output", metavar="FILE", help="the trajectory document (default: stdout)"
+    )
     t.set_defaults(run=cmd_trajectory)
 
-    r = sub.add_parser("rom", parents=[common], help="range of motion (Section 5.4): SIK and OPT on shells of "
-                                                     "goals, reachable volumes, payload capacity")
-    r.add_argument("--shells", type=int, default=6, help="concentric spheres of positions (default: 6)")
-    r.add_argument("--points", type=int, default=300,
-                   help="positions on the outermost sphere; inner ones in proportion to their area (default: 300)")
-    r.add_argument("--orientations", type=int, default=3,
-                   help="orientations per position: the nominal one and perturbations of it (default: 3)")
-    r.add_argument("--perturbation", type=float, default=0.35, metavar="RAD",
-                   help="angle of the perturbed orientations from the nominal one (default: 0.35)")
-    r.add_argument("--centre", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"),
-                   help="centre of the spheres, m, base frame (default: the base origin)")
-    r.add_argument("--radius", type=float, metavar="M", help="outermost sphere (default: the whole reach)")
-    r.add_argument("--alpha", type=float, metavar="M", help="alpha-shape radius (default: 1.5 sample spacings)")
-    r.add_argument("--payloads", nargs="+", type=float, default=[], metavar="KG",
-                   help="OPT again under each payload mass: the payload-capacity curve")
-    r.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    r = sub.add_parser(
+        "rom",
+        parents=[common],
+        help="range of motion (Section 5.4): SIK and OPT on shells of "
+        "goals, reachable volumes, payload capacity",
+    )
+    r.add_argument(
+        "--shells", type=int, default=6, help="concentric spheres of positions (default: 6)"
+    )
+    r.add_argument(
+        "--points",
+        type=int,
+        default=300,
+        help="positions on the outermost sphere; inner ones in proportion to their area "
+        "(default: 300)",
+    )
+    r.add_argument(
+        "--orientations",
+        type=int,
+        default=3,
+        help="orientations per position: the nominal one and perturbations of it (default: 3)",
+    )
+    r.add_argument(
+        "--perturbation",
+        type=float,
+        default=0.35,
+        metavar="RAD",
+        help="angle of the perturbed orientations from the nominal one (default: 0.35)",
+    )
+    r.add_argument(
+        "--centre",
+        nargs=3,
+        type=float,
+        default=[0.0, 0.0, 0.0],
+        metavar=("X", "Y", "Z"),
+        help="centre of the spheres, m, base frame (default: the base origin)",
+    )
+    r.add_argument(
+        "--radius", type=float, metavar="M", help="outermost sphere (default: the whole reach)"
+    )
+    r.add_argument(
+        "--alpha",
+        type=float,
+        metavar="M",
+        help="alpha-shape radius (default: 1.5 sample spacings)",
+    )
+    r.add_argument(
+        "--payloads",
+        nargs="+",
+        type=float,
+        default=[],
+        metavar="KG",
+        help="OPT again under each payload mass: the payload-capacity curve",
+    )
+    r.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)"
+    )
     _batch_options(r)
-    r.add_argument("--out", metavar="DIR", default="rom", help="rom.jsonl, summary.json/.md, PNGs (default: rom)")
+    r.add_argument(
+        "--out",
+        metavar="DIR",
+        default="rom",
+        help="rom.jsonl, summary.json/.md, PNGs (default: rom)",
+    )
     r.set_defaults(run=cmd_rom)
 
-    b = sub.add_parser("bench", parents=[common], help="benchmarks that reproduce the paper's tables")
+    b = sub.add_parser(
+        "bench", parents=[common], help="benchmarks that reproduce the paper's tables"
+    )
     bsub = b.add_subparsers(dest="bench", required=True, metavar="BENCH")
     benches = {
-        "poses": ("Tables 1-2, Figures 7-8: GEN, SIK and OPT on the datasets", "goals per dataset"),
-        "trajectories": ("Table 3, Figures 10-11: trust region vs naive on consecutive dataset poses",
-                         "poses (= start/goal pairs) per dataset"),
-        "batch": ("goals/s of the batch seam: the default process pool vs a Dask LocalCluster, same goals",
-                  "Uniform goals"),
+        "poses": (
+            "Tables 1-2, Figures 7-8: GEN, SIK and OPT on the datasets",
+            "goals per dataset",
+        ),
+        "trajectories": (
+            "Table 3, Figures 10-11: trust region vs naive on consecutive dataset poses",
+            "poses (= start/goal pairs) per dataset",
+        ),
+        "batch": (
+            "goals/s of the batch seam: the default process pool vs a Dask LocalCluster, "
+            "same goals",
+            "Uniform goals",
+        ),
     }
     for name, (text, n_help) in benches.items():
         bp = bsub.add_parser(name, parents=[common], help=text)
         bp.add_argument("-n", type=int, default=1000, help=n_help)
         bp.add_argument("--seed", type=int, default=1, help="dataset seed")
         bp.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-        bp.add_argument("--datasets", metavar="DIR", help="read <kind>.jsonl from DIR instead of generating")
+        bp.add_argument(
+            "--datasets", metavar="DIR", help="read <kind>.jsonl from DIR instead of generating"
+        )
         bp.add_argument("--out", metavar="DIR", default=f"bench/results/{name}")
         bp.set_defaults(run=cmd_bench)
         if name == "poses":
-            bp.add_argument("--starts", type=int, default=4, help="multi-start size for goals one start leaves over f_max")
-            bp.add_argument("--literal-n", type=int, default=100, help="goals per dataset solved with both formulations")
+            bp.add_argument(
+                "--starts",
+                type=int,
+                default=4,
+                help="multi-start size for goals one start leaves over f_max",
+            )
+            bp.add_argument(
+                "--literal-n",
+                type=int,
+                default=100,
+                help="goals per dataset solved with both formulations",
+            )
         if name == "batch":
-            bp.add_argument("--schedulers", nargs="+", default=["pool", "local:2"], metavar="SPEC",
-                            help="pool (the default process pool of --workers), local:N or tcp://HOST:PORT")
-            bp.add_argument("--repeats", type=int, default=1, help="runs per scheduler, taken in turn")
+            bp.add_argument(
+                "--schedulers",
+                nargs="+",
+                default=["pool", "local:2"],
+                metavar="SPEC",
+                help="pool (the default process pool of --workers), local:N or tcp://HOST:PORT",
+            )
+            bp.add_argument(
+                "--repeats", type=int, default=1, help="runs per scheduler, taken in turn"
+            )
         else:
             _batch_options(bp, resume=False)
     # listed for --help; main() hands `bench driver ...` to bench.driver before parsing
-    bsub.add_parser("driver", help="leg driver + simulator cycle timing at 100 and 200 Hz "
-                                   "(options: assembler bench driver --help)")
-    bsub.add_parser("soak", help="random motions of the simulated robot, every safety stop counted "
-                                 "(options: assembler bench soak --help)")
+    bsub.add_parser(
+        "driver",
+        help="leg driver + simulator cycle timing at 100 and 200 Hz "
+        "(options: assembler bench driver --help)",
+    )
+    bsub.add_parser(
+        "soak",
+        help="random motions of the simulated robot, every safety stop counted "
+        "(options: assembler bench soak --help)",
+    )
 
-    m = sub.add_parser("demo", parents=[common], help="the main job: rest and bent-over stacks, checked")
+    m = sub.add_parser(
+        "demo", parents=[common], help="the main job: rest and bent-over stacks, checked"
+    )
     m.set_defaults(run=cmd_demo)
     return p
 
@@ -478,7 +729,10 @@ def _config(args: argparse.Namespace) -> AssemblerConfig:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:2] == ["bench", "driver"]:  # its own options (argparse's REMAINDER drops a leading one)
+    if argv[:2] == [
+        "bench",
+        "driver",
+    ]:  # its own options (argparse's REMAINDER drops a leading one)
         from assembler_ros.bench import driver
 
         return driver.main(argv[2:])

@@ -8,7 +8,8 @@ stack gave (the planner's and leg driver's reasons come on /diagnostics).
 ``assembler_client`` is its command line (msg_docs/stack.md, "The client"), e.g.::
 
     assembler_client plan-pose --goal 0.2104 -1.1687 0.4985 3.1416 0 0
-    assembler_client plan-trajectory --goal 0.2104 -1.1687 0.4985 3.1416 0 0   # from the measured pose
+    # without --start, plan-trajectory starts from the measured pose
+    assembler_client plan-trajectory --goal 0.2104 -1.1687 0.4985 3.1416 0 0
     assembler_client enable && assembler_client send && assembler_client execute
     assembler_client echo state/end_effector --count 3
 
@@ -43,8 +44,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.transforms import taa_to_transform, transform_to_taa
-from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, BackgroundSpinner
 from assembler_ros.nodes import conversions
+from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, BackgroundSpinner
 from assembler_ros.nodes.conversions import pose_stamped_to_transform
 
 SERVICE_TIMEOUT = 120.0  # s: a trust-region plan can take a few seconds, a busy machine more
@@ -81,7 +82,13 @@ class _Latest:
             self.msg, self.stamp, self.count = msg, time.monotonic(), self.count + 1
             self._cv.notify_all()
 
-    def wait(self, after: float, timeout: float, what: str, predicate: Callable[[Any], bool] = lambda m: True) -> Any:
+    def wait(
+        self,
+        after: float,
+        timeout: float,
+        what: str,
+        predicate: Callable[[Any], bool] = lambda m: True,
+    ) -> Any:
         """The first message that arrived after ``after`` and satisfies ``predicate``."""
         deadline = time.monotonic() + timeout
         with self._cv:
@@ -94,10 +101,15 @@ class _Latest:
 
 
 class StackClient:
-    """Client of the planner (``/planner/...``), leg driver (``/leg_driver/...``) and state node."""
+    """Client of the planner (``/planner/...``), leg driver (``/leg_driver/...``) and state
+    node."""
 
-    def __init__(self, name: str = "assembler_client", context: rclpy.Context | None = None,
-                 state_topics: bool = True) -> None:
+    def __init__(
+        self,
+        name: str = "assembler_client",
+        context: rclpy.Context | None = None,
+        state_topics: bool = True,
+    ) -> None:
         """``state_topics`` False leaves out the /joint_states, /state/plates and
         /state/end_effector subscriptions (their latest stay None): for a measuring client
         whose process must not spend its time on 100 Hz topics it does not read."""
@@ -108,7 +120,11 @@ class StackClient:
         self.node = Node(name, context=self.context)
         n = self.node
         self.joint_states, self.plates, self.end_effector = _Latest(), _Latest(), _Latest()
-        self.planned_plates, self.planned_trajectory, self.driver_status = _Latest(), _Latest(), _Latest()
+        self.planned_plates, self.planned_trajectory, self.driver_status = (
+            _Latest(),
+            _Latest(),
+            _Latest(),
+        )
         self._diagnostics: dict[str, _Latest] = {}
         self._diag_lock = threading.Lock()
         if state_topics:
@@ -116,10 +132,16 @@ class StackClient:
             n.create_subscription(PoseArray, "/state/plates", self.plates, STATE_QOS)
             n.create_subscription(PoseStamped, "/state/end_effector", self.end_effector, STATE_QOS)
         n.create_subscription(PoseArray, "/planner/plates", self.planned_plates, LATCHED_QOS)
-        n.create_subscription(JointTrajectory, "/planner/joint_trajectory", self.planned_trajectory, LATCHED_QOS)
-        n.create_subscription(GoalStatusArray, "/leg_driver/status", self.driver_status, LATCHED_QOS)
+        n.create_subscription(
+            JointTrajectory, "/planner/joint_trajectory", self.planned_trajectory, LATCHED_QOS
+        )
+        n.create_subscription(
+            GoalStatusArray, "/leg_driver/status", self.driver_status, LATCHED_QOS
+        )
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATE_QOS)
-        self._trajectory_pub = n.create_publisher(JointTrajectory, "/leg_driver/trajectory", STATE_QOS)
+        self._trajectory_pub = n.create_publisher(
+            JointTrajectory, "/leg_driver/trajectory", STATE_QOS
+        )
         self._plan_pose = n.create_client(GetPlan, "/planner/plan_pose")
         self._plan_trajectory = n.create_client(GetPlan, "/planner/plan_trajectory")
         self._execute = n.create_client(Trigger, "/leg_driver/execute")
@@ -161,7 +183,11 @@ class StackClient:
             if not c.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
                 raise StackError(f"service {c.srv_name} not available within {timeout:g} s")
         if need_state:
-            self.plates.wait(-math.inf, max(0.0, deadline - time.monotonic()), "/state/plates (is the state node up?)")
+            self.plates.wait(
+                -math.inf,
+                max(0.0, deadline - time.monotonic()),
+                "/state/plates (is the state node up?)",
+            )
 
     # -- planner --
 
@@ -169,16 +195,22 @@ class StackClient:
         """OPT for the (6,) TAA end-effector goal (m, rad, base_link)."""
         return self.request("plan_pose", GetPlan.Request(goal=pose_stamped(goal)), timeout)
 
-    def plan_trajectory(self, goal: np.ndarray, start: np.ndarray | None = None,
-                        timeout: float = SERVICE_TIMEOUT) -> tuple[Plan, JointTrajectory]:
+    def plan_trajectory(
+        self, goal: np.ndarray, start: np.ndarray | None = None, timeout: float = SERVICE_TIMEOUT
+    ) -> tuple[Plan, JointTrajectory]:
         """A trajectory from ``start`` ((6,) TAA; None = the measured pose) to ``goal``, and the
         24-leg JointTrajectory the planner latched for it."""
         sent = time.monotonic()
-        plan = self.request("plan_trajectory", GetPlan.Request(goal=pose_stamped(goal), start=pose_stamped(start)),
-                            timeout)
+        plan = self.request(
+            "plan_trajectory",
+            GetPlan.Request(goal=pose_stamped(goal), start=pose_stamped(start)),
+            timeout,
+        )
         return plan, self.planned_trajectory.wait(sent, REASON_WAIT, "/planner/joint_trajectory")
 
-    def request(self, service: str, request: GetPlan.Request, timeout: float = SERVICE_TIMEOUT) -> Plan:
+    def request(
+        self, service: str, request: GetPlan.Request, timeout: float = SERVICE_TIMEOUT
+    ) -> Plan:
         """Send a GetPlan request as it is to ``/planner/<service>``; StackError with the
         planner's reason if the answer is an empty path."""
         client = {"plan_pose": self._plan_pose, "plan_trajectory": self._plan_trajectory}[service]
@@ -193,13 +225,17 @@ class StackClient:
             message, values = "(no report on /diagnostics)", {}
         if not response.plan.poses:
             raise StackError(f"{service} failed: {message}")
-        T = np.array([pose_stamped_to_transform(p, f"{service} response") for p in response.plan.poses])
+        T = np.array(
+            [pose_stamped_to_transform(p, f"{service} response") for p in response.plan.poses]
+        )
         return Plan(T, message, values, round_trip)
 
     # -- leg driver --
 
     def enable(self, on: bool = True, timeout: float = 10.0) -> str:
-        return self._trigger(self._enable, SetBool.Request(data=on), "enable" if on else "disable", timeout)
+        return self._trigger(
+            self._enable, SetBool.Request(data=on), "enable" if on else "disable", timeout
+        )
 
     def execute(self, timeout: float = 10.0) -> str:
         return self._trigger(self._execute, Trigger.Request(), "execute", timeout)
@@ -223,8 +259,10 @@ class StackClient:
             if report.stamp > sent and "rejected" in report.msg.message:
                 raise StackError(f"leg driver: {report.msg.message}")
             time.sleep(0.02)
-        raise StackError(f"leg driver neither accepted nor rejected the trajectory within {timeout:g} s "
-                         "(is /leg_driver/trajectory subscribed?)")
+        raise StackError(
+            f"leg driver neither accepted nor rejected the trajectory within {timeout:g} s "
+            "(is /leg_driver/trajectory subscribed?)"
+        )
 
     def _trigger(self, client, request, what: str, timeout: float) -> str:
         response = self._call(client, request, timeout)
@@ -257,6 +295,7 @@ def pose_stamped(taa: np.ndarray | None) -> PoseStamped:
 
 # -- command line --
 
+
 def _goal(values: list[float]) -> np.ndarray:
     goal = finite_array(values)
     if goal is None:
@@ -264,9 +303,14 @@ def _goal(values: list[float]) -> np.ndarray:
     return goal
 
 
-ECHO = {"joint_states": "joint_states", "state/plates": "plates", "state/end_effector": "end_effector",
-        "planner/plates": "planned_plates", "planner/joint_trajectory": "planned_trajectory",
-        "leg_driver/status": "driver_status"}
+ECHO = {
+    "joint_states": "joint_states",
+    "state/plates": "plates",
+    "state/end_effector": "end_effector",
+    "planner/plates": "planned_plates",
+    "planner/joint_trajectory": "planned_trajectory",
+    "leg_driver/status": "driver_status",
+}
 LATCHED = ("planner/plates", "planner/joint_trajectory", "leg_driver/status")
 
 
@@ -274,19 +318,29 @@ def _print_plan(plan: Plan) -> None:
     print(f"{plan.message} (round trip {1e3 * plan.round_trip:.0f} ms)")
     for key, value in plan.values.items():
         print(f"  {key}: {value}")
-    print(f"  end effector (x y z m, rx ry rz rad): {np.round(transform_to_taa(plan.T_base_ee[-1]), 5).tolist()}")
+    end_effector = np.round(transform_to_taa(plan.T_base_ee[-1]), 5).tolist()
+    print(f"  end effector (x y z m, rx ry rz rad): {end_effector}")
 
 
 def run(args: argparse.Namespace, client: StackClient) -> None:
-    client.wait_ready(args.timeout, need_state=args.command == "plan-trajectory" and args.start is None)
+    client.wait_ready(
+        args.timeout, need_state=args.command == "plan-trajectory" and args.start is None
+    )
     if args.command == "plan-pose":
         _print_plan(client.plan_pose(_goal(args.goal)))
     elif args.command == "plan-trajectory":
-        plan, trajectory = client.plan_trajectory(_goal(args.goal), None if args.start is None else _goal(args.start))
+        plan, trajectory = client.plan_trajectory(
+            _goal(args.goal), None if args.start is None else _goal(args.start)
+        )
         _print_plan(plan)
-        print(f"  {len(trajectory.points)} waypoints on /planner/joint_trajectory (send with: assembler_client send)")
+        print(
+            f"  {len(trajectory.points)} waypoints on /planner/joint_trajectory "
+            "(send with: assembler_client send)"
+        )
     elif args.command == "send":
-        trajectory = client.planned_trajectory.wait(-math.inf, args.timeout, "/planner/joint_trajectory")
+        trajectory = client.planned_trajectory.wait(
+            -math.inf, args.timeout, "/planner/joint_trajectory"
+        )
         print(client.send_trajectory(trajectory))
     elif args.command in ("execute", "stop"):
         print(getattr(client, args.command)())
@@ -302,18 +356,32 @@ def run(args: argparse.Namespace, client: StackClient) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="assembler_client", description="Call the Assembler stack's services and "
-                                "read its topics (run inside the stack's network namespace).")
-    p.add_argument("--timeout", type=float, default=READY_TIMEOUT, help="s to wait for the nodes (default 30)")
+    p = argparse.ArgumentParser(
+        prog="assembler_client",
+        description="Call the Assembler stack's services and "
+        "read its topics (run inside the stack's network namespace).",
+    )
+    p.add_argument(
+        "--timeout", type=float, default=READY_TIMEOUT, help="s to wait for the nodes (default 30)"
+    )
     p.set_defaults(start=None)
     sub = p.add_subparsers(dest="command", required=True)
-    for name, text in (("plan-pose", "force-optimal pose for a goal (/planner/plan_pose)"),
-                       ("plan-trajectory", "trajectory to a goal (/planner/plan_trajectory)")):
+    for name, text in (
+        ("plan-pose", "force-optimal pose for a goal (/planner/plan_pose)"),
+        ("plan-trajectory", "trajectory to a goal (/planner/plan_trajectory)"),
+    ):
         s = sub.add_parser(name, help=text)
-        s.add_argument("--goal", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
+        s.add_argument(
+            "--goal", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ")
+        )
         if name == "plan-trajectory":
-            s.add_argument("--start", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
-                           help="end-effector start (default: the measured pose)")
+            s.add_argument(
+                "--start",
+                type=float,
+                nargs=6,
+                metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                help="end-effector start (default: the measured pose)",
+            )
     sub.add_parser("send", help="send the planner's latched trajectory to the leg driver")
     for name in ("execute", "stop", "enable", "disable"):
         sub.add_parser(name, help=f"/leg_driver/{'enable' if name == 'disable' else name}")

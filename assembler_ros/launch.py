@@ -10,9 +10,9 @@ One process per node, each with its parameter file from ``config/`` (``--config-
 another set) and the overrides here; their output is relayed line by line, prefixed with
 the node's name. Ctrl-C or SIGTERM signals the leg driver first (its safe stop brakes and
 holds the legs, on its own), then the planner and state node at once, all with SIGINT and a
-bounded wait before SIGTERM and SIGKILL: no other node's shutdown delays the brake. If the leg driver exits on its own the rest are stopped; a planner or
-state node that dies is reported and the driver runs on. Exit status: 0 after a clean
-stop of every node, else 1.
+bounded wait before SIGTERM and SIGKILL: no other node's shutdown delays the brake. If the
+leg driver exits on its own the rest are stopped; a planner or state node that dies is
+reported and the driver runs on. Exit status: 0 after a clean stop of every node, else 1.
 """
 
 from __future__ import annotations
@@ -48,14 +48,26 @@ class NodeSpec:
     overrides: tuple[tuple[str, str], ...] = ()
 
     def command(self) -> list[str]:
-        cmd = [sys.executable, "-u", "-m", self.module, "--ros-args", "--params-file", str(self.params)]
+        cmd = [
+            sys.executable,
+            "-u",
+            "-m",
+            self.module,
+            "--ros-args",
+            "--params-file",
+            str(self.params),
+        ]
         for key, value in self.overrides:
             cmd += ["-p", f"{key}:={value}"]
         return cmd
 
 
-def stack(variant: str, config_dir: Path, channel: str | None = None,
-          assembler_config: Path | None = None) -> list[NodeSpec]:
+def stack(
+    variant: str,
+    config_dir: Path,
+    channel: str | None = None,
+    assembler_config: Path | None = None,
+) -> list[NodeSpec]:
     """The nodes of the ``sim`` or ``hardware`` variant, parameters from ``config_dir``."""
     if variant not in ("sim", "hardware"):
         raise ValueError(f"variant must be 'sim' or 'hardware', got {variant!r}")
@@ -63,13 +75,20 @@ def stack(variant: str, config_dir: Path, channel: str | None = None,
         if not (config_dir / f"{name}.yaml").is_file():
             raise FileNotFoundError(f"--config-dir: {config_dir / (name + '.yaml')} not found")
     robot = (("assembler_config", str(assembler_config)),) if assembler_config else ()
-    if variant == "sim":  # simulate: the leg driver starts the simulator in a process of its own, on the ipc bus
+    # simulate: the leg driver starts the simulator in a process of its own, on the ipc bus
+    if variant == "sim":
         bus = (("interface", "virtual"), ("channel", channel or "assembler"), ("simulate", "true"))
     else:
         bus = (("interface", "socketcan"), ("channel", channel or "can0"), ("simulate", "false"))
-    return [NodeSpec(name, f"assembler_ros.nodes.{name}", config_dir / f"{name}.yaml",
-                     (bus if name == "leg_driver" else ()) + robot)
-            for name in ("leg_driver", "state", "planner")]
+    return [
+        NodeSpec(
+            name,
+            f"assembler_ros.nodes.{name}",
+            config_dir / f"{name}.yaml",
+            (bus if name == "leg_driver" else ()) + robot,
+        )
+        for name in ("leg_driver", "state", "planner")
+    ]
 
 
 def _child_setup() -> None:
@@ -100,8 +119,15 @@ class Launch:
         for spec in self.specs:
             # own session: a terminal's Ctrl-C reaches the launcher only, which stops the
             # nodes in STOP_ORDER rather than all at once
-            p = subprocess.Popen(spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 bufsize=1, start_new_session=True, preexec_fn=_child_setup)
+            p = subprocess.Popen(
+                spec.command(),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                bufsize=1,
+                start_new_session=True,
+                preexec_fn=_child_setup,
+            )
             self.processes[spec.name] = p
             relay = threading.Thread(target=self._relay, args=(spec.name, p.stdout), daemon=True)
             relay.start()
@@ -129,7 +155,10 @@ class Launch:
         while not stop_event.wait(0.2):
             gone = self.exited()
             for name in sorted(set(gone) - reported - {DRIVER}):
-                self._say(f"{name} exited with {gone[name]}; the leg driver runs on (Ctrl-C stops the stack)")
+                self._say(
+                    f"{name} exited with {gone[name]}; "
+                    "the leg driver runs on (Ctrl-C stops the stack)"
+                )
                 reported.add(name)
             if DRIVER in gone or (gone and DRIVER not in self.processes):
                 self._say(f"{DRIVER} exited with {gone.get(DRIVER)}: stopping the rest")
@@ -139,7 +168,10 @@ class Launch:
         """Stop every node: SIGINT to all, in STOP_ORDER, then SIGTERM and SIGKILL to those still
         running ``timeout`` s after the last; each exit is reported as it happens. Their exit
         statuses."""
-        order = sorted(self.processes, key=lambda n: STOP_ORDER.index(n) if n in STOP_ORDER else len(STOP_ORDER))
+        order = sorted(
+            self.processes,
+            key=lambda n: STOP_ORDER.index(n) if n in STOP_ORDER else len(STOP_ORDER),
+        )
         for name in order:
             if self.processes[name].poll() is not None:
                 self._say(f"{name} stopped (exit {self.processes[name].returncode})")
@@ -168,21 +200,37 @@ def packaged_config_dir() -> Path:
 
 
 def parser(variant: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"launch/{variant}.py",
-                                description=f"Start the {variant} Assembler stack: leg_driver, state, planner.")
-    p.add_argument("--config-dir", type=Path, default=None,
-                   help="folder with leg_driver.yaml, state.yaml, planner.yaml (default: the packaged config/)")
-    p.add_argument("--assembler-config", type=Path, default=None,
-                   help="robot description for every node (default: the packaged config/assembler.yaml)")
-    p.add_argument("--channel", default=None,
-                   help="CAN channel (sim: virtual channel name 'assembler'; hardware: 'can0')")
+    p = argparse.ArgumentParser(
+        prog=f"launch/{variant}.py",
+        description=f"Start the {variant} Assembler stack: leg_driver, state, planner.",
+    )
+    p.add_argument(
+        "--config-dir",
+        type=Path,
+        default=None,
+        help="folder with leg_driver.yaml, state.yaml, planner.yaml "
+        "(default: the packaged config/)",
+    )
+    p.add_argument(
+        "--assembler-config",
+        type=Path,
+        default=None,
+        help="robot description for every node (default: the packaged config/assembler.yaml)",
+    )
+    p.add_argument(
+        "--channel",
+        default=None,
+        help="CAN channel (sim: virtual channel name 'assembler'; hardware: 'can0')",
+    )
     return p
 
 
 def main(variant: str, argv: list[str] | None = None) -> int:
     args = parser(variant).parse_args(argv)
     try:
-        specs = stack(variant, args.config_dir or packaged_config_dir(), args.channel, args.assembler_config)
+        specs = stack(
+            variant, args.config_dir or packaged_config_dir(), args.channel, args.assembler_config
+        )
     except (ValueError, FileNotFoundError) as e:
         print(f"launch/{variant}.py: error: {e}", file=sys.stderr)
         return 2

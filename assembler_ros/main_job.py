@@ -47,9 +47,14 @@ POSITION_TOL = 1e-3  # m: final plates vs planned
 ANGLE_TOL = math.radians(0.1)  # rad
 PROGRESS_PERIOD = 1.0  # s between progress lines
 SETTLE = 1.0  # s after the goal is reached, for the state node to publish the final pose
-ATTEMPTS = 3  # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
-TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED", GoalStatus.STATUS_CANCELED: "CANCELED",
-            GoalStatus.STATUS_ABORTED: "ABORTED"}
+ATTEMPTS = (
+    3  # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
+)
+TERMINAL = {
+    GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED",
+    GoalStatus.STATUS_CANCELED: "CANCELED",
+    GoalStatus.STATUS_ABORTED: "ABORTED",
+}
 
 
 class Recorder:
@@ -84,17 +89,25 @@ class Recorder:
 
 def _points(trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(K,) s, (K, 24) m, (K, 24) N of a JointTrajectory."""
-    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in trajectory.points])
-    return t, np.array([p.positions for p in trajectory.points]), np.array([p.effort for p in trajectory.points])
+    t = np.array(
+        [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in trajectory.points]
+    )
+    return (
+        t,
+        np.array([p.positions for p in trajectory.points]),
+        np.array([p.effort for p in trajectory.points]),
+    )
 
 
 def _interp(t: np.ndarray, times: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """(len(t), 24) per-leg linear interpolation of (K, 24) values at (K,) times, held after the end."""
+    """(len(t), 24) per-leg linear interpolation of (K, 24) values at (K,) times, held after
+    the end."""
     return np.stack([np.interp(t, times, values[:, k]) for k in range(values.shape[1])], axis=1)
 
 
 def _pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
-    """(m, rad) position and rotation difference of (..., 4, 4) poses, the largest over the stack."""
+    """(m, rad) position and rotation difference of (..., 4, 4) poses, the largest over the
+    stack."""
     dp = np.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
     R = np.swapaxes(T_a[..., :3, :3], -1, -2) @ T_b[..., :3, :3]
     da = [rotation_angle(r) for r in R.reshape(-1, 3, 3)]
@@ -105,7 +118,9 @@ def say(text: str) -> None:
     print(text, flush=True)
 
 
-def _follow(client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarray, T_goal: np.ndarray) -> str:
+def _follow(
+    client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarray, T_goal: np.ndarray
+) -> str:
     """Print a progress line every PROGRESS_PERIOD until the newest goal ends; its outcome."""
     deadline = t0 + 1.1 * t_plan[-1] + 10.0
     next_line, outcome = t0, None
@@ -113,8 +128,11 @@ def _follow(client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarr
         time.sleep(0.05)
         now = time.monotonic()
         status = client.driver_status.msg
-        ours = (status.status_list[-1].status if status and status.status_list
-                else GoalStatus.STATUS_UNKNOWN)
+        ours = (
+            status.status_list[-1].status
+            if status and status.status_list
+            else GoalStatus.STATUS_UNKNOWN
+        )
         if ours in TERMINAL and now - t0 > 0.2:
             outcome = TERMINAL[ours]
         elif now > deadline:
@@ -126,18 +144,32 @@ def _follow(client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarr
             k = min(int(np.searchsorted(t_plan, t)), len(t_plan) - 1)
             measured = max(abs(f) for f in js.effort) if js is not None and js.effort else math.nan
             predicted = np.abs(_interp(np.array([t]), t_plan, F_plan)).max()
-            dist = (np.linalg.norm(np.array([ee.pose.position.x, ee.pose.position.y, ee.pose.position.z]) -
-                                   T_goal[:3, 3]) if ee is not None else math.nan)
-            say(f"      t {t:5.1f}/{t_plan[-1]:.1f} s  waypoint {k + 1:3d}/{len(t_plan)}  max |force| measured "
-                f"{measured:6.1f} N, predicted {predicted:6.1f} N  end effector {1e3 * dist:6.1f} mm from goal")
+            dist = (
+                np.linalg.norm(
+                    np.array([ee.pose.position.x, ee.pose.position.y, ee.pose.position.z])
+                    - T_goal[:3, 3]
+                )
+                if ee is not None
+                else math.nan
+            )
+            say(
+                f"      t {t:5.1f}/{t_plan[-1]:.1f} s  waypoint {k + 1:3d}/{len(t_plan)}  "
+                f"max |force| measured {measured:6.1f} N, predicted {predicted:6.1f} N  "
+                f"end effector {1e3 * dist:6.1f} mm from goal"
+            )
     return outcome
 
 
-def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: float, out: Path) -> bool:
+def run_job(
+    client: StackClient, goal: np.ndarray, num_sps: int, force_max: float, out: Path
+) -> bool:
     """Steps 2-5 against a running stack; True if the motion ended at the planned goal."""
     client.wait_ready()
     T_goal = taa_to_transform(goal)
-    say(f"[1/5] stack up: planner, leg driver + simulator, state node; goal {np.round(goal, 4).tolist()}")
+    say(
+        "[1/5] stack up: planner, leg driver + simulator, state node; "
+        f"goal {np.round(goal, 4).tolist()}"
+    )
 
     pose = client.plan_pose(goal)
     say(f"[2/5] plan_pose: {pose.message} (round trip {1e3 * pose.round_trip:.0f} ms)")
@@ -148,11 +180,19 @@ def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: floa
         say(f"[3/5] enable: {client.enable(True)}")
         plan, trajectory = client.plan_trajectory(goal)
         t_plan, L_plan, F_plan = _points(trajectory)
-        planned_plates = pose_array_to_plates(client.planned_plates.wait(-math.inf, 5.0, "/planner/plates"),
-                                              num_sps, "/planner/plates")
-        say(f"      plan_trajectory{'' if attempt == 1 else ' from the measured pose'}: {plan.message}")
-        say(f"      {len(t_plan)} waypoints over {t_plan[-1]:.1f} s, predicted max |force| "
-            f"{np.abs(F_plan).max():.1f} N (f_max {force_max:.1f} N)")
+        planned_plates = pose_array_to_plates(
+            client.planned_plates.wait(-math.inf, 5.0, "/planner/plates"),
+            num_sps,
+            "/planner/plates",
+        )
+        say(
+            f"      plan_trajectory{'' if attempt == 1 else ' from the measured pose'}: "
+            f"{plan.message}"
+        )
+        say(
+            f"      {len(t_plan)} waypoints over {t_plan[-1]:.1f} s, predicted max |force| "
+            f"{np.abs(F_plan).max():.1f} N (f_max {force_max:.1f} N)"
+        )
         say(f"[4/5] trajectory: {client.send_trajectory(trajectory)}")
         recorder.restart()
         say(f"      execute: {client.execute()}")
@@ -163,13 +203,19 @@ def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: floa
         # a safety stop (e.g. the simulator's frames late on a busy machine): the driver holds and
         # waits for an explicit enable; do what an operator would, from where the legs stand
         why = client.diagnostic("leg_driver: safety").msg
-        say(f"      the leg driver stopped ({why.message if why else 'no report'}); re-enabling and "
-            f"re-planning from the measured pose, attempt {attempt + 1} of {ATTEMPTS}")
+        say(
+            f"      the leg driver stopped ({why.message if why else 'no report'}); "
+            "re-enabling and "
+            f"re-planning from the measured pose, attempt {attempt + 1} of {ATTEMPTS}"
+        )
         time.sleep(SETTLE)
 
     time.sleep(SETTLE)
-    measured_plates = pose_array_to_plates(client.plates.wait(time.monotonic() - SETTLE, 5.0, "/state/plates"),
-                                           num_sps, "/state/plates")
+    measured_plates = pose_array_to_plates(
+        client.plates.wait(time.monotonic() - SETTLE, 5.0, "/state/plates"),
+        num_sps,
+        "/state/plates",
+    )
     times, lengths, efforts = recorder.arrays()
     predicted = _interp(times, t_plan, F_plan)
     dp, da = _pose_error(measured_plates, planned_plates)
@@ -179,28 +225,57 @@ def run_job(client: StackClient, goal: np.ndarray, num_sps: int, force_max: floa
     end_gap = np.abs(efforts[-1] - F_plan[-1]).max()
     reached = outcome == "SUCCEEDED" and dp <= POSITION_TOL and da <= ANGLE_TOL
     say("[5/5] summary")
-    say(f"      execution {outcome} after {times[-1]:.1f} s (planned {t_plan[-1]:.1f} s); "
-        f"{len(times)} joint states recorded" + (f"; attempt {attempt} of {ATTEMPTS}" if attempt > 1 else ""))
-    say(f"      final plates vs planned: {1e3 * dp:.3f} mm, {math.degrees(da):.4f} deg "
-        f"(tolerance {1e3 * POSITION_TOL:g} mm, {math.degrees(ANGLE_TOL):g} deg)")
-    say(f"      end effector vs goal: {1e3 * ep:.3f} mm, {math.degrees(ea):.4f} deg; legs vs planned: "
-        f"{1e6 * leg_err:.1f} um; end pose {np.round(transform_to_taa(measured_plates[-1]), 4).tolist()}")
-    say(f"      max |leg force|: measured {np.abs(efforts).max():.1f} N, predicted {np.abs(F_plan).max():.1f} N; "
+    say(
+        f"      execution {outcome} after {times[-1]:.1f} s (planned {t_plan[-1]:.1f} s); "
+        f"{len(times)} joint states recorded"
+        + (f"; attempt {attempt} of {ATTEMPTS}" if attempt > 1 else "")
+    )
+    say(
+        f"      final plates vs planned: {1e3 * dp:.3f} mm, {math.degrees(da):.4f} deg "
+        f"(tolerance {1e3 * POSITION_TOL:g} mm, {math.degrees(ANGLE_TOL):g} deg)"
+    )
+    say(
+        f"      end effector vs goal: {1e3 * ep:.3f} mm, {math.degrees(ea):.4f} deg; "
+        f"legs vs planned: {1e6 * leg_err:.1f} um; "
+        f"end pose {np.round(transform_to_taa(measured_plates[-1]), 4).tolist()}"
+    )
+    say(
+        f"      max |leg force|: measured {np.abs(efforts).max():.1f} N, "
+        f"predicted {np.abs(F_plan).max():.1f} N; "
         f"load cells vs planned forces: at the goal {end_gap:.2f} N, along the motion "
-        f"median {np.median(force_gap.max(axis=1)):.2f} N, max {force_gap.max():.1f} N (the actuators lag the plan)")
-    png = plot_execution(times, efforts, predicted, force_max, out / "forces.png",
-                         f"{outcome}: measured vs predicted leg forces ({len(t_plan)} waypoints, {t_plan[-1]:.1f} s)")
+        f"median {np.median(force_gap.max(axis=1)):.2f} N, max {force_gap.max():.1f} N "
+        "(the actuators lag the plan)"
+    )
+    png = plot_execution(
+        times,
+        efforts,
+        predicted,
+        force_max,
+        out / "forces.png",
+        f"{outcome}: measured vs predicted leg forces "
+        f"({len(t_plan)} waypoints, {t_plan[-1]:.1f} s)",
+    )
     say(f"      plot: {png}")
     say(f"      {'GOAL REACHED' if reached else 'GOAL NOT REACHED'}")
     return reached
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m assembler_ros.main_job", description=__doc__.splitlines()[0])
-    p.add_argument("--goal", type=float, nargs=6, default=list(BENT_OVER_GOAL),
-                   metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="end-effector goal (default: bent over)")
+    p = argparse.ArgumentParser(
+        prog="python -m assembler_ros.main_job", description=__doc__.splitlines()[0]
+    )
+    p.add_argument(
+        "--goal",
+        type=float,
+        nargs=6,
+        default=list(BENT_OVER_GOAL),
+        metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+        help="end-effector goal (default: bent over)",
+    )
     p.add_argument("--method", choices=values(Method), default=Method.TRUST.value)
-    p.add_argument("--out", type=Path, default=Path("main_job"), help="folder for forces.png and nodes.log")
+    p.add_argument(
+        "--out", type=Path, default=Path("main_job"), help="folder for forces.png and nodes.log"
+    )
     return p
 
 
@@ -212,8 +287,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     config = load_config()
     args.out.mkdir(parents=True, exist_ok=True)
-    specs = [dataclasses.replace(s, overrides=s.overrides + (("method", args.method),)) if s.name == "planner" else s
-             for s in launch.stack("sim", launch.packaged_config_dir())]
+    specs = [
+        dataclasses.replace(s, overrides=s.overrides + (("method", args.method),))
+        if s.name == "planner"
+        else s
+        for s in launch.stack("sim", launch.packaged_config_dir())
+    ]
     log = open(args.out / "nodes.log", "w")
     stack = launch.Launch(specs, out=log)
     client = None
@@ -232,8 +311,10 @@ def main(argv: list[str] | None = None) -> int:
             client.close()
         codes = stack.stop()
         log.close()
-        say(f"stack stopped: {', '.join(f'{n} exit {rc}' for n, rc in codes.items())}; "
-            f"{_safe_stop_line(args.out / 'nodes.log')}")
+        say(
+            f"stack stopped: {', '.join(f'{n} exit {rc}' for n, rc in codes.items())}; "
+            f"{_safe_stop_line(args.out / 'nodes.log')}"
+        )
     return 0 if ok else 1
 
 

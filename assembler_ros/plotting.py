@@ -11,7 +11,9 @@ from assembler_ros.core.planner import PlanResult
 from assembler_ros.core.trajectory import plate_distance
 
 
-def plot_trajectory(config: AssemblerConfig, result: PlanResult, path: str | Path, title: str = "") -> Path:
+def plot_trajectory(
+    config: AssemblerConfig, result: PlanResult, path: str | Path, title: str = ""
+) -> Path:
     """Max |leg force| and the largest plate distance to the goal stack along the path."""
     import matplotlib
 
@@ -34,10 +36,14 @@ def plot_trajectory(config: AssemblerConfig, result: PlanResult, path: str | Pat
     ax2.plot(x, dist, color="tab:blue", label="max plate distance to goal")
     ax2.set_ylabel("distance (m)", color="tab:blue")
     m, p = result.metrics, result.planned_metrics
-    ax.set_title(title or f"{result.method}: max {m.max_force:.0f} N, energy {m.energy:.0f} J; behaved "
-                          f"{p.behaved} as planned, {m.behaved} along every waypoint", fontsize=10)
+    ax.set_title(
+        title
+        or f"{result.method}: max {m.max_force:.0f} N, energy {m.energy:.0f} J; behaved "
+        f"{p.behaved} as planned, {m.behaved} along every waypoint",
+        fontsize=10,
+    )
     lines = ax.get_lines() + ax2.get_lines()
-    ax.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="upper center")
+    ax.legend(lines, [str(ln.get_label()) for ln in lines], fontsize=8, loc="upper center")
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)
@@ -45,9 +51,16 @@ def plot_trajectory(config: AssemblerConfig, result: PlanResult, path: str | Pat
     return out
 
 
-def plot_execution(times: np.ndarray, measured: np.ndarray, predicted: np.ndarray, force_max: float,
-                   path: str | Path, title: str = "") -> Path:
-    """Measured (load cells) against predicted (planner's statics) leg forces along an executed motion.
+def plot_execution(
+    times: np.ndarray,
+    measured: np.ndarray,
+    predicted: np.ndarray,
+    force_max: float,
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Measured (load cells) against predicted (planner's statics) leg forces along an executed
+    motion.
 
     Args:
         times: (K,) s since execute.
@@ -59,8 +72,17 @@ def plot_execution(times: np.ndarray, measured: np.ndarray, predicted: np.ndarra
     import matplotlib.pyplot as plt
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, height_ratios=(2, 1))
-    top.plot(times, np.abs(measured).max(axis=1), color="tab:red", label="max |leg force|, measured")
-    top.plot(times, np.abs(predicted).max(axis=1), color="black", ls="--", lw=1.0, label="max |leg force|, predicted")
+    top.plot(
+        times, np.abs(measured).max(axis=1), color="tab:red", label="max |leg force|, measured"
+    )
+    top.plot(
+        times,
+        np.abs(predicted).max(axis=1),
+        color="black",
+        ls="--",
+        lw=1.0,
+        label="max |leg force|, predicted",
+    )
     top.axhline(force_max, color="tab:red", ls=":", lw=0.8, label="f_max")
     top.set_ylabel("force (N)")
     top.legend(fontsize=8)

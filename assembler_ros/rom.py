@@ -37,7 +37,9 @@ from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import matrix_to_rotvec, rotvec_to_matrix, taa_to_transform
 
 MIN_SHELL_POINTS = 4  # the innermost shells still get a tetrahedron's worth
-ALPHA_SPACINGS = 1.5  # default alpha radius, in sample spacings: joins neighbours, keeps holes wider than that
+ALPHA_SPACINGS = (
+    1.5  # default alpha radius, in sample spacings: joins neighbours, keeps holes wider than that
+)
 ROWS, SUMMARY_JSON, SUMMARY_MD = "rom.jsonl", "summary.json", "summary.md"
 
 
@@ -65,7 +67,9 @@ class RomSettings:
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name}: need at least 1, got {getattr(self, name)}")
         if not (is_finite_number(self.perturbation) and self.perturbation >= 0):
-            raise ValueError(f"--perturbation: need a finite angle >= 0 rad, got {self.perturbation}")
+            raise ValueError(
+                f"--perturbation: need a finite angle >= 0 rad, got {self.perturbation}"
+            )
         if finite_array(self.centre, (3,)) is None:
             raise ValueError(f"--centre: need 3 finite numbers (m), got {list(self.centre)}")
         for name in ("radius", "alpha"):
@@ -90,6 +94,7 @@ class RomGoal:
 
 
 # --- goals ---------------------------------------------------------------------
+
 
 def full_extension_radius(config: AssemblerConfig) -> float:
     """m: N times an SP's top-plate offset with every leg at L_max, the straight stack's
@@ -150,7 +155,9 @@ def _compose_rotvec(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def rom_goals(config: AssemblerConfig, settings: RomSettings) -> list[RomGoal]:
     """Every goal in row order: shell by shell, position by position, nominal orientation first."""
-    offsets = np.vstack([np.zeros((1, 3)), settings.perturbation * fibonacci_sphere(settings.orientations - 1)])
+    offsets = np.vstack(
+        [np.zeros((1, 3)), settings.perturbation * fibonacci_sphere(settings.orientations - 1)]
+    )
     goals: list[RomGoal] = []
     position = 0
     for r, points in shells(settings, outer_radius(config, settings)):
@@ -164,6 +171,7 @@ def rom_goals(config: AssemblerConfig, settings: RomSettings) -> list[RomGoal]:
 
 
 # --- one goal (a batch task) -----------------------------------------------------
+
 
 def _number(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
@@ -183,22 +191,38 @@ def evaluate_goal(config: AssemblerConfig, item: tuple[np.ndarray, tuple[float, 
     sik = evaluate(config, plates, T_goal)
     opt = solve(config, PoseRequest(goal))
     row: dict[str, Any] = {
-        "sik": {"valid": sik.valid, "force_valid": sik.force_valid, "max_force": _number(sik.max_force)},
-        "opt": {"status": opt.status.value, "valid": opt.report.valid, "force_valid": opt.report.force_valid,
-                "max_force": _number(opt.max_force)},
-        "opt_by_payload": {}, "sik_by_payload": {},
+        "sik": {
+            "valid": sik.valid,
+            "force_valid": sik.force_valid,
+            "max_force": _number(sik.max_force),
+        },
+        "opt": {
+            "status": opt.status.value,
+            "valid": opt.report.valid,
+            "force_valid": opt.report.force_valid,
+            "max_force": _number(opt.max_force),
+        },
+        "opt_by_payload": {},
+        "sik_by_payload": {},
     }
     for m in payloads:
         cfg = batch.worker_config(config.replace(payload_mass=m))
         r = opt if m == config.payload_mass else solve(cfg, PoseRequest(goal))
         s = evaluate(cfg, plates, T_goal)
-        row["opt_by_payload"][payload_key(m)] = {"status": r.status.value, "force_valid": r.report.force_valid,
-                                                 "max_force": _number(r.max_force)}
-        row["sik_by_payload"][payload_key(m)] = {"force_valid": s.force_valid, "max_force": _number(s.max_force)}
+        row["opt_by_payload"][payload_key(m)] = {
+            "status": r.status.value,
+            "force_valid": r.report.force_valid,
+            "max_force": _number(r.max_force),
+        }
+        row["sik_by_payload"][payload_key(m)] = {
+            "force_valid": s.force_valid,
+            "max_force": _number(s.max_force),
+        }
     return row
 
 
 # --- alpha shapes ----------------------------------------------------------------
+
 
 @dataclasses.dataclass(frozen=True)
 class AlphaShape:
@@ -228,21 +252,29 @@ def alpha_shape(points: np.ndarray, radius: float) -> AlphaShape:
     a, b, c, d = (points[simplices[:, i]] for i in range(4))
     u, v, w = b - a, c - a, d - a
     det = np.einsum("ij,ij->i", u, np.cross(v, w))
-    num = ((u * u).sum(1)[:, None] * np.cross(v, w) + (v * v).sum(1)[:, None] * np.cross(w, u)
-           + (w * w).sum(1)[:, None] * np.cross(u, v))
+    num = (
+        (u * u).sum(1)[:, None] * np.cross(v, w)
+        + (v * v).sum(1)[:, None] * np.cross(w, u)
+        + (w * w).sum(1)[:, None] * np.cross(u, v)
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         circumradius = np.linalg.norm(num, axis=1) / (2.0 * np.abs(det))
     keep = np.isfinite(circumradius) & (circumradius < radius)
     if not keep.any():
         return empty
     kept = simplices[keep]
-    faces = np.sort(np.concatenate([kept[:, [0, 1, 2]], kept[:, [0, 1, 3]], kept[:, [0, 2, 3]],
-                                    kept[:, [1, 2, 3]]]), axis=1)
+    faces = np.sort(
+        np.concatenate(
+            [kept[:, [0, 1, 2]], kept[:, [0, 1, 3]], kept[:, [0, 2, 3]], kept[:, [1, 2, 3]]]
+        ),
+        axis=1,
+    )
     unique, counts = np.unique(faces, axis=0, return_counts=True)
     return AlphaShape(float(np.abs(det[keep]).sum() / 6.0), unique[counts == 1], radius)
 
 
 # --- summary -----------------------------------------------------------------------
+
 
 def _admitted(rows: list[dict], n_positions: int, test) -> np.ndarray:
     """(n_positions,) bool: a position is admitted when any of its goals passes ``test``."""
@@ -253,8 +285,9 @@ def _admitted(rows: list[dict], n_positions: int, test) -> np.ndarray:
     return out
 
 
-def admitted_sets(rows: list[dict], n_positions: int, payloads: tuple[float, ...],
-                  configured: float) -> dict[str, np.ndarray]:
+def admitted_sets(
+    rows: list[dict], n_positions: int, payloads: tuple[float, ...], configured: float
+) -> dict[str, np.ndarray]:
     """Method name -> (n_positions,) admitted mask: ``sik_valid``, ``opt_valid``,
     ``sik_force_valid`` and ``opt_force_valid`` under the configured payload, then
     ``sik_force_valid@<kg>`` and ``opt_force_valid@<kg>`` per payload."""
@@ -266,15 +299,25 @@ def admitted_sets(rows: list[dict], n_positions: int, payloads: tuple[float, ...
     }
     for m in payloads:
         key = payload_key(m)
-        sets[f"sik_force_valid@{key}"] = _admitted(rows, n_positions, lambda r: r["sik_by_payload"][key]["force_valid"])
-        sets[f"opt_force_valid@{key}"] = _admitted(rows, n_positions, lambda r: r["opt_by_payload"][key]["force_valid"])
+        sets[f"sik_force_valid@{key}"] = _admitted(
+            rows, n_positions, lambda r, key=key: r["sik_by_payload"][key]["force_valid"]
+        )
+        sets[f"opt_force_valid@{key}"] = _admitted(
+            rows, n_positions, lambda r, key=key: r["opt_by_payload"][key]["force_valid"]
+        )
     sets[f"sik_force_valid@{payload_key(configured)}"] = sets["sik_force_valid"]
     sets[f"opt_force_valid@{payload_key(configured)}"] = sets["opt_force_valid"]
     return sets
 
 
-def summarise(config: AssemblerConfig, settings: RomSettings, goals: list[RomGoal], rows: list[dict],
-              command: str, wall_time: float) -> tuple[dict, dict[str, np.ndarray], dict[str, AlphaShape], np.ndarray]:
+def summarise(
+    config: AssemblerConfig,
+    settings: RomSettings,
+    goals: list[RomGoal],
+    rows: list[dict],
+    command: str,
+    wall_time: float,
+) -> tuple[dict, dict[str, np.ndarray], dict[str, AlphaShape], np.ndarray]:
     """(summary.json document, admitted masks, alpha shapes by method, (P, 3) positions)."""
     radius = outer_radius(config, settings)
     alpha = settings.alpha or ALPHA_SPACINGS * sample_spacing(settings, radius)
@@ -287,30 +330,49 @@ def summarise(config: AssemblerConfig, settings: RomSettings, goals: list[RomGoa
     statuses: dict[str, int] = {}
     for r in rows:
         statuses[r["opt"]["status"]] = statuses.get(r["opt"]["status"], 0) + 1
-    goal_counts = {f"{method}_{flag}": sum(bool(r[method][flag]) for r in rows)
-                   for method in ("sik", "opt") for flag in ("valid", "force_valid")}
+    goal_counts = {
+        f"{method}_{flag}": sum(bool(r[method][flag]) for r in rows)
+        for method in ("sik", "opt")
+        for flag in ("valid", "force_valid")
+    }
     masses = sorted(set(settings.payloads) | {config.payload_mass})
-    curve = [{"payload_kg": m,
-              "sik_force_valid_positions": int(sets[f"sik_force_valid@{payload_key(m)}"].sum()),
-              "opt_force_valid_positions": int(sets[f"opt_force_valid@{payload_key(m)}"].sum()),
-              "sik_force_valid_m3": hulls[f"sik_force_valid@{payload_key(m)}"].volume,
-              "opt_force_valid_m3": hulls[f"opt_force_valid@{payload_key(m)}"].volume} for m in masses]
+    curve = [
+        {
+            "payload_kg": m,
+            "sik_force_valid_positions": int(sets[f"sik_force_valid@{payload_key(m)}"].sum()),
+            "opt_force_valid_positions": int(sets[f"opt_force_valid@{payload_key(m)}"].sum()),
+            "sik_force_valid_m3": hulls[f"sik_force_valid@{payload_key(m)}"].volume,
+            "opt_force_valid_m3": hulls[f"opt_force_valid@{payload_key(m)}"].volume,
+        }
+        for m in masses
+    ]
     origin_dist = np.linalg.norm(positions, axis=1)
-    nearest = float(origin_dist[sets["opt_valid"]].min()) if sets["opt_valid"].any() else float("nan")
+    nearest = (
+        float(origin_dist[sets["opt_valid"]].min()) if sets["opt_valid"].any() else float("nan")
+    )
     summary = {
         "command": command,
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}",
         "wall_time_s": wall_time,
-        "payload_kg": config.payload_mass, "force_max_n": config.force_max,
-        "sampling": {"centre_m": list(settings.centre), "radii_m": [r for r, _ in shells(settings, radius)],
-                     "points_per_shell": [len(p) for _, p in shells(settings, radius)],
-                     "orientations": settings.orientations, "perturbation_rad": settings.perturbation,
-                     "positions": n_pos, "goals": len(goals), "spacing_m": sample_spacing(settings, radius)},
-        "alpha_radius_m": alpha, "alphashape_alpha_per_m": 1.0 / alpha,
+        "payload_kg": config.payload_mass,
+        "force_max_n": config.force_max,
+        "sampling": {
+            "centre_m": list(settings.centre),
+            "radii_m": [r for r, _ in shells(settings, radius)],
+            "points_per_shell": [len(p) for _, p in shells(settings, radius)],
+            "orientations": settings.orientations,
+            "perturbation_rad": settings.perturbation,
+            "positions": n_pos,
+            "goals": len(goals),
+            "spacing_m": sample_spacing(settings, radius),
+        },
+        "alpha_radius_m": alpha,
+        "alphashape_alpha_per_m": 1.0 / alpha,
         "goals": {**goal_counts, "opt_status": statuses},
         "positions": {name: int(mask.sum()) for name, mask in sets.items() if "@" not in name},
         "volumes_m3": {name: hulls[name].volume for name in sets if "@" not in name},
-        "sampled_ball_m3": 4.0 / 3.0 * math.pi * radius ** 3,
+        "sampled_ball_m3": 4.0 / 3.0 * math.pi * radius**3,
         "payload_curve": curve,
         "nearest_opt_valid_m": _number(nearest),
         "claims": _claims(hulls, curve, nearest, radius / settings.shells),
@@ -318,19 +380,34 @@ def summarise(config: AssemblerConfig, settings: RomSettings, goals: list[RomGoa
     return summary, sets, hulls, positions
 
 
-def _claims(hulls: dict[str, AlphaShape], curve: list[dict], nearest: float, inner: float) -> list[dict]:
+def _claims(
+    hulls: dict[str, AlphaShape], curve: list[dict], nearest: float, inner: float
+) -> list[dict]:
     """The paper's claims about the range of motion, each beside what this run found."""
     sik, opt = hulls["sik_force_valid"].volume, hulls["opt_force_valid"].volume
     return [
-        {"claim": "Fig. 12: a hole in the middle; short end-effector positions are not reachable",
-         "ours": f"nearest OPT-valid position {nearest:.3f} m from the base origin (innermost shell {inner:.3f} m)",
-         "holds": bool(nearest > inner)},
-        {"claim": "Fig. 2A: OPT enlarges the force-valid range of motion over SIK",
-         "ours": f"force-valid volume OPT {opt:.3f} m^3 vs SIK {sik:.3f} m^3", "holds": bool(opt > sik)},
-        {"claim": "Abstract: OPT gives a greater payload capacity",
-         "ours": "OPT force-valid volume >= SIK's at every payload: " + ", ".join(
-             f"{c['payload_kg']:g} kg {c['opt_force_valid_m3']:.3f} vs {c['sik_force_valid_m3']:.3f}" for c in curve),
-         "holds": all(c["opt_force_valid_m3"] >= c["sik_force_valid_m3"] for c in curve)},
+        {
+            "claim": "Fig. 12: a hole in the middle; "
+            "short end-effector positions are not reachable",
+            "ours": f"nearest OPT-valid position {nearest:.3f} m from the base origin "
+            f"(innermost shell {inner:.3f} m)",
+            "holds": bool(nearest > inner),
+        },
+        {
+            "claim": "Fig. 2A: OPT enlarges the force-valid range of motion over SIK",
+            "ours": f"force-valid volume OPT {opt:.3f} m^3 vs SIK {sik:.3f} m^3",
+            "holds": bool(opt > sik),
+        },
+        {
+            "claim": "Abstract: OPT gives a greater payload capacity",
+            "ours": "OPT force-valid volume >= SIK's at every payload: "
+            + ", ".join(
+                f"{c['payload_kg']:g} kg "
+                f"{c['opt_force_valid_m3']:.3f} vs {c['sik_force_valid_m3']:.3f}"
+                for c in curve
+            ),
+            "holds": all(c["opt_force_valid_m3"] >= c["sik_force_valid_m3"] for c in curve),
+        },
     ]
 
 
@@ -338,30 +415,56 @@ def format_summary(s: dict) -> str:
     """summary.md: the counts, volumes and claims of a summary document."""
     smp = s["sampling"]
     lines = [
-        "# assembler rom", "", f"Command: `{s['command']}`", "",
-        f"Machine: {s['machine']}; wall time {s['wall_time_s']:.0f} s; payload {s['payload_kg']:g} kg, "
-        f"f_max {s['force_max_n']:g} N.", "",
-        f"Sampling: {smp['goals']} goals = {smp['positions']} positions x {smp['orientations']} orientations "
+        "# assembler rom",
+        "",
+        f"Command: `{s['command']}`",
+        "",
+        f"Machine: {s['machine']}; wall time {s['wall_time_s']:.0f} s; "
+        f"payload {s['payload_kg']:g} kg, "
+        f"f_max {s['force_max_n']:g} N.",
+        "",
+        f"Sampling: {smp['goals']} goals = {smp['positions']} positions x "
+        f"{smp['orientations']} orientations "
         f"(perturbation {smp['perturbation_rad']:g} rad); {len(smp['radii_m'])} shells about "
         f"{smp['centre_m']} m, radii {', '.join(f'{r:.3f}' for r in smp['radii_m'])} m, "
-        f"points {smp['points_per_shell']}; spacing {smp['spacing_m']:.3f} m. Alpha shapes with alpha radius "
-        f"{s['alpha_radius_m']:.3f} m (alphashape's alpha = {s['alphashape_alpha_per_m']:.3f} 1/m); the sampled "
-        f"ball is {s['sampled_ball_m3']:.2f} m^3.", "",
-        "| Method | Goals | Positions | Volume (m^3) |", "| --- | ---: | ---: | ---: |",
+        f"points {smp['points_per_shell']}; spacing {smp['spacing_m']:.3f} m. "
+        f"Alpha shapes with alpha radius {s['alpha_radius_m']:.3f} m "
+        f"(alphashape's alpha = {s['alphashape_alpha_per_m']:.3f} 1/m); the sampled "
+        f"ball is {s['sampled_ball_m3']:.2f} m^3.",
+        "",
+        "| Method | Goals | Positions | Volume (m^3) |",
+        "| --- | ---: | ---: | ---: |",
     ]
     for name in ("sik_valid", "opt_valid", "sik_force_valid", "opt_force_valid"):
-        lines.append(f"| {name.replace('_', ' ')} | {s['goals'][name]} | {s['positions'][name]} | "
-                     f"{s['volumes_m3'][name]:.3f} |")
-    lines += ["", f"OPT statuses: {s['goals']['opt_status']}.", "",
-              "Payload capacity: force-valid positions and volume per payload", "",
-              "| Payload (kg) | SIK positions | OPT positions | SIK volume (m^3) | OPT volume (m^3) |",
-              "| ---: | ---: | ---: | ---: | ---: |"]
+        lines.append(
+            f"| {name.replace('_', ' ')} | {s['goals'][name]} | {s['positions'][name]} | "
+            f"{s['volumes_m3'][name]:.3f} |"
+        )
+    lines += [
+        "",
+        f"OPT statuses: {s['goals']['opt_status']}.",
+        "",
+        "Payload capacity: force-valid positions and volume per payload",
+        "",
+        "| Payload (kg) | SIK positions | OPT positions | SIK volume (m^3) | OPT volume (m^3) |",
+        "| ---: | ---: | ---: | ---: | ---: |",
+    ]
     for c in s["payload_curve"]:
-        lines.append(f"| {c['payload_kg']:g} | {c['sik_force_valid_positions']} | {c['opt_force_valid_positions']} | "
-                     f"{c['sik_force_valid_m3']:.3f} | {c['opt_force_valid_m3']:.3f} |")
-    lines += ["", "The paper's claims beside ours (the paper gives no ROM figures to compare numbers with)", "",
-              "| Paper | Ours | Holds |", "| --- | --- | --- |"]
-    lines += [f"| {c['claim']} | {c['ours']} | {'yes' if c['holds'] else 'no'} |" for c in s["claims"]]
+        lines.append(
+            f"| {c['payload_kg']:g} | {c['sik_force_valid_positions']} | "
+            f"{c['opt_force_valid_positions']} | "
+            f"{c['sik_force_valid_m3']:.3f} | {c['opt_force_valid_m3']:.3f} |"
+        )
+    lines += [
+        "",
+        "The paper's claims beside ours (the paper gives no ROM figures to compare numbers with)",
+        "",
+        "| Paper | Ours | Holds |",
+        "| --- | --- | --- |",
+    ]
+    lines += [
+        f"| {c['claim']} | {c['ours']} | {'yes' if c['holds'] else 'no'} |" for c in s["claims"]
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -370,7 +473,9 @@ def format_summary(s: dict) -> str:
 VIEWS = (("top (x-y)", 0, 1), ("front (x-z)", 0, 2), ("side (y-z)", 1, 2))
 
 
-def _views(axes, positions: np.ndarray, layers: list[tuple[str, np.ndarray, AlphaShape, str]]) -> None:
+def _views(
+    axes, positions: np.ndarray, layers: list[tuple[str, np.ndarray, AlphaShape, str]]
+) -> None:
     """One axis per orthogonal view: each layer's admitted points and its hull's
     boundary triangles, projected."""
     from matplotlib.collections import PolyCollection
@@ -380,16 +485,28 @@ def _views(axes, positions: np.ndarray, layers: list[tuple[str, np.ndarray, Alph
             pts = positions[mask]
             if len(hull.faces):
                 tri = pts[hull.faces][:, :, [i, j]]
-                ax.add_collection(PolyCollection(tri, facecolor=colour, edgecolor="none", alpha=0.04))
-            ax.scatter(pts[:, i], pts[:, j], s=3, color=colour,
-                       label=f"{label}: {len(pts)} positions, {hull.volume:.2f} m^3")
+                ax.add_collection(
+                    PolyCollection(tri, facecolor=colour, edgecolor="none", alpha=0.04)
+                )
+            ax.scatter(
+                pts[:, i],
+                pts[:, j],
+                s=3,
+                color=colour,
+                label=f"{label}: {len(pts)} positions, {hull.volume:.2f} m^3",
+            )
         ax.set(title=title, xlabel="xyz"[i] + " (m)", ylabel="xyz"[j] + " (m)", aspect="equal")
         ax.autoscale_view()
     axes[0].legend(fontsize=7, markerscale=3, loc="lower left")
 
 
-def plot(summary: dict, sets: dict[str, np.ndarray], hulls: dict[str, AlphaShape], positions: np.ndarray,
-         out_dir: Path) -> list[Path]:
+def plot(
+    summary: dict,
+    sets: dict[str, np.ndarray],
+    hulls: dict[str, AlphaShape],
+    positions: np.ndarray,
+    out_dir: Path,
+) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -397,11 +514,23 @@ def plot(summary: dict, sets: dict[str, np.ndarray], hulls: dict[str, AlphaShape
 
     paths = []
     for name, title, (a, b) in (
-            ("fig12_rom.png", "Range of motion (valid poses), cf. paper Fig. 12", ("sik_valid", "opt_valid")),
-            ("fig2a_force_valid_rom.png", f"Force-valid range of motion at {summary['payload_kg']:g} kg, "
-                                          f"cf. paper Fig. 2A", ("sik_force_valid", "opt_force_valid"))):
+        (
+            "fig12_rom.png",
+            "Range of motion (valid poses), cf. paper Fig. 12",
+            ("sik_valid", "opt_valid"),
+        ),
+        (
+            "fig2a_force_valid_rom.png",
+            f"Force-valid range of motion at {summary['payload_kg']:g} kg, cf. paper Fig. 2A",
+            ("sik_force_valid", "opt_force_valid"),
+        ),
+    ):
         fig, axes = plt.subplots(1, 3, figsize=(15, 5))
-        _views(axes, positions, [("OPT", sets[b], hulls[b], "tab:blue"), ("SIK", sets[a], hulls[a], "tab:orange")])
+        _views(
+            axes,
+            positions,
+            [("OPT", sets[b], hulls[b], "tab:blue"), ("SIK", sets[a], hulls[a], "tab:orange")],
+        )
         fig.suptitle(f"{title}; alpha radius {summary['alpha_radius_m']:.2f} m")
         fig.tight_layout()
         paths.append(out_dir / name)
@@ -412,11 +541,26 @@ def plot(summary: dict, sets: dict[str, np.ndarray], hulls: dict[str, AlphaShape
     m = [c["payload_kg"] for c in curve]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for method, colour in (("opt", "tab:blue"), ("sik", "tab:orange")):
-        axes[0].plot(m, [c[f"{method}_force_valid_m3"] for c in curve], "o-", color=colour, label=method.upper())
-        axes[1].plot(m, [c[f"{method}_force_valid_positions"] for c in curve], "o-", color=colour,
-                     label=method.upper())
+        axes[0].plot(
+            m,
+            [c[f"{method}_force_valid_m3"] for c in curve],
+            "o-",
+            color=colour,
+            label=method.upper(),
+        )
+        axes[1].plot(
+            m,
+            [c[f"{method}_force_valid_positions"] for c in curve],
+            "o-",
+            color=colour,
+            label=method.upper(),
+        )
     axes[0].set(title="force-valid reachable volume", xlabel="payload (kg)", ylabel="m^3")
-    axes[1].set(title="force-valid positions", xlabel="payload (kg)", ylabel=f"of {summary['sampling']['positions']}")
+    axes[1].set(
+        title="force-valid positions",
+        xlabel="payload (kg)",
+        ylabel=f"of {summary['sampling']['positions']}",
+    )
     for ax in axes:
         ax.legend()
         ax.grid(alpha=0.3)
@@ -429,13 +573,25 @@ def plot(summary: dict, sets: dict[str, np.ndarray], hulls: dict[str, AlphaShape
 
 # --- the command --------------------------------------------------------------------
 
+
 def _row(goal: RomGoal, result: dict) -> dict:
-    return {"goal": goal.goal.tolist(), "shell": goal.shell, "position": goal.position,
-            "orientation": goal.orientation, **result}
+    return {
+        "goal": goal.goal.tolist(),
+        "shell": goal.shell,
+        "position": goal.position,
+        "orientation": goal.orientation,
+        **result,
+    }
 
 
-def main(config: AssemblerConfig, settings: RomSettings, out_dir: Path, scheduler: batch.Scheduler,
-         resume: bool, command: str) -> int:
+def main(
+    config: AssemblerConfig,
+    settings: RomSettings,
+    out_dir: Path,
+    scheduler: batch.Scheduler,
+    resume: bool,
+    command: str,
+) -> int:
     """Run (or with ``resume`` complete) the ROM into out_dir: rom.jsonl, summaries, PNGs."""
     settings.check()
     goals = rom_goals(config, settings)
@@ -448,18 +604,27 @@ def main(config: AssemblerConfig, settings: RomSettings, out_dir: Path, schedule
             keys = {payload_key(m) for m in settings.payloads}
             for k, r in done.items():
                 if k >= len(goals) or set(r.get("opt_by_payload", {})) != keys:
-                    raise batch.BatchError(f"{path}: row {k} is from other ROM settings (goals or payloads); "
-                                           f"cannot resume")
+                    raise batch.BatchError(
+                        f"{path}: row {k} is from other ROM settings (goals or payloads); "
+                        f"cannot resume"
+                    )
                 batch.check_goal(r, goals[k].goal, str(path))
             todo = [(g.index, (g.goal, settings.payloads)) for g in goals if g.index not in done]
-            print(f"[rom] {len(goals)} goals ({len(done)} already in {path}) on {scheduler.describe()}",
-                  file=sys.stderr)
-            with tqdm(total=len(goals), initial=len(done), desc="rom", file=sys.stderr, leave=False) as bar:
+            print(
+                f"[rom] {len(goals)} goals ({len(done)} already in {path}) "
+                f"on {scheduler.describe()}",
+                file=sys.stderr,
+            )
+            with tqdm(
+                total=len(goals), initial=len(done), desc="rom", file=sys.stderr, leave=False
+            ) as bar:
                 for k, result in batch.run(cluster, evaluate_goal, config, todo):
                     batch.write_row(out, k, _row(goals[k], result))
                     bar.update(1)
     rows = [r for _, r in sorted(batch.read_rows(path).items())]
-    summary, sets, hulls, positions = summarise(config, settings, goals, rows, command, time.perf_counter() - t0)
+    summary, sets, hulls, positions = summarise(
+        config, settings, goals, rows, command, time.perf_counter() - t0
+    )
     (out_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
     text = format_summary(summary)
     (out_dir / SUMMARY_MD).write_text(text)

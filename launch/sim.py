@@ -7,6 +7,7 @@ ipc bus (assembler_ros.sim.ipc_bus), state, planner.
 Ctrl-C stops every node cleanly; the leg driver's safe stop holds the legs
 (assembler_ros/launch.py, msg_docs/stack.md "Launch scripts").
 """
+
 from assembler_ros.launch import run_script
 
 run_script("sim")

@@ -62,6 +62,7 @@ def random_valid_stack(config):
 
 # --- leg bus tests (driver, simulator, nodes): bounded waits and a leak check ----------
 
+
 @pytest.fixture
 def leak_check():
     """Fail a test that leaves threads running or python-can virtual channels open
@@ -113,7 +114,10 @@ def leg_motion():
     def make(start, goal, velocity_max, fraction=0.6):
         start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
         duration = max(float(np.max(np.abs(goal - start))) / (fraction * velocity_max), 0.1)
-        return duration, [TrajectoryPoint(0.0, start.tolist()), TrajectoryPoint(duration, goal.tolist())]
+        return duration, [
+            TrajectoryPoint(0.0, start.tolist()),
+            TrajectoryPoint(duration, goal.tolist()),
+        ]
 
     return make
 

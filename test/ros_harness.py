@@ -35,7 +35,9 @@ class Inbox:
         with self._lock:
             return list(self._messages)
 
-    def wait_for(self, predicate: Callable[[Any], bool], timeout: float, what: str, start: int = 0) -> Any:
+    def wait_for(
+        self, predicate: Callable[[Any], bool], timeout: float, what: str, start: int = 0
+    ) -> Any:
         """The first message from index ``start`` on satisfying ``predicate``; AssertionError
         naming ``what`` after ``timeout`` s."""
         deadline = time.monotonic() + timeout

@@ -26,11 +26,32 @@ ALLOWED = {
     "cli": {"core", "batch", "plotting", "rom", "bench"},
     "main_job": {"core", "can", "launch", "nodes", "client", "plotting", "cli"},
 }
-ROS = ("rclpy", "rcl_interfaces", "builtin_interfaces", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs",
-       "trajectory_msgs", "diagnostic_msgs", "visualization_msgs", "action_msgs", "lifecycle_msgs")
+ROS = (
+    "rclpy",
+    "rcl_interfaces",
+    "builtin_interfaces",
+    "std_msgs",
+    "std_srvs",
+    "sensor_msgs",
+    "geometry_msgs",
+    "trajectory_msgs",
+    "diagnostic_msgs",
+    "visualization_msgs",
+    "action_msgs",
+    "lifecycle_msgs",
+)
 CAN = ("can", "cantools")
 #: core modules that may use CasADi (the optimisers); the rest of the core is numpy.
-OPTIMISERS = {"_casadi", "symbolic", "formulation", "opt", "opt_literal", "multistart", "fk_n1", "trust_region"}
+OPTIMISERS = {
+    "_casadi",
+    "symbolic",
+    "formulation",
+    "opt",
+    "opt_literal",
+    "multistart",
+    "fk_n1",
+    "trust_region",
+}
 
 
 def module_name(path: Path) -> str:
@@ -62,7 +83,9 @@ def part(module: str) -> str:
 
 
 def test_the_walk_sees_the_package():
-    assert {"assembler_ros.core.opt", "assembler_ros.driver.control", "assembler_ros.cli"} <= set(MODULES)
+    assert {"assembler_ros.core.opt", "assembler_ros.driver.control", "assembler_ros.cli"} <= set(
+        MODULES
+    )
     assert "assembler_ros.core.formulation" in GRAPH["assembler_ros.core.opt"]
     assert {part(m) for m in MODULES if m != "assembler_ros"} == set(ALLOWED)
 
@@ -71,7 +94,9 @@ def test_the_walk_sees_the_package():
 def test_each_module_imports_only_its_own_and_lower_parts(module):
     mine = {t for t in GRAPH[module] if t.startswith("assembler_ros.")}
     wrong = sorted(t for t in mine if part(t) not in ALLOWED[part(module)])
-    assert not wrong, f"{module} ({part(module)}) may import only {sorted(ALLOWED[part(module)])}: {wrong}"
+    assert not wrong, (
+        f"{module} ({part(module)}) may import only {sorted(ALLOWED[part(module)])}: {wrong}"
+    )
 
 
 def test_no_import_cycle():
@@ -96,5 +121,9 @@ def test_the_core_is_free_of_can_and_casadi_outside_the_optimisers():
         roots = {t.split(".")[0] for t in targets}
         assert not roots & set(CAN), f"{module} imports CAN: {sorted(roots & set(CAN))}"
         if module.split(".")[-1] not in OPTIMISERS:
-            casadi = sorted(t for t in targets if t.split(".")[0] == "casadi" or t == "assembler_ros.core._casadi")
+            casadi = sorted(
+                t
+                for t in targets
+                if t.split(".")[0] == "casadi" or t == "assembler_ros.core._casadi"
+            )
             assert not casadi, f"{module} imports CasADi ({casadi}); only {sorted(OPTIMISERS)} may"

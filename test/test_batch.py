@@ -22,7 +22,8 @@ from assembler_ros.core import datasets
 
 needs_netns = pytest.mark.skipif(
     os.environ.get("ASSEMBLER_NETNS") != "1",
-    reason="starts a Dask cluster (sockets): run via scripts/test.sh (private network namespace)")
+    reason="starts a Dask cluster (sockets): run via scripts/test.sh (private network namespace)",
+)
 FORCE_TOL = 1e-9  # N: the same goal solved in another process gives the same answer
 RUN_TIMEOUT = 300  # s, a whole CLI run on a busy 2-core machine
 
@@ -37,8 +38,13 @@ def goals_file(tmp_path_factory, config):
 
 
 def cli(*argv, **kwargs):
-    return subprocess.Popen([sys.executable, "-m", "assembler_ros.cli", *map(str, argv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kwargs)
+    return subprocess.Popen(
+        [sys.executable, "-m", "assembler_ros.cli", *map(str, argv)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
 
 
 def finish(proc, timeout=RUN_TIMEOUT):
@@ -57,7 +63,9 @@ def wait_rows(path, n, proc, timeout=120):
         if path.exists() and path.read_text().count("\n") >= n:
             return
         time.sleep(0.02)
-    assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before {n} rows: {proc.stderr.read()}"
+    assert proc.poll() is None, (
+        f"the run ended (exit {proc.returncode}) before {n} rows: {proc.stderr.read()}"
+    )
 
 
 def assert_each_once(path, n):
@@ -67,14 +75,27 @@ def assert_each_once(path, n):
 
 # --- schedulers and chunks ---------------------------------------------------------
 
+
 def test_parse_scheduler():
     assert batch.parse_scheduler(None, 3) == batch.Scheduler("pool", 3)
     assert batch.parse_scheduler("pool", 1) == batch.Scheduler("pool", 1)
     assert batch.parse_scheduler("local:2", 7) == batch.Scheduler("local", 2)
-    assert batch.parse_scheduler("tcp://127.0.0.1:8786", 1) == batch.Scheduler("tcp", 0, "tcp://127.0.0.1:8786")
+    assert batch.parse_scheduler("tcp://127.0.0.1:8786", 1) == batch.Scheduler(
+        "tcp", 0, "tcp://127.0.0.1:8786"
+    )
     assert batch.parse_scheduler("tcp://node-3.lan:9000", 1).address == "tcp://node-3.lan:9000"
-    for bad in ("bogus", "local:0", "local:x", "local:", "tcp://host", "tcp://host:0", "tcp://host:70000",
-                "tls://host:1", "tcp://:1", "127.0.0.1:8786"):
+    for bad in (
+        "bogus",
+        "local:0",
+        "local:x",
+        "local:",
+        "tcp://host",
+        "tcp://host:0",
+        "tcp://host:70000",
+        "tls://host:1",
+        "tcp://:1",
+        "127.0.0.1:8786",
+    ):
         with pytest.raises(batch.BatchError, match="--scheduler"):
             batch.parse_scheduler(bad, 1)
     with pytest.raises(batch.BatchError, match="--workers"):
@@ -87,7 +108,9 @@ def test_chunks_keep_every_worker_busy_and_bounded():
     assert batch.chunk_size(10_000, 2) == batch.MAX_CHUNK
     for n in (1, 7, 40, 1000):
         size = batch.chunk_size(n, 2)
-        assert 1 <= size <= batch.MAX_CHUNK and (size == batch.MAX_CHUNK or -(-n // size) >= min(n, 2))
+        assert 1 <= size <= batch.MAX_CHUNK and (
+            size == batch.MAX_CHUNK or -(-n // size) >= min(n, 2)
+        )
 
 
 def test_worker_config_is_one_object_per_equal_config(config):
@@ -110,27 +133,36 @@ def _model_builds(config, goal):
 def test_models_are_built_once_per_worker_process_not_per_task(config, goals_file):
     _, goals = goals_file
     with batch.connect(batch.parse_scheduler(None, 2)) as cluster:
-        assert batch.chunk_size(len(goals), cluster.slots) < len(goals) // 2  # many tasks per process
+        assert (
+            batch.chunk_size(len(goals), cluster.slots) < len(goals) // 2
+        )  # many tasks per process
         seen = batch.run_ordered(cluster, _model_builds, config.replace(), goals)
     builds = {}
     for pid, misses in seen:
         builds.setdefault(pid, set()).add(misses)
-    assert all(len(m) == 1 for m in builds.values()), builds  # no task after a process's first built one
+    assert all(len(m) == 1 for m in builds.values()), (
+        builds
+    )  # no task after a process's first built one
 
 
 def _worker_settings(config, item):
     import dask
 
-    return os.environ.get("MALLOC_TRIM_THRESHOLD_"), dask.config.get("distributed.worker.profile.enabled")
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_"), dask.config.get(
+        "distributed.worker.profile.enabled"
+    )
 
 
 @needs_netns
 def test_local_cluster_workers_run_with_glibcs_adaptive_malloc_and_no_profiler(config):
-    # a fixed trim threshold made every MUMPS work array an mmap: solves 25 % slower than in the pool
+    # a fixed trim threshold made every MUMPS work array an mmap: solves 25 % slower than in the
+    # pool
     with batch.connect(batch.parse_scheduler("local:2", 2)) as cluster:
         seen = batch.run_ordered(cluster, _worker_settings, config, list(range(4)))
     assert set(seen) == {(None, False)}
-    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # the nanny sets its spawn environment here too
+    assert (
+        "MALLOC_TRIM_THRESHOLD_" not in os.environ
+    )  # the nanny sets its spawn environment here too
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -148,6 +180,7 @@ def test_run_yields_every_index_once(config, goals_file, workers):
 
 # --- rows and resume -----------------------------------------------------------------
 
+
 def test_read_rows_cuts_a_torn_last_line(tmp_path):
     path = tmp_path / "rows.jsonl"
     path.write_text('{"index": 0, "a": 1}\n{"index": 2, "a": 3}\n{"index": 1, "a"')
@@ -160,11 +193,14 @@ def test_read_rows_cuts_a_torn_last_line(tmp_path):
     assert batch.read_rows(tmp_path / "missing.jsonl") == {}
 
 
-@pytest.mark.parametrize("text, needle", [
-    ('{"index": 0}\nnot json\n{"index": 1}\n', "not JSON"),
-    ('{"index": 0}\n{"a": 1}\n', "without an integer 'index'"),
-    ('{"index": 0}\n{"index": 0}\n', "appears twice"),
-])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ('{"index": 0}\nnot json\n{"index": 1}\n', "not JSON"),
+        ('{"index": 0}\n{"a": 1}\n', "without an integer 'index'"),
+        ('{"index": 0}\n{"index": 0}\n', "appears twice"),
+    ],
+)
 def test_read_rows_refuses_a_file_it_cannot_resume(tmp_path, text, needle):
     path = tmp_path / "rows.jsonl"
     path.write_text(text)
@@ -184,12 +220,17 @@ def test_resume_refuses_rows_of_other_goals(capsys, tmp_path, goals_file):
 def test_init_streams_rows_with_index_and_resumes(capsys, tmp_path, goals_file):
     path, goals = goals_file
     out = tmp_path / "init.jsonl"
-    assert main(["init", "--goals", str(path), "--method", "sik", "-o", str(out), "--workers", "2"]) == 0
+    assert (
+        main(["init", "--goals", str(path), "--method", "sik", "-o", str(out), "--workers", "2"])
+        == 0
+    )
     full = {r["index"]: r for r in rows_of(out)}
     assert sorted(full) == list(range(len(goals)))
     assert all(full[k]["goal"] == goals[k].tolist() for k in full)
     kept = out.read_text().splitlines()[:15]
-    out.write_text("\n".join(kept) + "\n" + kept[15 % len(kept)][:30])  # a killed run's torn last row
+    out.write_text(
+        "\n".join(kept) + "\n" + kept[15 % len(kept)][:30]
+    )  # a killed run's torn last row
     assert main(["init", "--goals", str(path), "--method", "sik", "-o", str(out), "--resume"]) == 0
     again = rows_of(out)
     assert out.read_text().splitlines()[:15] == kept  # finished rows stay as they were
@@ -207,14 +248,17 @@ def test_pose_run_killed_midway_then_resumed_holds_every_goal_once(tmp_path, goa
     os.killpg(proc.pid, signal.SIGKILL)  # the run and its pool, as a kill -9 of the job would
     proc.communicate(timeout=30)
     before = out.read_text()
-    assert 6 <= before.count("\n") < len(goals), "the run finished before the kill; nothing to resume"
+    assert 6 <= before.count("\n") < len(goals), (
+        "the run finished before the kill; nothing to resume"
+    )
     code, _, err = finish(cli("pose", "--goals", path, "-o", out, "--workers", "2", "--resume"))
     assert code == 0, err
-    assert out.read_text().startswith(before[:before.rfind("\n") + 1])
+    assert out.read_text().startswith(before[: before.rfind("\n") + 1])
     assert_each_once(out, len(goals))
 
 
 # --- Dask ------------------------------------------------------------------------------
+
 
 @needs_netns
 @pytest.mark.slow
@@ -230,7 +274,9 @@ def test_pose_pool_and_local_dask_give_identical_answers(tmp_path, goals_file):
     for k in range(len(goals)):
         a, b = runs["pool"][k], runs["dask"][k]
         assert a["status"] == b["status"], k
-        assert a["pose"]["max_force"] == pytest.approx(b["pose"]["max_force"], abs=FORCE_TOL, rel=0), k
+        assert a["pose"]["max_force"] == pytest.approx(
+            b["pose"]["max_force"], abs=FORCE_TOL, rel=0
+        ), k
 
 
 @needs_netns
@@ -240,8 +286,11 @@ def test_dask_worker_killed_mid_run_still_leaves_every_goal_done(tmp_path, goals
     out = tmp_path / "pose.jsonl"
     proc = cli("pose", "--goals", path, "-o", out, "--scheduler", "local:2")
     wait_rows(out, 1, proc)
-    workers = [c for c in psutil.Process(proc.pid).children(recursive=True)
-               if any("spawn_main" in part for part in c.cmdline())]
+    workers = [
+        c
+        for c in psutil.Process(proc.pid).children(recursive=True)
+        if any("spawn_main" in part for part in c.cmdline())
+    ]
     assert len(workers) == 2, [c.cmdline() for c in workers]
     workers[0].kill()
     assert out.read_text().count("\n") < len(goals), "the run finished before the kill"
@@ -258,8 +307,10 @@ def test_scheduler_nobody_listens_is_exit_2_within_10_s(tmp_path, goals_file):
         port = s.getsockname()[1]
     out = tmp_path / "never.jsonl"
     t0 = time.monotonic()
-    code, stdout, err = finish(cli("pose", "--goals", path, "-o", out, "--scheduler", f"tcp://127.0.0.1:{port}"),
-                               timeout=30)
+    code, stdout, err = finish(
+        cli("pose", "--goals", path, "-o", out, "--scheduler", f"tcp://127.0.0.1:{port}"),
+        timeout=30,
+    )
     assert time.monotonic() - t0 < 10.0
     assert code == 2 and stdout == "" and not out.exists()
     assert err.startswith("assembler: error: --scheduler") and len(err.splitlines()) == 1, err
@@ -270,7 +321,9 @@ def test_scheduler_nobody_listens_is_exit_2_within_10_s(tmp_path, goals_file):
 def test_malformed_scheduler_is_exit_2(capsys, tmp_path, goals_file, spec):
     path, _ = goals_file
     t0 = time.monotonic()
-    code = main(["pose", "--goals", str(path), "-o", str(tmp_path / "x.jsonl"), "--scheduler", spec])
+    code = main(
+        ["pose", "--goals", str(path), "-o", str(tmp_path / "x.jsonl"), "--scheduler", spec]
+    )
     out, err = capsys.readouterr()
     assert code == 2 and out == "" and time.monotonic() - t0 < 10.0
     assert err.startswith("assembler: error: --scheduler") and len(err.splitlines()) == 1
@@ -280,8 +333,17 @@ def test_malformed_scheduler_is_exit_2(capsys, tmp_path, goals_file, spec):
 def test_bench_batch_compares_pool_and_dask(config, tmp_path):
     from assembler_ros.bench import batch as batch_bench
 
-    code = batch_bench.main(config, n=6, seed=1, workers=2, schedulers=["pool", "local:2"], repeats=1,
-                            out_dir=tmp_path, data_dir=None, command="test")
+    code = batch_bench.main(
+        config,
+        n=6,
+        seed=1,
+        workers=2,
+        schedulers=["pool", "local:2"],
+        repeats=1,
+        out_dir=tmp_path,
+        data_dir=None,
+        command="test",
+    )
     assert code == 0
     runs = rows_of(tmp_path / "runs.jsonl")
     assert [r["scheduler"] for r in runs] == ["pool", "local:2"]

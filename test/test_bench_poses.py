@@ -12,8 +12,17 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def test_small_run_writes_tables_and_plots(config, tmp_path):
-    code = poses.main(config, n=3, seed=5, starts=2, workers=1, literal_n=1, out_dir=tmp_path,
-                      data_dir=None, command="test")
+    code = poses.main(
+        config,
+        n=3,
+        seed=5,
+        starts=2,
+        workers=1,
+        literal_n=1,
+        out_dir=tmp_path,
+        data_dir=None,
+        command="test",
+    )
     assert code == 0
     text = (tmp_path / "tables.md").read_text()
     for kind in ("Uniform", "Extreme", "Repeated"):
@@ -22,12 +31,20 @@ def test_small_run_writes_tables_and_plots(config, tmp_path):
     for name in ("fig7_max_force.png", "fig8_opt_time.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
     rows = [json.loads(line) for line in gzip.open(tmp_path / "goals.jsonl.gz", "rt")]
-    assert [(r["dataset"], r["index"]) for r in rows] == [(k, i) for k in poses.KINDS for i in range(3)]
+    assert [(r["dataset"], r["index"]) for r in rows] == [
+        (k, i) for k in poses.KINDS for i in range(3)
+    ]
     for r in rows:  # the rows carry what the tables are computed from
         for solver in ("gen", "sik", "opt", "multi"):
-            assert r[solver]["force_valid"] == (r[solver]["valid"] and r[solver]["max_force"] <= config.force_max)
+            assert r[solver]["force_valid"] == (
+                r[solver]["valid"] and r[solver]["max_force"] <= config.force_max
+            )
             assert 0 < r[solver]["mean_abs_force"] <= r[solver]["max_force"]
-    assert [sum(r["opt"]["valid"] for r in rows if r["dataset"] == k) for k in poses.KINDS] == [3, 3, 3]
+    assert [sum(r["opt"]["valid"] for r in rows if r["dataset"] == k) for k in poses.KINDS] == [
+        3,
+        3,
+        3,
+    ]
     literal = [json.loads(line) for line in gzip.open(tmp_path / "literal.jsonl.gz", "rt")]
     assert [(r["dataset"], r["index"]) for r in literal] == [(k, 0) for k in poses.KINDS]
 

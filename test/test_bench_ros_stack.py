@@ -37,9 +37,11 @@ def test_short_run_prints_and_writes_every_table(tmp_path, capsys):
     assert "comparison" not in text  # the deployed nodes only, no executor comparison
 
     # 1. plan_pose: 3 served goals (reachable), the planner's solve time inside the round trip
-    for label in ("round trip (client -> /planner/plan_pose -> client)",
-                  "planner solve time (its /diagnostics solve_time_s)",
-                  "round trip - solve time (DDS + node overhead)"):
+    for label in (
+        "round trip (client -> /planner/plan_pose -> client)",
+        "planner solve time (its /diagnostics solve_time_s)",
+        "round trip - solve time (DDS + node overhead)",
+    ):
         (row,) = _rows(text, label)
         assert row[1] == "3" and _rows(printed, label) == [row]
         p50, p95, top = (_ms(c) for c in row[2:5])
@@ -55,7 +57,12 @@ def test_short_run_prints_and_writes_every_table(tmp_path, capsys):
 
     # 2. state node, then the relay: one row per rate, plates came back with the JointState stamps
     rows = [r for r in _rows(text, "state") + _rows(text, "relay") if len(r) == 15]
-    assert [r[:2] for r in rows] == [["state", "100"], ["state", "200"], ["relay", "100"], ["relay", "200"]]
+    assert [r[:2] for r in rows] == [
+        ["state", "100"],
+        ["state", "200"],
+        ["relay", "100"],
+        ["relay", "200"],
+    ]
     assert [r[:2] for r in _rows(printed, "relay")] == [["relay", "100"], ["relay", "200"]]
     for r in rows:
         rate, published, out, delivered = (float(c) for c in r[1:5])
@@ -69,7 +76,9 @@ def test_short_run_prints_and_writes_every_table(tmp_path, capsys):
             assert 0 < fk_mean < node_latency < 1e3 * top and r[12] == "0"  # no FK failure
         else:  # the relay reports nothing on /diagnostics
             assert r[10:13] == ["-", "-", "-"]
-        assert 0 < float(r[13]) < 400.0  # node CPU %: the node's process did the work (a share of one core)
+        assert (
+            0 < float(r[13]) < 400.0
+        )  # node CPU %: the node's process did the work (a share of one core)
         assert r[14] in ("yes", "no")
 
     # 3. end to end: the driver's joint states at its publish rate, plates computed from them
@@ -80,21 +89,27 @@ def test_short_run_prints_and_writes_every_table(tmp_path, capsys):
     assert 0 < float(plates[2]) <= float(js[2]) + 1 and plates_rmw[1] == plates[1]
     for r in (js, plates, plates_rmw):
         p50, p99, top = (_ms(c) for c in r[3:6])
-        assert 0 < p50 <= p99 <= top < 5.0  # s: stamps are CAN receive times on the same (epoch) clock
+        assert (
+            0 < p50 <= p99 <= top < 5.0
+        )  # s: stamps are CAN receive times on the same (epoch) clock
     assert _ms(js[3]) < _ms(plates[3])  # the state node's hop comes after the driver's
 
-    for verdict in ("- plan_pose round trip p50 <= 100 ms:",
-                    "- state node >= 100 Hz with <= 2 ms latency (with >= 99% delivered): p50 ",
-                    "- highest rate the state node kept up with (>= 99% delivered):"):
+    for verdict in (
+        "- plan_pose round trip p50 <= 100 ms:",
+        "- state node >= 100 Hz with <= 2 ms latency (with >= 99% delivered): p50 ",
+        "- highest rate the state node kept up with (>= 99% delivered):",
+    ):
         assert verdict in text and verdict in printed
     assert "; the relay (no FK) at the same rate: p50 " in text
 
 
 def test_bad_arguments_exit_with_usage(capsys):
-    for argv, message in ((["--seconds", "-1"], "--seconds: need a positive time"),
-                          (["--requests", "0"], "--requests: need at least 1"),
-                          (["--rates", "0"], "--rates: need positive rates"),
-                          (["--no-comparison"], "unrecognized arguments: --no-comparison")):
+    for argv, message in (
+        (["--seconds", "-1"], "--seconds: need a positive time"),
+        (["--requests", "0"], "--requests: need at least 1"),
+        (["--rates", "0"], "--rates: need positive rates"),
+        (["--no-comparison"], "unrecognized arguments: --no-comparison"),
+    ):
         with pytest.raises(SystemExit) as e:
             bench.main(argv)
         assert e.value.code == 2 and message in capsys.readouterr().err

@@ -6,7 +6,9 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def test_small_run_writes_table_and_plots(config, tmp_path):
-    code = trajectories.main(config, n=2, seed=3, workers=1, out_dir=tmp_path, data_dir=None, command="test")
+    code = trajectories.main(
+        config, n=2, seed=3, workers=1, out_dir=tmp_path, data_dir=None, command="test"
+    )
     assert code == 0
     text = (tmp_path / "table3.md").read_text()
     rows = [line for line in text.splitlines() if "| trust |" in line or "| naive |" in line]

@@ -18,8 +18,8 @@ def test_worst_case_frame_bits():
 
 
 def test_load_at_100_and_200_hz_matches_the_documented_arithmetic(proto):
-    # per cycle: heartbeat 65 + 24 eight-byte frames x 135 = 3305 bits; fixed: status 3 x 135 x 10 Hz
-    # + command 65 x 10 Hz = 4700 bit/s
+    # per cycle: heartbeat 65 + 24 eight-byte frames x 135 = 3305 bits;
+    # fixed: status 3 x 135 x 10 Hz + command 65 x 10 Hz = 4700 bit/s
     low = bus_load(proto, 100.0)
     assert low.bits_per_s == pytest.approx(100 * 3305 + 4700)
     assert low.frames_per_s == pytest.approx(100 * 25 + 40)
@@ -27,7 +27,10 @@ def test_load_at_100_and_200_hz_matches_the_documented_arithmetic(proto):
     high = bus_load(proto, 200.0)
     assert high.load == pytest.approx(0.6657) and high.ok
     assert high.max_rate_hz == pytest.approx((0.7e6 - 4700) / 3305)
-    assert "66.6% of 1 Mbit/s at 200 Hz" in high.describe() and "within the 70% limit" in high.describe()
+    assert (
+        "66.6% of 1 Mbit/s at 200 Hz" in high.describe()
+        and "within the 70% limit" in high.describe()
+    )
 
 
 def test_a_rate_over_the_limit_is_flagged(proto):
@@ -44,7 +47,9 @@ def test_bad_arguments_and_frames_without_a_rate(proto):
     saved = status.cycle_time
     status.cycle_time = None
     try:
-        with pytest.raises(ProtocolError, match="ActuatorStatus0: send type 'Cyclic' with cycle time None"):
+        with pytest.raises(
+            ProtocolError, match="ActuatorStatus0: send type 'Cyclic' with cycle time None"
+        ):
             bus_load(proto, 100.0)
     finally:
         status.cycle_time = saved

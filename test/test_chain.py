@@ -28,7 +28,9 @@ def test_compose_decompose_round_trip():
             assert plates.shape == (n + 1, 4, 4)
             np.testing.assert_array_equal(plates[0], np.eye(4) if T0 is None else base)
             np.testing.assert_allclose(decompose(plates), rel, rtol=0, atol=POSE_TOL)
-            np.testing.assert_allclose(compose(decompose(plates), plates[0]), plates, rtol=0, atol=POSE_TOL)
+            np.testing.assert_allclose(
+                compose(decompose(plates), plates[0]), plates, rtol=0, atol=POSE_TOL
+            )
 
 
 def test_compose_is_left_to_right_product():
@@ -49,7 +51,9 @@ def test_rest_stack_heights(config):
 def test_taa_round_trip():
     rng = np.random.default_rng(13)
     plates = random_relative_poses(rng, 50)
-    np.testing.assert_allclose(plates_from_taa(plates_to_taa(plates)), plates, rtol=0, atol=POSE_TOL)
+    np.testing.assert_allclose(
+        plates_from_taa(plates_to_taa(plates)), plates, rtol=0, atol=POSE_TOL
+    )
     taa = plates_to_taa(plates)
     assert taa.shape == (50, 6)
     assert np.all(np.linalg.norm(taa[:, 3:], axis=1) <= np.pi)

@@ -42,7 +42,15 @@ def test_check_rest_stack(capsys, rest_doc):
     (doc,) = lines(out)
     assert doc["valid"] is True and doc["force_valid"] is True and doc["violations"] == []
     assert abs(doc["max_force"] - REST_MAX_FORCE) < FORCE_TOL
-    assert set(doc) == {"plates", "leg_lengths", "leg_forces", "max_force", "valid", "force_valid", "violations"}
+    assert set(doc) == {
+        "plates",
+        "leg_lengths",
+        "leg_forces",
+        "max_force",
+        "valid",
+        "force_valid",
+        "violations",
+    }
     assert len(doc["plates"]) == 5 and len(doc["leg_lengths"]) == 4
 
 
@@ -66,8 +74,16 @@ def test_payload_option_changes_forces(capsys, rest_doc):
 @pytest.mark.parametrize("method", ["same", "sik"])
 def test_init_goals_file_writes_json_lines(capsys, tmp_path, method):
     goals = tmp_path / "goals.jsonl"
-    goals.write_text("\n".join(json.dumps({"goal": g}) for g in (
-        [0, 0, 2.0277404, 0, 0, 0], [0.2, 0.1, 1.9, 0.3, -0.2, 0.1], [0.1, 0.0, 1.8, 0.0, 0.4, 0.0])))
+    goals.write_text(
+        "\n".join(
+            json.dumps({"goal": g})
+            for g in (
+                [0, 0, 2.0277404, 0, 0, 0],
+                [0.2, 0.1, 1.9, 0.3, -0.2, 0.1],
+                [0.1, 0.0, 1.8, 0.0, 0.4, 0.0],
+            )
+        )
+    )
     code, out, _ = run(capsys, "init", "--goals", str(goals), "--method", method)
     docs = lines(out)
     assert code == 0 and len(docs) == 3
@@ -79,16 +95,22 @@ def test_init_goals_file_writes_json_lines(capsys, tmp_path, method):
         path.write_text(json.dumps(d))
         _, again, _ = run(capsys, "check", str(path))
         # TAA round trip through the document: forces agree to float precision.
-        np.testing.assert_allclose(lines(again)[0]["leg_forces"], d["leg_forces"], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            lines(again)[0]["leg_forces"], d["leg_forces"], rtol=1e-9, atol=1e-9
+        )
 
 
 def test_dataset_then_check(capsys, tmp_path):
     path = tmp_path / "uniform.jsonl"
-    code, _, err = run(capsys, "dataset", "--kind", "uniform", "-n", "5", "--seed", "3", "-o", str(path))
+    code, _, err = run(
+        capsys, "dataset", "--kind", "uniform", "-n", "5", "--seed", "3", "-o", str(path)
+    )
     assert code == 0
     records = lines(path.read_text())
     assert [r["index"] for r in records] == list(range(5))
-    assert all(r["kind"] == "uniform" and len(r["goal"]) == 6 and r["gen"]["valid"] for r in records)
+    assert all(
+        r["kind"] == "uniform" and len(r["goal"]) == 6 and r["gen"]["valid"] for r in records
+    )
     assert "uniform: 5 stacks" in err and "rejected" in err
     code, out, _ = run(capsys, "check", str(path))  # a dataset file checks against its goals
     assert code == 0 and all(d["valid"] for d in lines(out))
@@ -150,19 +172,34 @@ def test_console_script_reports_without_traceback(tmp_path):
     exe = Path(sys.executable).parent / "assembler"
     bad = tmp_path / "bad.json"
     bad.write_text("[1, 2")
-    out = subprocess.run([str(exe), "check", str(bad)], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [str(exe), "check", str(bad)], capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 2
     assert "Traceback" not in out.stderr and out.stderr.startswith("assembler: error:")
 
 
 def test_many_goals_stream_rows_with_their_index(capsys, tmp_path):
     goals = tmp_path / "goals.jsonl"
-    goals.write_text("\n".join(json.dumps({"goal": g}) for g in (
-        [0, 0, 2.0277404, 0, 0, 0], [0.2, 0.1, 1.9, 0.3, -0.2, 0.1], [0.1, 0.0, 1.8, 0.0, 0.4, 0.0])))
+    goals.write_text(
+        "\n".join(
+            json.dumps({"goal": g})
+            for g in (
+                [0, 0, 2.0277404, 0, 0, 0],
+                [0.2, 0.1, 1.9, 0.3, -0.2, 0.1],
+                [0.1, 0.0, 1.8, 0.0, 0.4, 0.0],
+            )
+        )
+    )
     for argv in (["pose", "--workers", "1"], ["init", "--method", "sik"]):
         code, out, _ = run(capsys, *argv, "--goals", str(goals))
         rows = lines(out)
         assert code == 0 and sorted(r["index"] for r in rows) == [0, 1, 2]
-        assert all(r["goal"] == json.loads(goals.read_text().splitlines()[r["index"]])["goal"] for r in rows)
+        assert all(
+            r["goal"] == json.loads(goals.read_text().splitlines()[r["index"]])["goal"]
+            for r in rows
+        )
     code, out, err = run(capsys, "init", "--goals", str(goals), "--resume")  # nothing to complete
-    assert code == 2 and out == "" and "--resume: needs -o FILE" in err and len(err.splitlines()) == 1
+    assert (
+        code == 2 and out == "" and "--resume: needs -o FILE" in err and len(err.splitlines()) == 1
+    )

@@ -37,13 +37,18 @@ def test_pose_stamped_round_trip_and_empty_start():
 
 def test_no_stack_is_a_clear_error():
     with C.StackClient("lonely_client") as client:
-        with pytest.raises(C.StackError, match=r"service /planner/plan_pose not available within 0.5 s"):
+        with pytest.raises(
+            C.StackError, match=r"service /planner/plan_pose not available within 0.5 s"
+        ):
             client.wait_ready(0.5)
 
 
 def test_command_line_errors(capsys):
     assert C.main(["--timeout", "0.5", "execute"]) == 1
-    assert "assembler_client: error: service /planner/plan_pose not available" in capsys.readouterr().err
+    assert (
+        "assembler_client: error: service /planner/plan_pose not available"
+        in capsys.readouterr().err
+    )
     with pytest.raises(SystemExit) as e:
         C.main(["plan-pose", "--goal", "1", "2"])
     assert e.value.code == 2

@@ -64,7 +64,9 @@ def test_joint_tables_are_row_major_xyz(config, default_doc):
     joints = default_doc["/**"]["ros__parameters"]["assembler"]["joints"]
     assert config.joints_bottom.shape == config.joints_top.shape == (6, 3)
     for leg in range(6):
-        np.testing.assert_array_equal(config.joints_bottom[leg], joints["bottom"][3 * leg : 3 * leg + 3])
+        np.testing.assert_array_equal(
+            config.joints_bottom[leg], joints["bottom"][3 * leg : 3 * leg + 3]
+        )
         np.testing.assert_array_equal(config.joints_top[leg], joints["top"][3 * leg : 3 * leg + 3])
 
 
@@ -75,8 +77,12 @@ def test_odd_sp_joint_tables_are_rotated_30_deg(config):
         sp = config.sp(i)
         R = Rz if i % 2 else np.eye(3)
         for leg in range(6):
-            np.testing.assert_allclose(sp.joints_bottom[leg], R @ sp0.joints_bottom[leg], rtol=0, atol=JOINT_TOL)
-            np.testing.assert_allclose(sp.joints_top[leg], R @ sp0.joints_top[leg], rtol=0, atol=JOINT_TOL)
+            np.testing.assert_allclose(
+                sp.joints_bottom[leg], R @ sp0.joints_bottom[leg], rtol=0, atol=JOINT_TOL
+            )
+            np.testing.assert_allclose(
+                sp.joints_top[leg], R @ sp0.joints_top[leg], rtol=0, atol=JOINT_TOL
+            )
     with pytest.raises(IndexError):
         config.sp(config.num_sps)
 
@@ -86,7 +92,9 @@ def test_rest_leg_lengths(config):
         p = sp.T_bottom_top_rest[:3, 3]
         by_hand = [np.linalg.norm(t + p - b) for b, t in zip(sp.joints_bottom, sp.joints_top)]
         np.testing.assert_allclose(by_hand, REST_LENGTH, rtol=0, atol=REST_LENGTH_TOL)
-        np.testing.assert_allclose(np.linalg.norm(sp.rest_legs, axis=1), by_hand, rtol=0, atol=JOINT_TOL)
+        np.testing.assert_allclose(
+            np.linalg.norm(sp.rest_legs, axis=1), by_hand, rtol=0, atol=JOINT_TOL
+        )
 
 
 def test_config_is_frozen(config):
@@ -162,7 +170,10 @@ BAD = {
     "4_plate_masses": (_set("plate_masses", lambda v: v[:4]), "plate_masses"),
     "length_min_eq_max": (_set("leg.length_min", 0.580434), "leg.length_min"),
     "length_min_gt_max": (_set("leg.length_min", 0.6), "leg.length_min"),
-    "negative_plate_mass": (_set("plate_masses", [7.235, 14.47, -1.0, 14.47, 7.235]), "plate_masses"),
+    "negative_plate_mass": (
+        _set("plate_masses", [7.235, 14.47, -1.0, 14.47, 7.235]),
+        "plate_masses",
+    ),
     "negative_payload_mass": (_set("payload.mass", -5.0), "payload.mass"),
     "nan_scalar": (_set("leg.motor_mass", float("nan")), "leg.motor_mass"),
     "nan_in_list": (_set("gravity", [0.0, float("nan"), -9.81]), "gravity"),

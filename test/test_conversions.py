@@ -32,6 +32,7 @@ from assembler_ros.nodes.conversions import (
     quaternion_to_matrix,
     transforms_to_poses,
 )
+
 ROUND_TRIP_TOL = 1e-12  # a transform through a Pose and back
 STAMP = Time(sec=42, nanosec=7)
 
@@ -50,49 +51,66 @@ def test_pose_round_trip_keeps_the_transform(stack):
 
 def test_rotation_by_pi_round_trips():
     T = np.diag([1.0, -1.0, -1.0, 1.0])  # pi about x: the bent-over end effector's orientation
-    np.testing.assert_allclose(pose_to_transform(transforms_to_poses(T[None])[0], "p"), T, atol=ROUND_TRIP_TOL)
+    np.testing.assert_allclose(
+        pose_to_transform(transforms_to_poses(T[None])[0], "p"), T, atol=ROUND_TRIP_TOL
+    )
 
 
 def test_quaternion_within_tolerance_is_accepted_as_its_unit_rotation():
     s = 1.0 + 0.5 * QUATERNION_TOL
-    R = quaternion_to_matrix(Quaternion(x=0.0, y=0.0, z=s * math.sin(0.3), w=s * math.cos(0.3)), "q")
+    R = quaternion_to_matrix(
+        Quaternion(x=0.0, y=0.0, z=s * math.sin(0.3), w=s * math.cos(0.3)), "q"
+    )
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
     assert math.isclose(math.atan2(R[1, 0], R[0, 0]), 0.6, abs_tol=1e-12)
 
 
-@pytest.mark.parametrize("q, words", [
-    ((0.0, 0.0, 0.0, 1.0 + 3 * QUATERNION_TOL), "has norm"),
-    ((0.0, 0.0, 0.0, 0.0), "has norm 0"),
-    ((0.5, 0.5, 0.5, 0.5 * 1.01), "has norm"),
-    ((math.nan, 0.0, 0.0, 1.0), "not finite"),
-    ((0.0, math.inf, 0.0, 1.0), "not finite"),
-])
+@pytest.mark.parametrize(
+    "q, words",
+    [
+        ((0.0, 0.0, 0.0, 1.0 + 3 * QUATERNION_TOL), "has norm"),
+        ((0.0, 0.0, 0.0, 0.0), "has norm 0"),
+        ((0.5, 0.5, 0.5, 0.5 * 1.01), "has norm"),
+        ((math.nan, 0.0, 0.0, 1.0), "not finite"),
+        ((0.0, math.inf, 0.0, 1.0), "not finite"),
+    ],
+)
 def test_bad_quaternion_is_an_error_naming_it(q, words):
     with pytest.raises(ConversionError, match=rf"^goal\.pose\.orientation: .*{words}"):
-        pose_to_transform(Pose(orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])), "goal.pose")
+        pose_to_transform(
+            Pose(orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])), "goal.pose"
+        )
 
 
 def test_nan_position_is_an_error_naming_it():
     pose = transforms_to_poses(np.eye(4)[None])[0]
     pose.position.z = math.nan
-    with pytest.raises(ConversionError, match=r"^start\.pose: position \[0\.0, 0\.0, nan\] is not finite"):
+    with pytest.raises(
+        ConversionError, match=r"^start\.pose: position \[0\.0, 0\.0, nan\] is not finite"
+    ):
         pose_to_transform(pose, "start.pose")
 
 
 def test_pose_stamped_must_be_in_base_link(stack):
     msg = pose_stamped(stack[-1], STAMP)
     assert msg.header.frame_id == "base_link" and msg.header.stamp == STAMP
-    np.testing.assert_allclose(pose_stamped_to_transform(msg, "goal"), stack[-1], atol=ROUND_TRIP_TOL)
+    np.testing.assert_allclose(
+        pose_stamped_to_transform(msg, "goal"), stack[-1], atol=ROUND_TRIP_TOL
+    )
     for frame in ("", "map", "/base_link"):
         msg.header.frame_id = frame
-        with pytest.raises(ConversionError, match=rf"^goal: header.frame_id is '{frame}', expected 'base_link'"):
+        with pytest.raises(
+            ConversionError, match=rf"^goal: header.frame_id is '{frame}', expected 'base_link'"
+        ):
             pose_stamped_to_transform(msg, "goal")
 
 
 def test_pose_array_round_trip_and_checks(config, stack):
     msg = plates_to_pose_array(stack, STAMP)
     assert msg.header.frame_id == "base_link" and len(msg.poses) == config.num_sps + 1
-    np.testing.assert_allclose(pose_array_to_plates(msg, config.num_sps, "m"), stack, atol=ROUND_TRIP_TOL)
+    np.testing.assert_allclose(
+        pose_array_to_plates(msg, config.num_sps, "m"), stack, atol=ROUND_TRIP_TOL
+    )
     short = PoseArray(header=msg.header, poses=msg.poses[:-1])
     with pytest.raises(ConversionError, match=r"4 poses, expected 5"):
         pose_array_to_plates(short, config.num_sps, "m")
@@ -109,8 +127,16 @@ def test_path_carries_one_stamped_pose_per_waypoint(stack):
         np.testing.assert_allclose(pose_to_transform(p.pose, "p"), T, atol=ROUND_TRIP_TOL)
 
 
-@pytest.mark.parametrize("t, sec, nanosec", [(0.0, 0, 0), (0.5, 0, 500_000_000), (1.9999999999, 2, 0),
-                                             (12.000000001, 12, 1), (3.9999999996, 4, 0)])
+@pytest.mark.parametrize(
+    "t, sec, nanosec",
+    [
+        (0.0, 0, 0),
+        (0.5, 0, 500_000_000),
+        (1.9999999999, 2, 0),
+        (12.000000001, 12, 1),
+        (3.9999999996, 4, 0),
+    ],
+)
 def test_duration_never_carries_a_full_second_in_nanosec(t, sec, nanosec):
     d = duration_msg(t)
     assert (d.sec, d.nanosec) == (sec, nanosec)
@@ -119,8 +145,13 @@ def test_duration_never_carries_a_full_second_in_nanosec(t, sec, nanosec):
 def test_joint_trajectory_carries_the_arrays(config):
     rng = np.random.default_rng(0)
     k, m = 5, 6 * config.num_sps
-    arrays = JointTrajectoryArrays(joint_names(config.num_sps), np.cumsum(rng.uniform(0.1, 1.0, k)),
-                                   rng.uniform(0.4, 0.58, (k, m)), rng.normal(size=(k, m)), rng.normal(size=(k, m)))
+    arrays = JointTrajectoryArrays(
+        joint_names(config.num_sps),
+        np.cumsum(rng.uniform(0.1, 1.0, k)),
+        rng.uniform(0.4, 0.58, (k, m)),
+        rng.normal(size=(k, m)),
+        rng.normal(size=(k, m)),
+    )
     msg = joint_trajectory_msg(arrays)
     assert msg.joint_names == arrays.joint_names and len(msg.points) == k
     np.testing.assert_array_equal([p.positions for p in msg.points], arrays.positions)
@@ -139,13 +170,26 @@ def test_plate_trajectory_carries_every_moving_plate(config, stack):
         assert len(point.transforms) == config.num_sps
         for t, T in zip(point.transforms, stack_k[1:]):
             pose = Pose()
-            pose.position.x, pose.position.y, pose.position.z = t.translation.x, t.translation.y, t.translation.z
+            pose.position.x, pose.position.y, pose.position.z = (
+                t.translation.x,
+                t.translation.y,
+                t.translation.z,
+            )
             pose.orientation = t.rotation
             np.testing.assert_allclose(pose_to_transform(pose, "t"), T, atol=ROUND_TRIP_TOL)
 
 
-@pytest.mark.parametrize("ratio, rgba", [(0.0, (0, 1, 0, 1)), (0.5, (1, 1, 0, 1)), (1.0, (1, 0, 0, 1)),
-                                         (3.0, (1, 0, 0, 1)), (0.25, (0.5, 1, 0, 1)), (math.nan, (0.5, 0.5, 0.5, 1))])
+@pytest.mark.parametrize(
+    "ratio, rgba",
+    [
+        (0.0, (0, 1, 0, 1)),
+        (0.5, (1, 1, 0, 1)),
+        (1.0, (1, 0, 0, 1)),
+        (3.0, (1, 0, 0, 1)),
+        (0.25, (0.5, 1, 0, 1)),
+        (math.nan, (0.5, 0.5, 0.5, 1)),
+    ],
+)
 def test_force_colour_goes_green_yellow_red(ratio, rgba):
     assert force_rgba(ratio) == pytest.approx(rgba)
 
@@ -155,8 +199,9 @@ def test_markers_draw_plates_and_legs_coloured_by_force(config, stack):
     forces[1, 2] = config.force_max * 1.2  # one leg over the limit: red
     msg = markers_msg(config, stack, forces, STAMP, "plan", (0.1, 0.2, 0.3, 0.4))
     plates, legs = msg.markers[:-1], msg.markers[-1]
-    assert [(m.ns, m.id, m.type) for m in plates] == [("plan/plates", i, Marker.CYLINDER)
-                                                        for i in range(config.num_sps + 1)]
+    assert [(m.ns, m.id, m.type) for m in plates] == [
+        ("plan/plates", i, Marker.CYLINDER) for i in range(config.num_sps + 1)
+    ]
     for m, T in zip(plates, stack):
         assert m.header.frame_id == "base_link" and m.header.stamp == STAMP
         np.testing.assert_allclose(pose_to_transform(m.pose, "m"), T, atol=ROUND_TRIP_TOL)
@@ -173,7 +218,9 @@ def test_markers_draw_plates_and_legs_coloured_by_force(config, stack):
 
 
 def _joint_state(names, position, effort=None):
-    return JointState(name=list(names), position=list(position), effort=[] if effort is None else list(effort))
+    return JointState(
+        name=list(names), position=list(position), effort=[] if effort is None else list(effort)
+    )
 
 
 def test_joint_values_are_reordered_by_name_and_extra_joints_ignored():
@@ -184,10 +231,13 @@ def test_joint_values_are_reordered_by_name_and_extra_joints_ignored():
     np.testing.assert_array_equal(joint_values(msg, "position", order, names), np.arange(24.0))
 
 
-@pytest.mark.parametrize("edit, words", [
-    (lambda m: (m.name.pop(5), m.position.pop(5)), r"missing joints \['sp0_leg5'\]"),
-    (lambda m: m.name.__setitem__(1, "sp0_leg0"), r"joint 'sp0_leg0' appears twice"),
-])
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda m: (m.name.pop(5), m.position.pop(5)), r"missing joints \['sp0_leg5'\]"),
+        (lambda m: m.name.__setitem__(1, "sp0_leg0"), r"joint 'sp0_leg0' appears twice"),
+    ],
+)
 def test_joint_order_refuses_missing_and_repeated_names(edit, words):
     names = joint_names(4)
     msg = _joint_state(names, np.full(24, 0.45))
@@ -216,6 +266,10 @@ def test_linear_leg_move_runs_the_furthest_leg_at_the_speed():
     assert list(msg.joint_names) == names and len(msg.points) == 2
     first, last = msg.points
     assert (first.time_from_start.sec, first.time_from_start.nanosec) == (0, 0)
-    assert last.time_from_start.sec + 1e-9 * last.time_from_start.nanosec == pytest.approx(2.0)  # 0.02 m at 0.01 m/s
+    assert last.time_from_start.sec + 1e-9 * last.time_from_start.nanosec == pytest.approx(
+        2.0
+    )  # 0.02 m at 0.01 m/s
     assert list(first.positions) == start.tolist() and list(last.positions) == goal.tolist()
-    assert not first.velocities and not last.velocities  # positions only: the driver interpolates linearly
+    assert (
+        not first.velocities and not last.velocities
+    )  # positions only: the driver interpolates linearly

@@ -42,7 +42,7 @@ def datasets(config):
     for kind in KINDS:
         bars = []
 
-        def factory(total, desc):
+        def factory(total, desc, *, bars=bars):  # this kind's list, not the last one's
             bar = FakeProgress(total, desc)
             bars.append(bar)
             return bar
@@ -78,7 +78,9 @@ def test_deterministic_per_seed(config, datasets, kind):
     other_goals, other_plates = as_arrays(generate(config, kind, N_STACKS, OTHER_SEED)[0])
     assert other_plates.shape == plates.shape
     assert not np.array_equal(other_plates, plates)
-    assert not np.any(np.all(np.isclose(other_goals[:, None], goals[None]), axis=2))  # no goal repeats
+    assert not np.any(
+        np.all(np.isclose(other_goals[:, None], goals[None]), axis=2)
+    )  # no goal repeats
 
 
 @pytest.mark.parametrize("kind", [Kind.EXTREME, Kind.REPEATED], ids=lambda k: k.value)
@@ -91,7 +93,11 @@ def test_extreme_rotations(datasets, kind):
 
 def test_uniform_includes_small_rotations(datasets):
     """Uniform is not filtered by rotation: with 80 SP poses some turn less than 30 deg."""
-    angles = [rotation_angle(T[:3, :3]) for _, plates in datasets[Kind.UNIFORM][0] for T in decompose(plates)]
+    angles = [
+        rotation_angle(T[:3, :3])
+        for _, plates in datasets[Kind.UNIFORM][0]
+        for T in decompose(plates)
+    ]
     assert min(angles) < MIN_ROTATION
 
 

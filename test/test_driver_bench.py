@@ -1,4 +1,5 @@
-"""The driver timing benchmark runs and writes its table (assembler_ros.bench.driver); no timing asserted."""
+"""The driver timing benchmark runs and writes its table (assembler_ros.bench.driver); no timing
+asserted."""
 
 import pytest
 
@@ -11,7 +12,10 @@ def test_bench_prints_and_writes_the_figures(tmp_path, capsys):
     assert bench.main(["--seconds", "0.6", "--rates", "100", "200", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     text = (tmp_path / "results.md").read_text()
-    assert "Command: `python -m assembler_ros.bench.driver --seconds 0.6 --rates 100 200 --out" in text
+    assert (
+        "Command: `python -m assembler_ros.bench.driver --seconds 0.6 --rates 100 200 --out"
+        in text
+    )
     for rate in ("| 100 |", "| 200 |"):
         assert rate in printed and rate in text
     assert "- 100 Hz with p99 jitter <= 1 ms:" in text and "- 200 Hz sustained:" in text

@@ -26,7 +26,9 @@ from assembler_ros.sim.simulator import SimConfig, Simulator
 
 pytestmark = pytest.mark.usefixtures("leak_check")
 PROTO = load_protocol()
-SEND_JITTER = 1.05  # a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms
+SEND_JITTER = (
+    1.05  # a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms
+)
 
 
 class Rig:
@@ -36,12 +38,19 @@ class Rig:
     def __init__(self, assembler, wait_until, process=True, **params):
         self.channel = f"drv-{uuid.uuid4().hex[:8]}"
         interface = "ipc" if process else "virtual"
-        self.config = driver_config({"interface": interface, "channel": self.channel, **params}, assembler)
+        self.config = driver_config(
+            {"interface": interface, "channel": self.channel, **params}, assembler
+        )
         settings = SimConfig(force_noise_std=0.1)
-        self.sim = (SimProcess(self.channel, assembler, settings) if process else
-                    Simulator.open("virtual", self.channel, assembler, settings).start())
+        self.sim = (
+            SimProcess(self.channel, assembler, settings)
+            if process
+            else Simulator.open("virtual", self.channel, assembler, settings).start()
+        )
         self.sniffer = can.Bus(interface=interface, channel=self.channel)
-        self.bus = can.Bus(interface="ipc", channel=self.channel) if process else FaultyBus(self.channel)
+        self.bus = (
+            can.Bus(interface="ipc", channel=self.channel) if process else FaultyBus(self.channel)
+        )
         self.driver = LegDriver(self.config, self.bus, owns_bus=True).start()
         self.wait_until = wait_until
 
@@ -54,9 +63,17 @@ class Rig:
         return self.driver.snapshot()
 
     def ready(self):
-        # measurements in (the snapshot before the first cycle has no conditions at all), none in error
-        self.wait_until(lambda: np.all(np.isfinite(self.snap().positions)) and np.all(np.isfinite(self.snap().forces))
-                        and all(c.level is not Level.ERROR for c in self.snap().conditions), 2.0, "healthy feedback")
+        # measurements in (the snapshot before the first cycle has no conditions at all), none in
+        # error
+        self.wait_until(
+            lambda: (
+                np.all(np.isfinite(self.snap().positions))
+                and np.all(np.isfinite(self.snap().forces))
+                and all(c.level is not Level.ERROR for c in self.snap().conditions)
+            ),
+            2.0,
+            "healthy feedback",
+        )
 
     def enable(self):
         self.ready()
@@ -65,7 +82,9 @@ class Rig:
         assert self.snap().mode is Mode.HOLD
 
     def move(self, goal, fraction=0.6, leg_motion=None):
-        duration, points = leg_motion(self.snap().positions, goal, self.config.velocity_max, fraction)
+        duration, points = leg_motion(
+            self.snap().positions, goal, self.config.velocity_max, fraction
+        )
         assert self.driver.submit(LEG_NAMES, points).ok
         result = self.driver.execute()
         assert result.ok, result.message
@@ -98,7 +117,9 @@ def rig(config, wait_until):
         r.close()
 
 
-def test_trajectory_reaches_the_goal_with_statics_forces(rig, config, random_valid_stack, wait_until, leg_motion):
+def test_trajectory_reaches_the_goal_with_statics_forces(
+    rig, config, random_valid_stack, wait_until, leg_motion
+):
     r = rig()
     r.enable()
     goal = chain_leg_lengths(config, random_valid_stack(np.random.default_rng(5))).reshape(24)
@@ -138,8 +159,14 @@ def test_stop_brakes_holds_and_latches_until_enable(rig, wait_until, leg_motion)
     assert result.ok and "braking from 0.02" in result.message
     snap = wait_until(lambda: r.snap().mode is Mode.HOLD and r.snap(), 1.0, "hold")
     assert snap.goals[-1].state is GoalState.CANCELED and snap.latch.text == "stopped by request"
-    wait_until(lambda: np.array_equal(r.snap().setpoints, snap.setpoints) and r.snap().setpoint_stamp >
-               snap.setpoint_stamp + 2 * r.config.period, 1.0, "holding")
+    wait_until(
+        lambda: (
+            np.array_equal(r.snap().setpoints, snap.setpoints)
+            and r.snap().setpoint_stamp > snap.setpoint_stamp + 2 * r.config.period
+        ),
+        1.0,
+        "holding",
+    )
     # over the real time between sets: a late control cycle samples the ramp further on
     t, sent = r.sent_setpoints(times=True)
     speeds = np.abs(np.diff(sent[:, 0])) / np.diff(t)
@@ -147,7 +174,10 @@ def test_stop_brakes_holds_and_latches_until_enable(rig, wait_until, leg_motion)
     _, points = leg_motion(snap.positions, start, r.config.velocity_max)
     assert r.driver.submit(LEG_NAMES, points).ok
     refused = r.driver.execute()
-    assert not refused.ok and "latched after 'stopped by request': call enable to re-arm" in refused.message
+    assert (
+        not refused.ok
+        and "latched after 'stopped by request': call enable to re-arm" in refused.message
+    )
     r.enable()
     assert r.driver.execute().ok
 
@@ -157,12 +187,17 @@ def test_no_automatic_re_enable_after_a_fault_clears(rig, wait_until):
     r.enable()
     r.sim.silence_feedback([0])
     snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the stale-feedback fault")
-    assert "feedback of sp0_leg0, sp0_leg1, sp0_leg2 is" in snap.latch.text and snap.level is Level.ERROR
+    assert (
+        "feedback of sp0_leg0, sp0_leg1, sp0_leg2 is" in snap.latch.text
+        and snap.level is Level.ERROR
+    )
     refused = r.driver.enable(True)
     assert not refused.ok and "cannot enable: feedback of sp0_leg0" in refused.message
     r.sim.silence_feedback([0], False)
     wait_until(lambda: not r.snap().conditions, 1.0, "fresh feedback")
-    assert r.snap().latch is not None and r.snap().mode is Mode.HOLD  # still latched: nothing re-armed
+    assert (
+        r.snap().latch is not None and r.snap().mode is Mode.HOLD
+    )  # still latched: nothing re-armed
     r.enable()
     assert r.snap().latch is None
 
@@ -170,9 +205,13 @@ def test_no_automatic_re_enable_after_a_fault_clears(rig, wait_until):
 def test_enable_that_the_actuators_do_not_confirm_fails_and_disables(rig, monkeypatch):
     r = rig(process=False, command_timeout=0.3)  # in this process: its bank is monkeypatched
     r.ready()
-    monkeypatch.setattr(r.sim._bank, "command", lambda command: None)  # firmware that ignores commands
+    monkeypatch.setattr(
+        r.sim._bank, "command", lambda command: None
+    )  # firmware that ignores commands
     result = r.driver.enable(True)
-    assert not result.ok and result.message.startswith("enable not confirmed within 0.3 s by sp0_leg0")
+    assert not result.ok and result.message.startswith(
+        "enable not confirmed within 0.3 s by sp0_leg0"
+    )
     assert r.snap().mode is Mode.DISABLED
 
 
@@ -182,7 +221,13 @@ def test_the_guard_never_sends_a_bad_setpoint(rig, wait_until, leg_motion):
     r.move(r.snap().positions + 0.005, leg_motion=leg_motion)
     plan = r.driver._plan
     real = plan.sample
-    monkey = lambda t: (real(t)[0] + (0.2 if t > 0.1 else 0.0), real(t)[1])  # a broken interpolator
+
+    def monkey(t):  # a broken interpolator
+        return (
+            real(t)[0] + (0.2 if t > 0.1 else 0.0),
+            real(t)[1],
+        )
+
     plan.sample = monkey
     snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the guard")
     assert snap.latch.text.startswith("setpoint guard refused to send: setpoint of sp0_leg0")
@@ -197,8 +242,10 @@ def test_transient_send_failure_warns_persistent_one_holds(rig, wait_until):
     r.enable()
     r.bus.fill_tx_buffer()
     snap = wait_until(lambda: r.snap().latch and r.snap(), 1.0, "the transmit fault")
-    assert snap.latch.text.startswith("CAN transmit failed in 3 consecutive cycles (Failed to transmit: "
-                                      "No buffer space available")
+    assert snap.latch.text.startswith(
+        "CAN transmit failed in 3 consecutive cycles (Failed to transmit: "
+        "No buffer space available"
+    )
     r.bus.fill_tx_buffer(False)
     assert snap.counters["tx_failed"] > 0
 
@@ -237,8 +284,11 @@ def test_a_late_cycle_reads_the_frames_already_queued(config):
     # A cycle that starts after its deadline (a descheduled thread) must not judge feedback
     # that sits unread in the receive queue as stale.
     channel = f"late-{uuid.uuid4().hex[:8]}"
-    driver = LegDriver(driver_config({"channel": channel}, config), can.Bus(interface="virtual", channel=channel),
-                       owns_bus=True)
+    driver = LegDriver(
+        driver_config({"channel": channel}, config),
+        can.Bus(interface="virtual", channel=channel),
+        owns_bus=True,
+    )
     device = can.Bus(interface="virtual", channel=channel)
     try:
         lengths = np.linspace(0.40, 0.56, 24)
@@ -251,8 +301,11 @@ def test_a_late_cycle_reads_the_frames_already_queued(config):
         driver.close()
 
 
-def test_a_trajectory_sent_while_executing_is_refused_before_it_is_read(rig, wait_until, leg_motion, monkeypatch):
-    """Validation came before the busy check: a huge trajectory froze the loop, then replaced the motion."""
+def test_a_trajectory_sent_while_executing_is_refused_before_it_is_read(
+    rig, wait_until, leg_motion, monkeypatch
+):
+    """Validation came before the busy check: a huge trajectory froze the loop, then replaced the
+    motion."""
     from assembler_ros.driver import control
 
     r = rig()
@@ -266,7 +319,9 @@ def test_a_trajectory_sent_while_executing_is_refused_before_it_is_read(rig, wai
     assert r.snap().mode is Mode.EXECUTING and r.snap().goals[-1].goal_id == running
 
 
-def test_the_brake_after_a_frozen_loop_never_steps_past_what_the_actuators_can_do(rig, wait_until, leg_motion):
+def test_the_brake_after_a_frozen_loop_never_steps_past_what_the_actuators_can_do(
+    rig, wait_until, leg_motion
+):
     """A frozen control loop (here: a request that sleeps on its thread) while moving at speed:
     the first brake step was 0.5 v dt, 26.6 mm after a 2 s freeze, and the guard passed it."""
     from assembler_ros.driver.request_queue import Result
@@ -278,13 +333,19 @@ def test_the_brake_after_a_frozen_loop_never_steps_past_what_the_actuators_can_d
     wait_until(lambda: np.max(np.abs(r.snap().setpoint_velocities)) > 0.02, 1.0, "full speed")
     r.sent_setpoints()  # drop what came before
     r.driver._call(lambda now: time.sleep(0.3) or Result(True, "frozen"))
-    wait_until(lambda: r.snap().mode is not Mode.EXECUTING and not np.any(r.snap().setpoint_velocities), 2.0,
-               "braked to rest")
+    wait_until(
+        lambda: r.snap().mode is not Mode.EXECUTING and not np.any(r.snap().setpoint_velocities),
+        2.0,
+        "braked to rest",
+    )
     sent = r.sent_setpoints()
     steps = np.max(np.abs(np.diff(sent, axis=0)), axis=1)
     assert np.max(steps) <= r.config.velocity_max * r.config.step_interval_max + 1e-6
-    stop_distance = r.config.velocity_max ** 2 / (2 * r.config.acceleration_max)
-    assert np.max(np.abs(sent[-1] - sent[0])) <= stop_distance + r.config.velocity_max * r.config.period + 1e-6
+    stop_distance = r.config.velocity_max**2 / (2 * r.config.acceleration_max)
+    assert (
+        np.max(np.abs(sent[-1] - sent[0]))
+        <= stop_distance + r.config.velocity_max * r.config.period + 1e-6
+    )
 
 
 def test_a_start_far_from_the_measured_lengths_is_named_at_execute(rig, leg_motion):
@@ -322,10 +383,16 @@ def test_a_host_stall_delays_the_motion_instead_of_stopping_it(rig, wait_until, 
     assert snap.goals[-1].state is GoalState.SUCCEEDED, snap.goals[-1].text
     assert snap.latch is None and snap.counters["stalls"] >= 1
     sent = r.sent_setpoints()
-    assert np.max(np.abs(np.diff(sent, axis=0))) <= r.config.velocity_max * r.config.step_interval_max + 1e-6
+    assert (
+        np.max(np.abs(np.diff(sent, axis=0)))
+        <= r.config.velocity_max * r.config.step_interval_max + 1e-6
+    )
     r.sim.silence_feedback([0])
-    wait_until(lambda: r.snap().latch is not None and "ms old (limit 30 ms)" in r.snap().latch.text, 1.0,
-               "a silent device caught")
+    wait_until(
+        lambda: r.snap().latch is not None and "ms old (limit 30 ms)" in r.snap().latch.text,
+        1.0,
+        "a silent device caught",
+    )
 
 
 def idle_driver(config):
@@ -351,7 +418,9 @@ def test_execute_reads_the_published_snapshot_not_the_loops_state(config, leg_mo
         driver._hold = start  # again not published
         assert driver.execute().message == "not enabled (mode disabled): call enable first"
         driver._snapshot = driver._make_snapshot()
-        assert np.array_equal(driver.snapshot().hold, start) and driver.snapshot().hold is not start
+        assert (
+            np.array_equal(driver.snapshot().hold, start) and driver.snapshot().hold is not start
+        )
     finally:
         driver.close()
 

@@ -2,7 +2,13 @@
 
 import numpy as np
 
-from assembler_ros.can.protocol import ActuatorState, Fault, FeedbackFrame, LoadCellFrame, StatusFrame
+from assembler_ros.can.protocol import (
+    ActuatorState,
+    Fault,
+    FeedbackFrame,
+    LoadCellFrame,
+    StatusFrame,
+)
 from assembler_ros.driver.measurements import Measurements
 
 
@@ -14,7 +20,9 @@ def test_feedback_updates_positions_velocity_and_ages():
     m.update(FeedbackFrame(2, np.array([0.4801, 0.49, 0.4999]), timestamp=100.01), now=5.01)
     np.testing.assert_allclose(m.velocities[6:9], [0.01, 0.0, -0.01])
     np.testing.assert_allclose(m.positions[6:9], [0.4801, 0.49, 0.4999])
-    assert m.ages("feedback", 5.02)[6] == np.float64(5.02) - 5.01 and np.isinf(m.ages("feedback", 5.02)[0])
+    assert m.ages("feedback", 5.02)[6] == np.float64(5.02) - 5.01 and np.isinf(
+        m.ages("feedback", 5.02)[0]
+    )
     assert m.stamps["feedback"][7] == 100.01
 
 
@@ -27,11 +35,16 @@ def test_load_cells_and_status():
     faults = (Fault.NONE,) * 7 + (Fault.HEARTBEAT_TIMEOUT,)
     for g in range(3):
         m.update(StatusFrame(g, states, faults, 1.0), now=3.0)
-    assert m.describe_leg_state(7) == "quick_stop (heartbeat_timeout)" and m.describe_leg_state(0) == "enabled"
+    assert (
+        m.describe_leg_state(7) == "quick_stop (heartbeat_timeout)"
+        and m.describe_leg_state(0) == "enabled"
+    )
     assert not m.all_in_state(ActuatorState.ENABLED, since=0.0)
     for g in range(3):
         m.update(StatusFrame(g, (ActuatorState.ENABLED,) * 8, (Fault.NONE,) * 8, 1.0), now=4.0)
-    assert m.all_in_state(ActuatorState.ENABLED, since=3.5) and not m.all_in_state(ActuatorState.ENABLED, since=4.0)
+    assert m.all_in_state(ActuatorState.ENABLED, since=3.5) and not m.all_in_state(
+        ActuatorState.ENABLED, since=4.0
+    )
 
 
 def test_velocity_is_not_fooled_by_two_samples_microseconds_apart():
@@ -53,7 +66,9 @@ def test_velocity_is_not_fooled_by_two_samples_microseconds_apart():
 def test_velocity_starts_afresh_after_a_silence():
     m = Measurements()
     m.update(FeedbackFrame(0, np.full(3, 0.48), timestamp=10.0), now=1.0)
-    m.update(FeedbackFrame(0, np.full(3, 0.49), timestamp=11.0), now=2.0)  # 1 s later: no slope from it
+    m.update(
+        FeedbackFrame(0, np.full(3, 0.49), timestamp=11.0), now=2.0
+    )  # 1 s later: no slope from it
     assert m.velocities[0] == 0.0
     m.update(FeedbackFrame(0, np.full(3, 0.4901), timestamp=11.01), now=2.01)
     np.testing.assert_allclose(m.velocities[:3], 0.01)

@@ -18,7 +18,9 @@ def test_rate_jitter_and_work_from_recorded_cycles():
     assert s.cycles == 101 and s.window == 100
     assert s.rate_hz == pytest.approx(100.0)
     assert s.jitter_max == pytest.approx(0.002) and s.jitter_p50 == pytest.approx(0.0, abs=1e-12)
-    assert s.jitter_p99 == pytest.approx(np.percentile([0.002, 0.002, 0.0005, 0.0005] + [0.0] * 96, 99))
+    assert s.jitter_p99 == pytest.approx(
+        np.percentile([0.002, 0.002, 0.0005, 0.0005] + [0.0] * 96, 99)
+    )
     assert s.work_p99 == pytest.approx(0.0002)
     timer.overran(3)
     timer.reset(0.005)

@@ -55,7 +55,10 @@ class Stack:
 def _specs(**planner):
     specs = launch.stack("sim", launch.packaged_config_dir())
     extra = tuple((k, str(v)) for k, v in planner.items())
-    return [dataclasses.replace(s, overrides=s.overrides + extra) if s.name == "planner" else s for s in specs]
+    return [
+        dataclasses.replace(s, overrides=s.overrides + extra) if s.name == "planner" else s
+        for s in specs
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +115,10 @@ def _move(stack: Stack, goal: np.ndarray):
         stale, reason = _stopped_by_staleness(stack)
         if attempt == 2 or not stale:
             raise AssertionError(f"the motion ended with status {end}: {reason}\n{stack.tail()}")
-        warnings.warn(f"safety stop during the motion, re-planned from the measured pose: {reason}")
+        warnings.warn(
+            f"safety stop during the motion, re-planned from the measured pose: {reason}",
+            stacklevel=2,
+        )
         time.sleep(SETTLE)
 
 
@@ -129,8 +135,12 @@ def _leg_move(stack: Stack, trajectory: JointTrajectory) -> JointTrajectory:
     js = stack.client.joint_states.msg
     measured = dict(zip(js.name, js.position))
     start = [measured[n] for n in trajectory.joint_names]
-    return linear_leg_move(trajectory.joint_names, start, trajectory.points[0].positions,
-                           0.5 * load_config().velocity_max)
+    return linear_leg_move(
+        trajectory.joint_names,
+        start,
+        trajectory.points[0].positions,
+        0.5 * load_config().velocity_max,
+    )
 
 
 def test_plan_trajectory_then_execute_ends_at_the_planned_plates_with_the_planned_forces(stack):
@@ -138,19 +148,28 @@ def test_plan_trajectory_then_execute_ends_at_the_planned_plates_with_the_planne
     forces = []  # the state node's load cells vs model at the measured pose, during the motion
 
     def on_diagnostics(msg: DiagnosticArray):
-        forces.extend(float(next(kv.value for kv in s.values if kv.key == "max_difference_N"))
-                      for s in msg.status if s.name == "state: leg forces")
+        forces.extend(
+            float(next(kv.value for kv in s.values if kv.key == "max_difference_N"))
+            for s in msg.status
+            if s.name == "state: leg forces"
+        )
 
-    sub = client.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, STATE_QOS)
+    sub = client.node.create_subscription(
+        DiagnosticArray, "/diagnostics", on_diagnostics, STATE_QOS
+    )
     trajectory = _move(stack, GOAL)
     client.node.destroy_subscription(sub)
     time.sleep(SETTLE)
     planned = pose_array_to_plates(client.planned_plates.msg, 4, "planned")
-    measured = pose_array_to_plates(client.plates.wait(time.monotonic() - SETTLE, 5.0, "state/plates"), 4, "state")
+    measured = pose_array_to_plates(
+        client.plates.wait(time.monotonic() - SETTLE, 5.0, "state/plates"), 4, "state"
+    )
     dp = np.linalg.norm(measured[:, :3, 3] - planned[:, :3, 3], axis=1).max()
     da = max(rotation_angle(a[:3, :3].T @ b[:3, :3]) for a, b in zip(measured, planned))
     assert dp <= POSITION_TOL and da <= ANGLE_TOL, (dp, math.degrees(da))
-    efforts = np.array(client.joint_states.wait(time.monotonic() - SETTLE, 5.0, "joint_states").effort)
+    efforts = np.array(
+        client.joint_states.wait(time.monotonic() - SETTLE, 5.0, "joint_states").effort
+    )
     np.testing.assert_allclose(efforts, trajectory.points[-1].effort, atol=FORCE_TOL)
     assert forces and max(forces) <= FORCE_TOL, forces
 
@@ -158,7 +177,9 @@ def test_plan_trajectory_then_execute_ends_at_the_planned_plates_with_the_planne
 def test_latched_plan_reaches_a_subscriber_that_joins_late(stack):
     planned = stack.client.planned_trajectory.wait(-math.inf, 1.0, "the first plan")
     with StackClient("late_joiner") as late:
-        trajectory = late.planned_trajectory.wait(-math.inf, 10.0, "/planner/joint_trajectory (latched)")
+        trajectory = late.planned_trajectory.wait(
+            -math.inf, 10.0, "/planner/joint_trajectory (latched)"
+        )
         plates = late.planned_plates.wait(-math.inf, 10.0, "/planner/plates (latched)")
     assert len(trajectory.points) == len(planned.points) and len(trajectory.joint_names) == 24
     assert trajectory.points[-1].positions == planned.points[-1].positions
@@ -177,15 +198,31 @@ def _scale_quaternion(msg: PoseStamped, s: float) -> None:
 
 
 MALFORMED = {
-    "nan_goal": ("plan_pose", lambda: _spoiled(lambda m: setattr(m.pose.position, "x", math.nan)), "not finite"),
-    "non_unit_quaternion": ("plan_pose", lambda: _spoiled(lambda m: _scale_quaternion(m, 1.05)), "not 1 within"),
-    "wrong_frame": ("plan_pose", lambda: _spoiled(lambda m: setattr(m, "header", Header(frame_id="map"))),
-                    "frame_id is 'map'"),
-    "unreachable": ("plan_pose", lambda: GetPlan.Request(goal=pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
-                    "infeasible"),
-    "unreachable_trajectory": ("plan_trajectory",
-                               lambda: GetPlan.Request(goal=pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
-                               "goal_infeasible"),
+    "nan_goal": (
+        "plan_pose",
+        lambda: _spoiled(lambda m: setattr(m.pose.position, "x", math.nan)),
+        "not finite",
+    ),
+    "non_unit_quaternion": (
+        "plan_pose",
+        lambda: _spoiled(lambda m: _scale_quaternion(m, 1.05)),
+        "not 1 within",
+    ),
+    "wrong_frame": (
+        "plan_pose",
+        lambda: _spoiled(lambda m: setattr(m, "header", Header(frame_id="map"))),
+        "frame_id is 'map'",
+    ),
+    "unreachable": (
+        "plan_pose",
+        lambda: GetPlan.Request(goal=pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
+        "infeasible",
+    ),
+    "unreachable_trajectory": (
+        "plan_trajectory",
+        lambda: GetPlan.Request(goal=pose_stamped(np.array([3.0, 0, 4.0, 0, 0, 0]))),
+        "goal_infeasible",
+    ),
 }
 
 
@@ -199,19 +236,30 @@ def test_malformed_request_is_rejected_with_its_reason_and_the_nodes_stay_up(sta
 
 
 def _client(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "assembler_ros.client", *args], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "assembler_ros.client", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_the_command_line_client_calls_the_services_and_reads_topics(stack):
     goal = [str(v) for v in GOAL]
     out = _client("plan-pose", "--goal", *goal)
     assert out.returncode == 0, out.stderr
-    assert "optimal: max |force|" in out.stdout and "end effector (x y z m, rx ry rz rad):" in out.stdout
+    assert (
+        "optimal: max |force|" in out.stdout
+        and "end effector (x y z m, rx ry rz rad):" in out.stdout
+    )
     echo = _client("echo", "state/end_effector", "--count", "2")
-    assert echo.returncode == 0 and echo.stdout.count("geometry_msgs.msg.PoseStamped(") == 2, echo.stderr
+    assert echo.returncode == 0 and echo.stdout.count("geometry_msgs.msg.PoseStamped(") == 2, (
+        echo.stderr
+    )
     bad = _client("plan-pose", "--goal", "3", "0", "4", "0", "0", "0")
-    assert bad.returncode == 1 and bad.stderr.startswith("assembler_client: error: plan_pose failed: ")
+    assert bad.returncode == 1 and bad.stderr.startswith(
+        "assembler_client: error: plan_pose failed: "
+    )
     nan = _client("plan-pose", "--goal", "nan", "0", "2", "0", "0", "0")
     assert nan.returncode == 1 and "need 6 finite numbers" in nan.stderr
 
@@ -227,7 +275,9 @@ def test_killing_the_planner_mid_execution_leaves_the_driver_finishing_safely(st
     if end != 4 and stale:
         # a staleness stop (see _move), not the planner's death: the legs go back to the
         # planned start without a planner and the same planned trajectory runs again, planner dead
-        warnings.warn(f"safety stop during the motion, run again from its start: {reason}")
+        warnings.warn(
+            f"safety stop during the motion, run again from its start: {reason}", stacklevel=1
+        )
         client.enable(True)
         for again in (_leg_move(stack, trajectory), trajectory):
             client.send_trajectory(again)

@@ -1,4 +1,5 @@
-"""Forward kinematics (assembler_ros.core.fk): round trips, Jacobian, failures, the batched chain FK."""
+"""Forward kinematics (assembler_ros.core.fk): round trips, Jacobian, failures, the batched chain
+FK."""
 
 import dataclasses
 
@@ -6,7 +7,13 @@ import numpy as np
 import pytest
 
 from assembler_ros.core import fk
-from assembler_ros.core.fk import FK_TOL, FKStatus, chain_forward_kinematics, forward_kinematics, length_jacobian
+from assembler_ros.core.fk import (
+    FK_TOL,
+    FKStatus,
+    chain_forward_kinematics,
+    forward_kinematics,
+    length_jacobian,
+)
 from assembler_ros.core.kinematics import VALIDITY_TOL, leg_lengths, sp_margins
 from assembler_ros.core.transforms import make_transform, matrix_to_rotvec, rotvec_to_matrix
 
@@ -53,7 +60,9 @@ def unit(rng):
 
 def perturb(T, rng, dp, angle):
     """T moved by exactly dp m (random direction) and rotated by exactly ``angle`` rad."""
-    return make_transform(rotvec_to_matrix(angle * unit(rng)) @ T[:3, :3], T[:3, 3] + dp * unit(rng))
+    return make_transform(
+        rotvec_to_matrix(angle * unit(rng)) @ T[:3, :3], T[:3, 3] + dp * unit(rng)
+    )
 
 
 def pose_error(T_a, T_b):
@@ -85,7 +94,11 @@ def test_fk_inverts_ik(config, i, start):
     assert len(poses) >= 100
     for T in poses:
         lengths = leg_lengths(sp, T)
-        T_start = None if start == "rest" else perturb(T, rng, WARM_START_TRANSLATION, WARM_START_ROTATION)
+        T_start = (
+            None
+            if start == "rest"
+            else perturb(T, rng, WARM_START_TRANSLATION, WARM_START_ROTATION)
+        )
         result = forward_kinematics(sp, lengths, T_start)
         assert result.status is FKStatus.CONVERGED
         assert result.ok
@@ -101,7 +114,9 @@ def test_rest_lengths_give_rest_pose(config):
     for i in (0, 1):
         sp = config.sp(i)
         rest = sp.T_bottom_top_rest
-        result = forward_kinematics(sp, leg_lengths(sp, rest), perturb(rest, np.random.default_rng(i), 0.01, 0.05))
+        result = forward_kinematics(
+            sp, leg_lengths(sp, rest), perturb(rest, np.random.default_rng(i), 0.01, 0.05)
+        )
         assert result.status is FKStatus.CONVERGED
         dp, dr = pose_error(result.T_bottom_top, rest)
         assert dp < ROUND_TRIP_POS_TOL and dr < ROUND_TRIP_ROT_TOL
@@ -124,7 +139,7 @@ def test_length_jacobian_matches_finite_differences(config, i):
             d = np.zeros(6)
             d[k] = h
 
-            def moved(x):  # T -> [exp([omega]) R, p + v], x = (v, omega)
+            def moved(x, T=T):  # T -> [exp([omega]) R, p + v], x = (v, omega)
                 return make_transform(rotvec_to_matrix(x[3:]) @ T[:3, :3], T[:3, 3] + x[:3])
 
             fd[:, k] = (leg_lengths(sp, moved(d)) - leg_lengths(sp, moved(-d))) / (2 * h)
@@ -140,7 +155,9 @@ def check_honest_result(sp, result, lengths, T_start):
     assert result.status in (FKStatus.CONVERGED, FKStatus.CONVERGED_FALLBACK, FKStatus.FAILED)
     assert_rigid(result.T_bottom_top)
     # The reported residual is the true residual of the returned pose.
-    assert max_length_error(sp, result.T_bottom_top, lengths) == pytest.approx(result.residual, rel=1e-9, abs=1e-15)
+    assert max_length_error(sp, result.T_bottom_top, lengths) == pytest.approx(
+        result.residual, rel=1e-9, abs=1e-15
+    )
     if result.ok:
         assert result.residual < FK_TOL
     else:
@@ -177,15 +194,20 @@ def test_impossible_lengths_fail_without_reset(config):
     lengths[0] = 0.05
     # No pose realises these: |t1 - b1| <= |t1 - t0| + |t0 - b0| + |b0 - b1| (triangle
     # inequality on rigid plates), and that bound is far below leg 1's 0.58 m.
-    reach = (np.linalg.norm(sp.joints_top[1] - sp.joints_top[0]) + lengths[0]
-             + np.linalg.norm(sp.joints_bottom[1] - sp.joints_bottom[0]))
+    reach = (
+        np.linalg.norm(sp.joints_top[1] - sp.joints_top[0])
+        + lengths[0]
+        + np.linalg.norm(sp.joints_bottom[1] - sp.joints_bottom[0])
+    )
     assert reach < lengths[1] - 0.1
     for T_start in (None, perturb(sp.T_bottom_top_rest, np.random.default_rng(5), 0.01, 0.05)):
         result = forward_kinematics(sp, lengths, T_start)
         assert result.status is FKStatus.FAILED
         assert not result.ok
         assert result.residual > FK_TOL
-        assert max_length_error(sp, result.T_bottom_top, lengths) == pytest.approx(result.residual, rel=1e-9)
+        assert max_length_error(sp, result.T_bottom_top, lengths) == pytest.approx(
+            result.residual, rel=1e-9
+        )
         assert not np.allclose(result.T_bottom_top, sp.T_bottom_top_rest, atol=1e-6)
         assert_rigid(result.T_bottom_top)
 
@@ -225,16 +247,24 @@ def test_chain_fk_equals_fk_sp_by_sp(config):
         sps = config.sps
         targets = [random_valid_poses(sp, rng, 1)[0] for sp in sps]
         lengths = np.array([leg_lengths(sp, T) for sp, T in zip(sps, targets)])
-        starts = np.array([perturb(T, rng, WARM_START_TRANSLATION, WARM_START_ROTATION) for T in targets])
+        starts = np.array(
+            [perturb(T, rng, WARM_START_TRANSLATION, WARM_START_ROTATION) for T in targets]
+        )
         if c % 3 == 1:  # a far start: Newton alone does not always make it
-            starts[1] = make_transform(rotvec_to_matrix(FAR_START_ANGLE * unit(rng)), sps[1].T_bottom_top_rest[:3, 3])
+            starts[1] = make_transform(
+                rotvec_to_matrix(FAR_START_ANGLE * unit(rng)), sps[1].T_bottom_top_rest[:3, 3]
+            )
         if c % 3 == 2:
             lengths[2] = impossible_lengths()
         batched = chain_forward_kinematics(sps, lengths, starts)
         assert len(batched) == len(sps)
         for sp, lj, start, b in zip(sps, lengths, starts, batched):
             alone = forward_kinematics(sp, lj, start)
-            assert (b.status, b.iterations, b.residual) == (alone.status, alone.iterations, alone.residual)
+            assert (b.status, b.iterations, b.residual) == (
+                alone.status,
+                alone.iterations,
+                alone.residual,
+            )
             np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
             check_honest_result(sp, b, lj, start)
             statuses.add(b.status)
@@ -271,13 +301,24 @@ def test_chain_fk_with_a_singular_sp_in_the_batch_equals_sp_by_sp(config):
     sps = [config.sp(0), degenerate, config.sp(2)]
     rng = np.random.default_rng(9)
     targets = [random_valid_poses(sp, rng, 1)[0] for sp in (sps[0], sps[2])]
-    lengths = np.array([leg_lengths(sps[0], targets[0]), np.full(6, 0.45), leg_lengths(sps[2], targets[1])])
-    starts = np.array([perturb(targets[0], rng, 0.01, 0.05), sps[1].T_bottom_top_rest,
-                       perturb(targets[1], rng, 0.01, 0.05)])
+    lengths = np.array(
+        [leg_lengths(sps[0], targets[0]), np.full(6, 0.45), leg_lengths(sps[2], targets[1])]
+    )
+    starts = np.array(
+        [
+            perturb(targets[0], rng, 0.01, 0.05),
+            sps[1].T_bottom_top_rest,
+            perturb(targets[1], rng, 0.01, 0.05),
+        ]
+    )
     batched = chain_forward_kinematics(sps, lengths, starts)
     for sp, lj, start, b in zip(sps, lengths, starts, batched):
         alone = forward_kinematics(sp, lj, start)
-        assert (b.status, b.iterations, b.residual) == (alone.status, alone.iterations, alone.residual)
+        assert (b.status, b.iterations, b.residual) == (
+            alone.status,
+            alone.iterations,
+            alone.residual,
+        )
         np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
     assert batched[0].status is FKStatus.CONVERGED and batched[2].status is FKStatus.CONVERGED
     _, steps, _ = fk._newton(sps, lengths, starts)

@@ -13,7 +13,9 @@ WARM_TRANSLATION = 0.005  # m: warm start this far (per component, at most) from
 WARM_ROTATION = 0.02  # rad: and rotated by up to this
 OUT_OF_RANGE = 0.05  # m beyond a leg bound: no valid pose has such lengths
 OBJECTIVE_TOL = 1e-9  # m^2: N1's squared residual vs a known valid pose's
-LIFT_SPREAD = 1e-6  # m: the rest legs differ by ~1e-7 (joint tables rounded), so a lift has them this close
+LIFT_SPREAD = (
+    1e-6  # m: the rest legs differ by ~1e-7 (joint tables rounded), so a lift has them this close
+)
 NEAR_BOUND_TOL = 1e-5  # m: N1's legs end this close to L_max (no worse than the lift)
 
 
@@ -25,11 +27,14 @@ def nearby(rng, T):
     """T moved by a small random rigid motion: a warm start near it."""
     axis = rng.normal(size=3)
     R = rotvec_to_matrix(axis / np.linalg.norm(axis) * rng.uniform(0, WARM_ROTATION))
-    return make_transform(R @ T[:3, :3], T[:3, 3] + rng.uniform(-WARM_TRANSLATION, WARM_TRANSLATION, 3))
+    return make_transform(
+        R @ T[:3, :3], T[:3, 3] + rng.uniform(-WARM_TRANSLATION, WARM_TRANSLATION, 3)
+    )
 
 
 def vertical_lift(sp, length):
-    """The rest pose lifted straight up until its longest leg has ``length`` (bisection on height)."""
+    """The rest pose lifted straight up until its longest leg has ``length`` (bisection on
+    height)."""
     lo, hi = 0.0, 1.0
     rest = sp.T_bottom_top_rest
     for _ in range(200):

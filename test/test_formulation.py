@@ -7,7 +7,6 @@ import pytest
 from assembler_ros.core.formulation import OptOptions, Step, initial_forces, refine
 from assembler_ros.core.statics import leg_forces
 
-
 # --- refinement scheme (3.4.4) with a fake solver ----------------------------------------
 
 
@@ -61,8 +60,15 @@ def test_refine_two_infeasible_in_a_row_stop(config):
 
 def test_refine_infeasible_streak_broken_by_progress(config):
     """Infeasible, max-iter, infeasible: not two in a row, so the solve goes on."""
-    fake = FakeSolver(["Infeasible_Problem_Detected", "Maximum_Iterations_Exceeded",
-                       "Infeasible_Problem_Detected", "Solve_Succeeded"], iterations=30)
+    fake = FakeSolver(
+        [
+            "Infeasible_Problem_Detected",
+            "Maximum_Iterations_Exceeded",
+            "Infeasible_Problem_Detected",
+            "Solve_Succeeded",
+        ],
+        iterations=30,
+    )
     _, _, converged = refine(fake, initial_plates(config), OptOptions())
     assert converged
     assert len(fake.calls) == 4
@@ -70,7 +76,9 @@ def test_refine_infeasible_streak_broken_by_progress(config):
 
 def test_refine_errors_halve_k_and_give_up(config):
     options = OptOptions()
-    fake = FakeSolver(["Maximum_Iterations_Exceeded"] + ["Restoration_Failed"] * 20, iterations=None)
+    fake = FakeSolver(
+        ["Maximum_Iterations_Exceeded"] + ["Restoration_Failed"] * 20, iterations=None
+    )
     plates = initial_plates(config)
     step, used, converged = refine(fake, plates, options)
     assert not converged
@@ -108,8 +116,13 @@ def test_refine_error_first_returns_initial_plates(config):
     assert step.forces is None  # no run gave usable forces
 
 
-STATUSES = ["Maximum_Iterations_Exceeded", "Infeasible_Problem_Detected", "Restoration_Failed",
-            "Error_In_Step_Computation", "Solve_Succeeded"]
+STATUSES = [
+    "Maximum_Iterations_Exceeded",
+    "Infeasible_Problem_Detected",
+    "Restoration_Failed",
+    "Error_In_Step_Computation",
+    "Solve_Succeeded",
+]
 N_SCRIPTS = 200  # random status scripts
 SCRIPT_WEIGHTS = [0.6, 0.1, 0.15, 0.1, 0.05]
 
@@ -119,14 +132,20 @@ def test_refine_total_never_exceeds_budget(config):
     rng = np.random.default_rng(7)
     plates = initial_plates(config)
     for _ in range(N_SCRIPTS):
-        options = OptOptions(max_iterations=int(rng.integers(1, 3000)), refine_every=int(rng.integers(1, 700)))
+        options = OptOptions(
+            max_iterations=int(rng.integers(1, 3000)), refine_every=int(rng.integers(1, 700))
+        )
         script = list(rng.choice(STATUSES, size=50, p=SCRIPT_WEIGHTS))
         budgets, reported = [], []
 
-        def solve_once(p, max_iter):
+        def solve_once(p, max_iter, *, script=script, budgets=budgets, reported=reported):
             status = script[len(budgets) % len(script)]
             budgets.append(max_iter)
-            its = max_iter if status == "Maximum_Iterations_Exceeded" else int(rng.integers(0, max_iter + 1))
+            its = (
+                max_iter
+                if status == "Maximum_Iterations_Exceeded"
+                else int(rng.integers(0, max_iter + 1))
+            )
             reported.append(its)
             return Step(p, None, status, its)
 

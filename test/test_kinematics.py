@@ -29,8 +29,22 @@ REST = [0.0, 0.0, 0.5069351, 0.0, 0.0, 0.0]  # TAA of every SP at rest
 
 # NOTES.md single-SP references: TAA -> leg lengths (m).
 REFERENCE_LENGTHS = {
-    (0.03, -0.02, 0.49, 0.08, -0.05, 0.10): [0.460649, 0.475585, 0.480444, 0.463646, 0.447145, 0.465021],
-    (-0.06, 0.04, 0.46, -0.15, 0.20, -0.10): [0.441268, 0.411594, 0.398089, 0.459922, 0.489755, 0.444761],
+    (0.03, -0.02, 0.49, 0.08, -0.05, 0.10): [
+        0.460649,
+        0.475585,
+        0.480444,
+        0.463646,
+        0.447145,
+        0.465021,
+    ],
+    (-0.06, 0.04, 0.46, -0.15, 0.20, -0.10): [
+        0.441268,
+        0.411594,
+        0.398089,
+        0.459922,
+        0.489755,
+        0.444761,
+    ],
 }
 
 
@@ -45,14 +59,18 @@ def margins_by_hand(sp, T):
     """Eqs. 8-12 leg by leg from the paper's definitions; name -> list over legs."""
     R, p = T[:3, :3], T[:3, 3]
     R0, p0 = sp.T_bottom_top_rest[:3, :3], sp.T_bottom_top_rest[:3, 3]
-    out = {k: [] for k in ("leg_length_min", "leg_length_max", "bottom_angle", "top_angle", "leg_up")}
+    out = {
+        k: [] for k in ("leg_length_min", "leg_length_max", "bottom_angle", "top_angle", "leg_up")
+    }
     for b, t in zip(sp.joints_bottom, sp.joints_top):
         L = R @ t + p - b
         L_rest = R0 @ t + p0 - b
         n = math.sqrt(L @ L)
         out["leg_length_min"].append(n - L_MIN)  # eq. 8
         out["leg_length_max"].append(L_MAX - n)
-        out["bottom_angle"].append(L @ L_rest / (n * math.sqrt(L_rest @ L_rest)) - COS_THETA_MAX)  # eq. 9
+        out["bottom_angle"].append(
+            L @ L_rest / (n * math.sqrt(L_rest @ L_rest)) - COS_THETA_MAX
+        )  # eq. 9
         RL = R @ L_rest
         out["top_angle"].append(L @ RL / (n * math.sqrt(RL @ RL)) - COS_THETA_MAX)  # eq. 10
         out["leg_up"].append(L[2])  # eq. 11
@@ -88,7 +106,9 @@ def test_ik_is_frame_consistent(config, random_valid_stack):
                 t_base = Tt[:3, :3] @ t + Tt[:3, 3]
                 L = rel[:3, :3] @ t + rel[:3, 3] - b  # SP frame
                 np.testing.assert_allclose(leg_vectors(sp, rel)[j], L, rtol=0, atol=MARGIN_TOL)
-                np.testing.assert_allclose(Tb[:3, :3] @ L, t_base - b_base, rtol=0, atol=MARGIN_TOL)
+                np.testing.assert_allclose(
+                    Tb[:3, :3] @ L, t_base - b_base, rtol=0, atol=MARGIN_TOL
+                )
                 assert abs(lengths[i, j] - np.linalg.norm(t_base - b_base)) < MARGIN_TOL
 
 
@@ -98,12 +118,18 @@ def test_sp_margins_match_eqs_8_to_12(config):
     for i in (0, 1):
         sp = config.sp(i)
         for _ in range(200):
-            taa = np.r_[rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.5, 0.7), Rotation.random(random_state=rng).as_rotvec()]
+            taa = np.r_[
+                rng.uniform(-0.3, 0.3, 2),
+                rng.uniform(-0.5, 0.7),
+                Rotation.random(random_state=rng).as_rotvec(),
+            ]
             T = taa_to_transform(taa)
             got, want = sp_margins(sp, T), margins_by_hand(sp, T)
             assert set(got) == set(want)
             for name in want:
-                np.testing.assert_allclose(got[name], want[name], rtol=0, atol=MARGIN_TOL, err_msg=name)
+                np.testing.assert_allclose(
+                    got[name], want[name], rtol=0, atol=MARGIN_TOL, err_msg=name
+                )
 
 
 def test_rest_stack_is_valid(config):
@@ -125,8 +151,18 @@ CASES = {
         {"bottom_angle": range(6), "top_angle": range(6)},
         ["leg_length_min", "leg_length_max", "leg_up"],
     ),
-    "sideways_tilted_with_legs": (0, [0.4, 0, 0.3, 0, 0.6, 0], {"bottom_angle": [0, 1]}, ["top_angle"]),
-    "tilted_against_legs": (0, [0.2, 0, 0.45, 0, -0.6, 0], {"top_angle": range(6)}, ["bottom_angle"]),
+    "sideways_tilted_with_legs": (
+        0,
+        [0.4, 0, 0.3, 0, 0.6, 0],
+        {"bottom_angle": [0, 1]},
+        ["top_angle"],
+    ),
+    "tilted_against_legs": (
+        0,
+        [0.2, 0, 0.45, 0, -0.6, 0],
+        {"top_angle": range(6)},
+        ["bottom_angle"],
+    ),
     "rot_70_x": (
         2,
         [0, 0, 0.5069351, math.radians(70), 0, 0],
@@ -159,8 +195,14 @@ def test_length_margins_are_signed_distances(config):
     for z, name, bound in ((0.62, "leg_length_max", L_MAX), (0.40, "leg_length_min", L_MIN)):
         T = taa_to_transform(np.array([0, 0, z, 0, 0, 0.0]))
         lengths = np.linalg.norm(leg_vectors(sp, T), axis=1)
-        found = [v for v in kinematic_violations(config, stack_with(config, 1, [0, 0, z, 0, 0, 0])) if v.constraint == name]
-        np.testing.assert_allclose([v.margin for v in found], -np.abs(lengths - bound), rtol=0, atol=MARGIN_TOL)
+        found = [
+            v
+            for v in kinematic_violations(config, stack_with(config, 1, [0, 0, z, 0, 0, 0]))
+            if v.constraint == name
+        ]
+        np.testing.assert_allclose(
+            [v.margin for v in found], -np.abs(lengths - bound), rtol=0, atol=MARGIN_TOL
+        )
 
 
 def test_rotation_margins_use_diagonal(config):
@@ -168,7 +210,9 @@ def test_rotation_margins_use_diagonal(config):
     found = kinematic_violations(config, stack_with(config, 2, CASES["rot_70_x"][1]))
     margins = {v.constraint: v.margin for v in found if v.constraint.startswith("plate_rotation")}
     expected = math.cos(math.radians(70)) - COS_THETA_R_MAX
-    assert margins == pytest.approx({"plate_rotation_y": expected, "plate_rotation_z": expected}, abs=MARGIN_TOL)
+    assert margins == pytest.approx(
+        {"plate_rotation_y": expected, "plate_rotation_z": expected}, abs=MARGIN_TOL
+    )
 
 
 @pytest.mark.parametrize("delta, flagged", [(0.5 * VALIDITY_TOL, False), (2 * VALIDITY_TOL, True)])

@@ -46,9 +46,15 @@ def fake(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
     def specs(**behaviours):
-        return [launch.NodeSpec(name, "fake_node", tmp_path / "params.yaml",
-                                (("name", name), ("behaviour", behaviours.get(name, "normal"))))
-                for name in ("leg_driver", "state", "planner")]
+        return [
+            launch.NodeSpec(
+                name,
+                "fake_node",
+                tmp_path / "params.yaml",
+                (("name", name), ("behaviour", behaviours.get(name, "normal"))),
+            )
+            for name in ("leg_driver", "state", "planner")
+        ]
 
     return specs
 
@@ -88,7 +94,10 @@ def test_the_leg_driver_is_signalled_first_and_the_rest_at_once(fake):
     codes = running.stop()
     assert codes == {"leg_driver": 0, "state": 0, "planner": 0}, out.text
     assert "[launch] stopping: SIGINT to leg_driver, planner, state" in out.text, out.text
-    assert "[planner] planner got SIGINT" in out.text and "[leg_driver] leg_driver got SIGINT" in out.text
+    assert (
+        "[planner] planner got SIGINT" in out.text
+        and "[leg_driver] leg_driver got SIGINT" in out.text
+    )
 
 
 def test_a_hung_planner_does_not_delay_the_leg_drivers_brake(fake):
@@ -98,8 +107,9 @@ def test_a_hung_planner_does_not_delay_the_leg_drivers_brake(fake):
     _wait_up(out)
     codes = running.stop(timeout=2.0)
     assert codes["leg_driver"] == 0 and codes["planner"] == -signal.SIGTERM, out.text
-    assert out.text.index("[launch] leg_driver stopped (exit 0)") < \
-        out.text.index("[launch] planner still running 2 s after SIGINT"), out.text
+    assert out.text.index("[launch] leg_driver stopped (exit 0)") < out.text.index(
+        "[launch] planner still running 2 s after SIGINT"
+    ), out.text
 
 
 def test_a_node_that_ignores_sigint_gets_sigterm(fake):
@@ -144,10 +154,17 @@ def test_a_dead_leg_driver_stops_the_rest(fake):
 def test_stack_variants_and_bad_arguments(tmp_path):
     config = launch.packaged_config_dir()
     sim = {s.name: s for s in launch.stack("sim", config)}
-    assert dict(sim["leg_driver"].overrides) == {"interface": "virtual", "channel": "assembler", "simulate": "true"}
+    assert dict(sim["leg_driver"].overrides) == {
+        "interface": "virtual",
+        "channel": "assembler",
+        "simulate": "true",
+    }
     hardware = {s.name: s for s in launch.stack("hardware", config, channel="can1")}
-    assert dict(hardware["leg_driver"].overrides) == {"interface": "socketcan", "channel": "can1",
-                                                      "simulate": "false"}
+    assert dict(hardware["leg_driver"].overrides) == {
+        "interface": "socketcan",
+        "channel": "can1",
+        "simulate": "false",
+    }
     robot = launch.stack("sim", config, assembler_config=tmp_path / "robot.yaml")
     assert all(("assembler_config", str(tmp_path / "robot.yaml")) in s.overrides for s in robot)
     assert hardware["planner"].command()[-2:] == ["--params-file", str(config / "planner.yaml")]
@@ -158,8 +175,12 @@ def test_stack_variants_and_bad_arguments(tmp_path):
 
 
 def test_a_missing_parameter_file_is_a_clear_error(tmp_path):
-    out = subprocess.run([sys.executable, str(ROOT / "launch" / "sim.py"), "--config-dir", str(tmp_path)],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "launch" / "sim.py"), "--config-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2 and "leg_driver.yaml not found" in out.stderr
     assert "Traceback" not in out.stderr
 
@@ -169,8 +190,12 @@ def test_a_missing_parameter_file_is_a_clear_error(tmp_path):
 def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_path):
     log = tmp_path / "launch.log"
     with log.open("w") as out:
-        script = subprocess.Popen([sys.executable, str(ROOT / "launch" / "sim.py")], stdout=out,
-                                  stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        script = subprocess.Popen(
+            [sys.executable, str(ROOT / "launch" / "sim.py")],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
         try:
             with StackClient("ctrl_c_client") as client:
                 client.wait_ready(READY)
@@ -192,11 +217,33 @@ def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_pat
 @pytest.mark.slow
 def test_the_main_job_moves_the_simulated_robot_to_the_goal(tmp_path):
     # README command 1, on a goal a few seconds from rest (the default bent-over one takes ~25 s)
-    out = subprocess.run([sys.executable, "-m", "assembler_ros.main_job", "--goal", "0.06", "-0.04", "1.98", "0.12",
-                          "-0.08", "0.05", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "assembler_ros.main_job",
+            "--goal",
+            "0.06",
+            "-0.04",
+            "1.98",
+            "0.12",
+            "-0.08",
+            "0.05",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
-    for line in ("[2/5] plan_pose: optimal", "[4/5] trajectory: accepted as goal", "execution: SUCCEEDED",
-                 "GOAL REACHED", "stack stopped: leg_driver exit 0, state exit 0, planner exit 0"):
+    for line in (
+        "[2/5] plan_pose: optimal",
+        "[4/5] trajectory: accepted as goal",
+        "execution: SUCCEEDED",
+        "GOAL REACHED",
+        "stack stopped: leg_driver exit 0, state exit 0, planner exit 0",
+    ):
         assert line in out.stdout, out.stdout
     assert (tmp_path / "forces.png").stat().st_size > 10_000
     assert "safe stop from hold" in out.stdout

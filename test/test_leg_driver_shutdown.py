@@ -46,32 +46,70 @@ def call(client, wait_until, srv_type, name, request):
     return future.result()
 
 
-@pytest.mark.parametrize("sig, moving", [(signal.SIGTERM, True), (signal.SIGINT, False)], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize(
+    "sig, moving", [(signal.SIGTERM, True), (signal.SIGINT, False)], ids=["SIGTERM", "SIGINT"]
+)
 def test_signal_runs_the_safe_stop_in_finally(client, wait_until, sig, moving):
     ns = f"/shutdown_{uuid.uuid4().hex[:8]}"
-    proc = subprocess.Popen([sys.executable, "-m", "assembler_ros.nodes.leg_driver", "--ros-args", "-r", f"__ns:={ns}",
-                             "-p", "simulate:=true", "-p", f"channel:={ns}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "assembler_ros.nodes.leg_driver",
+            "--ros-args",
+            "-r",
+            f"__ns:={ns}",
+            "-p",
+            "simulate:=true",
+            "-p",
+            f"channel:={ns}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         states, status = [], []
         client.create_subscription(JointState, f"{ns}/joint_states", states.append, 10)
-        client.create_subscription(GoalStatusArray, f"{ns}/leg_driver/status", status.append,
-                                   QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        client.create_subscription(
+            GoalStatusArray,
+            f"{ns}/leg_driver/status",
+            status.append,
+            QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL),
+        )
         enable = client.create_client(SetBool, f"{ns}/leg_driver/enable")
         wait_until(enable.service_is_ready, 20.0, "the leg_driver process")
         wait_until(lambda: states, 5.0, "joint_states")
-        response = call(client, wait_until, SetBool, f"{ns}/leg_driver/enable", SetBool.Request(data=True))
+        response = call(
+            client, wait_until, SetBool, f"{ns}/leg_driver/enable", SetBool.Request(data=True)
+        )
         assert response.success, response.message
         if moving:
             here = np.array(states[-1].position)
             publisher = client.create_publisher(JointTrajectory, f"{ns}/leg_driver/trajectory", 10)
-            wait_until(lambda: publisher.get_subscription_count() > 0, 5.0, "the trajectory subscription")
-            publisher.publish(JointTrajectory(joint_names=list(LEG_NAMES), points=[
-                JointTrajectoryPoint(positions=list(here), time_from_start=Duration()),
-                JointTrajectoryPoint(positions=list(here + 0.02), time_from_start=Duration(sec=2))]))
+            wait_until(
+                lambda: publisher.get_subscription_count() > 0, 5.0, "the trajectory subscription"
+            )
+            publisher.publish(
+                JointTrajectory(
+                    joint_names=list(LEG_NAMES),
+                    points=[
+                        JointTrajectoryPoint(positions=list(here), time_from_start=Duration()),
+                        JointTrajectoryPoint(
+                            positions=list(here + 0.02), time_from_start=Duration(sec=2)
+                        ),
+                    ],
+                )
+            )
             wait_until(lambda: status and status[-1].status_list, 5.0, "the trajectory accepted")
-            assert call(client, wait_until, Trigger, f"{ns}/leg_driver/execute", Trigger.Request()).success
-            wait_until(lambda: status[-1].status_list[-1].status == GoalStatus.STATUS_EXECUTING, 5.0, "executing")
+            assert call(
+                client, wait_until, Trigger, f"{ns}/leg_driver/execute", Trigger.Request()
+            ).success
+            wait_until(
+                lambda: status[-1].status_list[-1].status == GoalStatus.STATUS_EXECUTING,
+                5.0,
+                "executing",
+            )
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=15)
     finally:
@@ -80,4 +118,7 @@ def test_signal_runs_the_safe_stop_in_finally(client, wait_until, sig, moving):
             proc.communicate()
     assert proc.returncode == 0, err
     before = "executing" if moving else "hold"
-    assert f"leg_driver: safe stop from {before}: at rest, actuators disabled (they hold unpowered)" in err
+    assert (
+        f"leg_driver: safe stop from {before}: at rest, actuators disabled (they hold unpowered)"
+        in err
+    )

@@ -18,7 +18,9 @@ def test_members_equal_and_hash_as_their_strings():
 
 def test_the_cli_offers_exactly_the_enums_choices():
     sub = _parser()._subparsers._group_actions[0].choices
-    choices = {name: {a.dest: a.choices for a in p._actions if a.choices} for name, p in sub.items()}
+    choices = {
+        name: {a.dest: a.choices for a in p._actions if a.choices} for name, p in sub.items()
+    }
     assert tuple(choices["trajectory"]["method"]) == values(Method)
     assert tuple(choices["pose"]["formulation"]) == values(Formulation)
     assert tuple(choices["pose"]["init"]) == values(Initialiser)
@@ -26,5 +28,7 @@ def test_the_cli_offers_exactly_the_enums_choices():
 
 
 def test_an_unknown_method_is_refused_by_name(config):
-    with pytest.raises(ValueError, match=r"method must be one of \('naive', 'trust', 'auto'\), got 'fast'"):
+    with pytest.raises(
+        ValueError, match=r"method must be one of \('naive', 'trust', 'auto'\), got 'fast'"
+    ):
         plan(config, np.zeros(6), config.rest_plates(), PlanSettings(method="fast"))

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from assembler_ros import batch
-
 from assembler_ros.core import datasets, multistart
 from assembler_ros.core.chain import decompose
 from assembler_ros.core.kinematics import end_effector_error
@@ -25,8 +24,11 @@ N_PERTURB = 50  # random perturbations checked
 MAX_STARTS = 6  # K from 1 to this
 
 UNROTATED_GOAL = np.array([0.05, -0.02, 2.0, 0.0, 0.0, 0.0])
-ROTATED_GOAL = np.array([0.1907, -0.0796, 1.8452, -0.3349, 0.7096, -1.7021])  # first same-SP try accepted
-# A Repeated dataset goal whose first same-SP try is rejected (too tilted): the reflected try is chosen.
+ROTATED_GOAL = np.array(
+    [0.1907, -0.0796, 1.8452, -0.3349, 0.7096, -1.7021]
+)  # first same-SP try accepted
+# A Repeated dataset goal whose first same-SP try is rejected (too tilted): the reflected try is
+# chosen.
 REFLECTED_GOAL = np.array([1.3107, -0.1681, 1.1154, 1.3309, -1.2141, 2.172])
 
 
@@ -50,8 +52,11 @@ def test_goal_fixtures_cover_both_same_sp_tries(config):
 
 
 @pytest.mark.parametrize("init", ["same", "sik"])
-@pytest.mark.parametrize("goal", [UNROTATED_GOAL, ROTATED_GOAL, REFLECTED_GOAL],
-                         ids=["unrotated", "rotated", "reflected"])
+@pytest.mark.parametrize(
+    "goal",
+    [UNROTATED_GOAL, ROTATED_GOAL, REFLECTED_GOAL],
+    ids=["unrotated", "rotated", "reflected"],
+)
 def test_initial_stack_names_and_order(config, goal, init):
     for k in range(1, MAX_STARTS + 1):
         stacks = initial_stacks(config, PoseRequest(goal, init=init, starts=k))
@@ -60,8 +65,11 @@ def test_initial_stack_names_and_order(config, goal, init):
         assert names[0] == init  # K = 1 gives just the init
 
 
-@pytest.mark.parametrize("goal", [UNROTATED_GOAL, ROTATED_GOAL, REFLECTED_GOAL],
-                         ids=["unrotated", "rotated", "reflected"])
+@pytest.mark.parametrize(
+    "goal",
+    [UNROTATED_GOAL, ROTATED_GOAL, REFLECTED_GOAL],
+    ids=["unrotated", "rotated", "reflected"],
+)
 def test_initial_stacks_content(config, goal):
     stacks = dict(initial_stacks(config, PoseRequest(goal, starts=MAX_STARTS)))
     T_goal = taa_to_transform(goal)
@@ -70,8 +78,12 @@ def test_initial_stacks_content(config, goal):
         np.testing.assert_allclose(plates[0], np.eye(4), rtol=0, atol=PLATE_TOL)
         if name.startswith("same"):
             assert max(end_effector_error(plates[-1], T_goal)) < GOAL_TOL, name
-    np.testing.assert_allclose(stacks["same"], same_sp_init(config, goal).T_base_plate, rtol=0, atol=PLATE_TOL)
-    np.testing.assert_allclose(stacks["sik"], sik_init(config, goal).T_base_plate, rtol=0, atol=PLATE_TOL)
+    np.testing.assert_allclose(
+        stacks["same"], same_sp_init(config, goal).T_base_plate, rtol=0, atol=PLATE_TOL
+    )
+    np.testing.assert_allclose(
+        stacks["sik"], sik_init(config, goal).T_base_plate, rtol=0, atol=PLATE_TOL
+    )
     if "same_reflected" in stacks or "same_first" in stacks:  # the other try is a different stack
         other = stacks.get("same_reflected", stacks.get("same_first"))
         assert not np.allclose(other, stacks["same"])
@@ -79,8 +91,11 @@ def test_initial_stacks_content(config, goal):
 
 def test_random_starts_follow_the_seed(config):
     def randoms(seed):
-        return [p for name, p in initial_stacks(config, PoseRequest(ROTATED_GOAL, starts=5, seed=seed))
-                if name.startswith("random")]
+        return [
+            p
+            for name, p in initial_stacks(config, PoseRequest(ROTATED_GOAL, starts=5, seed=seed))
+            if name.startswith("random")
+        ]
 
     a, b, c = randoms(1), randoms(1), randoms(2)
     assert len(a) == 2
@@ -123,8 +138,12 @@ def fake(result, name, valid, max_force):
 
 
 def test_best_of_lowest_valid(real_result):
-    results = [fake(real_result, "a", True, 300.0), fake(real_result, "b", False, 10.0),
-               fake(real_result, "c", True, 250.0), fake(real_result, "d", True, 400.0)]
+    results = [
+        fake(real_result, "a", True, 300.0),
+        fake(real_result, "b", False, 10.0),
+        fake(real_result, "c", True, 250.0),
+        fake(real_result, "d", True, 400.0),
+    ]
     assert best_of(results).start == "c"  # "b" is lower but invalid
 
 
@@ -166,4 +185,6 @@ def test_solve_in_parallel_processes_matches_serial(config):
         assert p.status == s.status
         assert p.max_force == pytest.approx(s.max_force, abs=PARALLEL_TOL)
         # Order preserved: each answer ends at its own goal.
-        assert max(end_effector_error(p.report.T_base_plate[-1], taa_to_transform(goal))) < GOAL_TOL
+        assert (
+            max(end_effector_error(p.report.T_base_plate[-1], taa_to_transform(goal))) < GOAL_TOL
+        )

@@ -12,8 +12,12 @@ import pytest
 from assembler_ros.core import datasets, opt
 from assembler_ros.core.config import ConfigError
 from assembler_ros.core.evaluation import evaluate
-from assembler_ros.core.kinematics import LEG_CONSTRAINTS, ROTATION_CONSTRAINTS, kinematic_violations
-from assembler_ros.core.kinematics import leg_up_implied
+from assembler_ros.core.kinematics import (
+    LEG_CONSTRAINTS,
+    ROTATION_CONSTRAINTS,
+    kinematic_violations,
+    leg_up_implied,
+)
 from assembler_ros.core.opt import OptOptions, OptStatus, optimise
 from assembler_ros.core.same_sp import same_sp_init
 from assembler_ros.core.statics import leg_forces
@@ -30,11 +34,16 @@ PARITY_REL_TOL = 1e-5  # ... or this relative to it (both solve to IPOPT_TOL 1e-
 N_GOALS = 10  # dataset goals per kind
 DATASET_SEED = 0
 FAR_GOAL = np.array([3.0, 0.0, 4.0, 0.0, 0.0, 0.0])  # |p| = 5 m, beyond 4 x reach_bound (~3.57 m)
-SHORT_GOAL = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # within the reach bound, too short for 4 SPs
+SHORT_GOAL = np.array(
+    [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+)  # within the reach bound, too short for 4 SPs
 
 #: Every constraint name the numpy core can report for a stack against a goal.
-KNOWN_CONSTRAINTS = set(LEG_CONSTRAINTS) | set(ROTATION_CONSTRAINTS) | {
-    "base_position", "base_rotation", "end_effector_position", "end_effector_rotation"}
+KNOWN_CONSTRAINTS = (
+    set(LEG_CONSTRAINTS)
+    | set(ROTATION_CONSTRAINTS)
+    | {"base_position", "base_rotation", "end_effector_position", "end_effector_rotation"}
+)
 
 
 def rest_goal(config):
@@ -49,8 +58,12 @@ def check_independently(config, result, goal):
     """The answer's plates are valid per the numpy core and its numbers are the core's."""
     plates = result.report.T_base_plate
     assert kinematic_violations(config, plates, taa_to_transform(goal)) == []
-    np.testing.assert_allclose(result.report.leg_forces, leg_forces(config, plates), rtol=0, atol=FORCE_TOL)
-    assert result.max_force == pytest.approx(np.max(np.abs(leg_forces(config, plates))), abs=FORCE_TOL)
+    np.testing.assert_allclose(
+        result.report.leg_forces, leg_forces(config, plates), rtol=0, atol=FORCE_TOL
+    )
+    assert result.max_force == pytest.approx(
+        np.max(np.abs(leg_forces(config, plates))), abs=FORCE_TOL
+    )
     assert result.force_gap < FORCE_GAP_MAX
 
 
@@ -62,14 +75,18 @@ def test_rest_goal_no_worse_than_rest(config):
     result = opt_same(config, goal)
     assert result.status is OptStatus.OPTIMAL
     check_independently(config, result, goal)
-    assert evaluate(config, config.rest_plates()).max_force == pytest.approx(REST_MAX_FORCE, abs=REFERENCE_TOL)
+    assert evaluate(config, config.rest_plates()).max_force == pytest.approx(
+        REST_MAX_FORCE, abs=REFERENCE_TOL
+    )
     assert result.max_force <= REST_MAX_FORCE + REFERENCE_TOL
 
 
 @pytest.fixture(scope="module")
 def dataset_goals(config):
-    return {kind: [goal for goal, _ in datasets.generate(config, kind, N_GOALS, DATASET_SEED)[0]]
-            for kind in ("uniform", "extreme", "repeated")}
+    return {
+        kind: [goal for goal, _ in datasets.generate(config, kind, N_GOALS, DATASET_SEED)[0]]
+        for kind in ("uniform", "extreme", "repeated")
+    }
 
 
 @pytest.mark.parametrize("kind", ["uniform", "extreme", "repeated"])
@@ -96,8 +113,11 @@ def test_dataset_goals_valid_and_no_worse_than_start(config, dataset_goals, kind
 
 def test_enforce_force_max_on_force_valid_goal(config, dataset_goals):
     """A force-valid goal whose same-SP start is over f_max: the bound has work to do."""
+
     def start_force(goal):
-        return evaluate(config, same_sp_init(config, goal).T_base_plate, taa_to_transform(goal)).max_force
+        return evaluate(
+            config, same_sp_init(config, goal).T_base_plate, taa_to_transform(goal)
+        ).max_force
 
     candidates = [g for g in dataset_goals["uniform"] if start_force(g) > config.force_max]
     goal = next(g for g in candidates if opt_same(config, g).report.force_valid)
@@ -109,7 +129,11 @@ def test_enforce_force_max_on_force_valid_goal(config, dataset_goals):
 
 def test_enforce_force_max_never_returns_over_force_max(config, dataset_goals):
     """A goal whose optimum exceeds f_max: with M18 the answer is not reported as force-valid."""
-    over = [g for g in dataset_goals["uniform"] if opt_same(config, g).status is OptStatus.OVER_FORCE_MAX]
+    over = [
+        g
+        for g in dataset_goals["uniform"]
+        if opt_same(config, g).status is OptStatus.OVER_FORCE_MAX
+    ]
     assert over  # uniform seed 0 has one; without it this test checks nothing
     result = opt_same(config, over[0], options=OptOptions(enforce_force_max=True))
     assert not result.report.force_valid
@@ -135,7 +159,9 @@ def test_goal_beyond_reach(config, formulation):
 @pytest.mark.parametrize("formulation", ["reduced", "literal"])
 def test_short_goal_within_reach_is_infeasible(config, formulation):
     assert np.linalg.norm(SHORT_GOAL[:3]) < config.num_sps * opt.reach_bound(config)
-    assert SHORT_GOAL[2] < config.num_sps * config.length_min  # 4 legs end to end cannot be this short
+    assert (
+        SHORT_GOAL[2] < config.num_sps * config.length_min
+    )  # 4 legs end to end cannot be this short
     result = opt_same(config, SHORT_GOAL, formulation=formulation)
     assert result.status is OptStatus.INFEASIBLE
     assert not result.report.valid
@@ -147,11 +173,15 @@ def test_short_goal_within_reach_is_infeasible(config, formulation):
 # --- bad input -------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("goal", [
-    [0.0, 0.0, 2.0, math.nan, 0.0, 0.0],
-    [0.0, 0.0, math.inf, 0.0, 0.0, 0.0],
-    [0.0, 0.0, 2.0, 0.0, 0.0],
-], ids=["nan", "inf", "five_numbers"])
+@pytest.mark.parametrize(
+    "goal",
+    [
+        [0.0, 0.0, 2.0, math.nan, 0.0, 0.0],
+        [0.0, 0.0, math.inf, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 2.0, 0.0, 0.0],
+    ],
+    ids=["nan", "inf", "five_numbers"],
+)
 def test_bad_goal_raises(config, goal):
     with pytest.raises(ValueError):
         optimise(config, goal, config.rest_plates())
@@ -188,7 +218,9 @@ def test_literal_matches_reduced(config, goal):
     assert reduced.status is OptStatus.OPTIMAL
     assert literal.status is OptStatus.OPTIMAL
     check_independently(config, literal, goal)
-    assert literal.max_force == pytest.approx(reduced.max_force, abs=PARITY_ABS_TOL, rel=PARITY_REL_TOL)
+    assert literal.max_force == pytest.approx(
+        reduced.max_force, abs=PARITY_ABS_TOL, rel=PARITY_REL_TOL
+    )
 
 
 # --- leg-up constraint --------------------------------------------------------------------
@@ -212,8 +244,10 @@ def test_leg_up_implied(config, angle_deg, implied):
     for sp in cfg.sps:
         assert leg_up_implied(sp) is implied
         # The claim itself: a leg at angle_max from its rest direction points up iff implied.
-        lowest = min(float(np.min(cone_directions(r / np.linalg.norm(r), sp.angle_max)[:, 2]))
-                     for r in sp.rest_legs)
+        lowest = min(
+            float(np.min(cone_directions(r / np.linalg.norm(r), sp.angle_max)[:, 2]))
+            for r in sp.rest_legs
+        )
         assert (lowest > 0) is implied
 
 
@@ -226,9 +260,26 @@ def test_leg_up_rows_added_when_not_implied(config):
 
 # --- result document ----------------------------------------------------------------------
 
-RESULT_KEYS = {"goal", "status", "start", "iterations", "solve_time", "solver_status", "binding",
-               "force_gap", "pose"}
-POSE_KEYS = {"plates", "leg_lengths", "leg_forces", "max_force", "valid", "force_valid", "violations"}
+RESULT_KEYS = {
+    "goal",
+    "status",
+    "start",
+    "iterations",
+    "solve_time",
+    "solver_status",
+    "binding",
+    "force_gap",
+    "pose",
+}
+POSE_KEYS = {
+    "plates",
+    "leg_lengths",
+    "leg_forces",
+    "max_force",
+    "valid",
+    "force_valid",
+    "violations",
+}
 
 
 @pytest.mark.parametrize("which", ["rest", "short"])

@@ -13,9 +13,14 @@ import pytest
 
 from assembler_ros.cli import BENT_OVER_GOAL
 from assembler_ros.core import datasets
+from assembler_ros.core.kinematics import (
+    VALIDITY_TOL,
+    chain_leg_lengths,
+    end_effector_error,
+    kinematic_violations,
+)
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions
-from assembler_ros.core.kinematics import VALIDITY_TOL, chain_leg_lengths, end_effector_error, kinematic_violations
 from assembler_ros.core.plan_document import joint_names, joint_trajectory, to_trajectory_document
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
 from assembler_ros.core.statics import leg_forces
@@ -61,7 +66,11 @@ def plans(config, endpoints):
     def get(case, method):
         if (case, method) not in cache:
             start, goal = endpoints[case]
-            cache[case, method] = (start, goal, plan(config, goal, start, PlanSettings(method=method)))
+            cache[case, method] = (
+                start,
+                goal,
+                plan(config, goal, start, PlanSettings(method=method)),
+            )
         return cache[case, method]
 
     return get
@@ -92,7 +101,10 @@ def test_fig9_naive_is_not_behaved(plans):
     _, _, result = plans("fig9", "naive")
     assert result.status is PlanStatus.OK, result.reason
     assert not result.planned_metrics.behaved
-    assert result.planned_metrics.max_force_mid > plans("fig9", "trust")[2].planned_metrics.max_force_mid
+    assert (
+        result.planned_metrics.max_force_mid
+        > plans("fig9", "trust")[2].planned_metrics.max_force_mid
+    )
 
 
 # --- every plan: waypoints, endpoints, timing, metrics ---------------------------------
@@ -117,8 +129,12 @@ def test_waypoints_independently_valid(config, plans, case, method):
         violations = kinematic_violations(config, r.T_base_plate, T_goal if last else None)
         assert violations == [], f"waypoint {k}: {violations}"
         assert r.valid
-        np.testing.assert_allclose(r.leg_lengths, chain_leg_lengths(config, r.T_base_plate), rtol=0, atol=LENGTH_TOL)
-        np.testing.assert_allclose(r.leg_forces, leg_forces(config, r.T_base_plate), rtol=0, atol=FORCE_TOL)
+        np.testing.assert_allclose(
+            r.leg_lengths, chain_leg_lengths(config, r.T_base_plate), rtol=0, atol=LENGTH_TOL
+        )
+        np.testing.assert_allclose(
+            r.leg_forces, leg_forces(config, r.T_base_plate), rtol=0, atol=FORCE_TOL
+        )
     lengths = result.path.leg_lengths.reshape(len(reports), -1)
     assert np.max(np.abs(np.diff(lengths, axis=0))) <= WAYPOINT_SPACING + SPACING_TOL
 
@@ -132,7 +148,9 @@ def test_path_starts_at_start_and_reaches_goal(config, plans, case, method):
     dp, dr = end_effector_error(last[-1], taa_to_transform(goal))
     assert dp < GOAL_TOL and dr < GOAL_TOL
     assert result.metrics.max_force_ends == pytest.approx(
-        max(np.abs(leg_forces(config, first)).max(), np.abs(leg_forces(config, last)).max()), abs=FORCE_TOL)
+        max(np.abs(leg_forces(config, first)).max(), np.abs(leg_forces(config, last)).max()),
+        abs=FORCE_TOL,
+    )
 
 
 @pytest.mark.parametrize("case, method", KEYS)
@@ -140,17 +158,25 @@ def test_timing_respects_limits(config, plans, case, method):
     _, _, result = plans(case, method)
     timing = result.timing
     k = len(result.path.reports)
-    assert timing.times.shape == (k,) and timing.times[0] == 0.0 and np.all(np.diff(timing.times) > 0)
+    assert (
+        timing.times.shape == (k,) and timing.times[0] == 0.0 and np.all(np.diff(timing.times) > 0)
+    )
     positions = result.path.leg_lengths.reshape(k, -1)
     spline = hermite(timing.times, positions)
     vel = np.abs(segment_samples(spline, SAMPLES_PER_SEGMENT, 1))
     acc = np.abs(segment_samples(spline, SAMPLES_PER_SEGMENT, 2))
     assert vel.max() <= config.velocity_max * (1 + LIMIT_RTOL)
     assert acc.max() <= config.acceleration_max * (1 + LIMIT_RTOL)
-    np.testing.assert_allclose(spline(timing.times[[0, -1]], 1), 0.0, atol=1e-12)  # at rest at both ends
+    np.testing.assert_allclose(
+        spline(timing.times[[0, -1]], 1), 0.0, atol=1e-12
+    )  # at rest at both ends
     q = segment_samples(spline, SAMPLES_PER_SEGMENT, 0)  # the legs stay in range between waypoints
-    assert np.all(q >= positions.min(axis=0) - LENGTH_TOL) and np.all(q <= positions.max(axis=0) + LENGTH_TOL)
-    assert q.min() >= config.length_min - VALIDITY_TOL and q.max() <= config.length_max + VALIDITY_TOL
+    assert np.all(q >= positions.min(axis=0) - LENGTH_TOL) and np.all(
+        q <= positions.max(axis=0) + LENGTH_TOL
+    )
+    assert (
+        q.min() >= config.length_min - VALIDITY_TOL and q.max() <= config.length_max + VALIDITY_TOL
+    )
 
 
 @pytest.mark.parametrize("case, method", KEYS)
@@ -192,7 +218,12 @@ def test_joint_trajectory_arrays(config, plans, case, method):
 def test_trajectory_document_is_json(plans, case, method):
     start, goal, result = plans(case, method)
     doc = json.loads(json.dumps(to_trajectory_document(result, start, goal), allow_nan=False))
-    assert len(doc["waypoints"]) == len(doc["times"]) == len(doc["velocities"]) == len(result.path.reports)
+    assert (
+        len(doc["waypoints"])
+        == len(doc["times"])
+        == len(doc["velocities"])
+        == len(result.path.reports)
+    )
     assert doc["status"] == "ok" and doc["method"] == method
     assert doc["duration"] == pytest.approx(result.timing.duration)
     assert doc["goal"] == list(goal) and doc["start"] == list(start)
@@ -232,7 +263,9 @@ def test_auto_picks_naive_only_when_it_is_good(config, plans):
 def test_given_start_and_goal_plates_used_as_they_are(config):
     stacks, _ = datasets.generate(config, "uniform", 2, DATASET_SEED)
     (_, start_plates), (goal, goal_plates) = stacks
-    result = plan(config, goal, start_plates, PlanSettings(method="naive"), goal_plates=goal_plates)
+    result = plan(
+        config, goal, start_plates, PlanSettings(method="naive"), goal_plates=goal_plates
+    )
     assert result.status is PlanStatus.OK, result.reason
     np.testing.assert_array_equal(result.path.reports[0].T_base_plate, start_plates)
     np.testing.assert_array_equal(result.path.reports[-1].T_base_plate, goal_plates)
@@ -284,13 +317,16 @@ def test_invalid_start_plates(config):
     assert result.path is None
 
 
-@pytest.mark.parametrize("goal, start, method", [
-    pytest.param([np.nan, 0, 2.0, 0, 0, 0], REST_GOAL, "naive", id="nan_goal"),
-    pytest.param([0, 0, 2.0, 0, 0], REST_GOAL, "naive", id="short_goal_vector"),
-    pytest.param(REST_GOAL, np.zeros(5), "naive", id="start_shape_5"),
-    pytest.param(REST_GOAL, np.zeros((4, 4, 4)), "naive", id="start_shape_4_plates"),
-    pytest.param(REST_GOAL, REST_GOAL, "rrt", id="unknown_method"),
-])
+@pytest.mark.parametrize(
+    "goal, start, method",
+    [
+        pytest.param([np.nan, 0, 2.0, 0, 0, 0], REST_GOAL, "naive", id="nan_goal"),
+        pytest.param([0, 0, 2.0, 0, 0], REST_GOAL, "naive", id="short_goal_vector"),
+        pytest.param(REST_GOAL, np.zeros(5), "naive", id="start_shape_5"),
+        pytest.param(REST_GOAL, np.zeros((4, 4, 4)), "naive", id="start_shape_4_plates"),
+        pytest.param(REST_GOAL, REST_GOAL, "rrt", id="unknown_method"),
+    ],
+)
 def test_bad_input_raises(config, goal, start, method):
     with pytest.raises(ValueError):
         plan(config, np.asarray(goal, dtype=float), start, PlanSettings(method=method))
@@ -299,22 +335,44 @@ def test_bad_input_raises(config, goal, start, method):
 #: Repeated dataset (1,000 records, seed 1), records 84 -> 85: goals (TAA) whose trust-region
 #: iterates no interpolation joins validly (every one breaks a joint-angle bound right after
 #: the start: bench trajectories' "waypoint 1: top_angle" before bridging).
-UNJOINED_PAIR = ([0.686324039741087, -0.8904990482255815, 1.362277820570349,
-                  -1.390248794750046, 0.588244895185415, -2.1678973182593757],
-                 [0.35350394449918865, -0.2696579955286754, 1.7277670987807312,
-                  -0.08112264379376362, 0.21773151947292396, -2.8525171366556177])
+UNJOINED_PAIR = (
+    [
+        0.686324039741087,
+        -0.8904990482255815,
+        1.362277820570349,
+        -1.390248794750046,
+        0.588244895185415,
+        -2.1678973182593757,
+    ],
+    [
+        0.35350394449918865,
+        -0.2696579955286754,
+        1.7277670987807312,
+        -0.08112264379376362,
+        0.21773151947292396,
+        -2.8525171366556177,
+    ],
+)
 
 
 @pytest.mark.slow
 def test_trust_iterates_no_interpolation_joins_are_bridged(config):
     margin = PlanSettings().trust.cosine_margin  # the endpoints as bench trajectories makes them
-    start, goal = (solve(config, PoseRequest(np.array(g), options=OptOptions(cosine_margin=margin))).report.T_base_plate
-                   for g in UNJOINED_PAIR)
-    result = plan(config, np.array(UNJOINED_PAIR[1]), start, PlanSettings(method="trust"), goal_plates=goal)
+    start, goal = (
+        solve(
+            config, PoseRequest(np.array(g), options=OptOptions(cosine_margin=margin))
+        ).report.T_base_plate
+        for g in UNJOINED_PAIR
+    )
+    result = plan(
+        config, np.array(UNJOINED_PAIR[1]), start, PlanSettings(method="trust"), goal_plates=goal
+    )
     assert result.status is PlanStatus.OK, result.reason
     assert "bridging steps" in result.reason
     assert result.planned_metrics.behaved and result.planned_metrics.force_valid
     T_goal = taa_to_transform(np.array(UNJOINED_PAIR[1]))
     last = len(result.path.reports) - 1
     for k, report in enumerate(result.path.reports):
-        assert kinematic_violations(config, report.T_base_plate, T_goal if k == last else None) == []
+        assert (
+            kinematic_violations(config, report.T_base_plate, T_goal if k == last else None) == []
+        )

@@ -16,6 +16,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from ros_harness import RosHarness
 from scipy.spatial.transform import Rotation
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
@@ -30,7 +31,6 @@ from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS
 from assembler_ros.nodes.conversions import plates_to_pose_array, pose_stamped
 from assembler_ros.nodes.parameters import ValidatedParameters
 from assembler_ros.nodes.planner import PARAMETERS, PlannerNode, planner_settings
-from ros_harness import RosHarness
 
 NODE_DEFAULTS = PARAMETERS.defaults()
 
@@ -45,15 +45,26 @@ WAIT = 5.0  # s, a latched message or a diagnostic to arrive
 GOAL = np.array(BENT_OVER_GOAL)
 NEAR_START = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
 NEAR_GOAL = np.array([0.1, 0.05, 1.95, 0.1, 0.0, 0.05])
-FIG9_START = GOAL * [-1, -1, 1, 1, 1, 1]  # the opposite bent-over pose: seconds of trust-region work
+FIG9_START = GOAL * [
+    -1,
+    -1,
+    1,
+    1,
+    1,
+    1,
+]  # the opposite bent-over pose: seconds of trust-region work
 
 
 @pytest.fixture(scope="module")
 def ros():
     harness = RosHarness()
     try:
-        harness.node = harness.add(PlannerNode(
-            context=harness.context, parameter_overrides=[Parameter("diagnostics_period", value=0.1)]))
+        harness.node = harness.add(
+            PlannerNode(
+                context=harness.context,
+                parameter_overrides=[Parameter("diagnostics_period", value=0.1)],
+            )
+        )
         harness.diagnostics = harness.inbox(DiagnosticArray, "/diagnostics", STATE_QOS)
         harness.measured = harness.probe.create_publisher(PoseArray, "/state/plates", STATE_QOS)
         yield harness
@@ -62,7 +73,9 @@ def ros():
 
 
 def stamped(taa, frame="base_link") -> PoseStamped:
-    msg = pose_stamped(taa_to_transform(np.asarray(taa, dtype=float)), stamp=PoseStamped().header.stamp)
+    msg = pose_stamped(
+        taa_to_transform(np.asarray(taa, dtype=float)), stamp=PoseStamped().header.stamp
+    )
     msg.header.frame_id = frame
     return msg
 
@@ -85,26 +98,34 @@ def pose_matrix(pose) -> np.ndarray:
 def pose_error(pose, T: np.ndarray) -> tuple[float, float]:
     """(m, rad) between a geometry_msgs/Pose and a (4, 4) transform."""
     M = pose_matrix(pose)
-    return (float(np.linalg.norm(M[:3, 3] - T[:3, 3])),
-            float(Rotation.from_matrix(M[:3, :3].T @ T[:3, :3]).magnitude()))
+    return (
+        float(np.linalg.norm(M[:3, 3] - T[:3, 3])),
+        float(Rotation.from_matrix(M[:3, :3].T @ T[:3, :3]).magnitude()),
+    )
 
 
 def late_message(ros, msg_type, topic):
     """The latched message a subscriber joining now receives."""
-    return ros.inbox(msg_type, topic, LATCHED_QOS).wait_for(lambda m: True, WAIT, f"latched {topic}")
+    return ros.inbox(msg_type, topic, LATCHED_QOS).wait_for(
+        lambda m: True, WAIT, f"latched {topic}"
+    )
 
 
 def diagnostic(ros, name: str, predicate, what: str, after: int = 0) -> DiagnosticStatus:
-    """The first /diagnostics entry ``name`` satisfying ``predicate`` among messages after index ``after``."""
-    msg = ros.diagnostics.wait_for(lambda m: any(s.name == name and predicate(s) for s in m.status), WAIT, what,
-                                   after)
+    """The first /diagnostics entry ``name`` satisfying ``predicate`` among messages after index
+    ``after``."""
+    msg = ros.diagnostics.wait_for(
+        lambda m: any(s.name == name and predicate(s) for s in m.status), WAIT, what, after
+    )
     return next(s for s in msg.status if s.name == name and predicate(s))
 
 
 def set_parameter(ros, name, value):
     client = AsyncParameterClient(ros.probe, "planner")
     assert client.wait_for_services(timeout_sec=WAIT)
-    return ros.result(client.set_parameters([Parameter(name, value=value)]), WAIT, f"set {name}").results[0]
+    return ros.result(
+        client.set_parameters([Parameter(name, value=value)]), WAIT, f"set {name}"
+    ).results[0]
 
 
 # --- good requests ---------------------------------------------------------------------
@@ -123,12 +144,16 @@ def test_plan_pose_returns_the_goal_and_latches_the_optimal_plates(ros, config):
     for pose, T in zip(plates.poses, expected):
         assert max(pose_error(pose, T)) < POSE_TOL
     markers = late_message(ros, MarkerArray, "/planner/markers").markers
-    assert [m.type for m in markers] == [Marker.CYLINDER] * (config.num_sps + 1) + [Marker.LINE_LIST]
+    assert [m.type for m in markers] == [Marker.CYLINDER] * (config.num_sps + 1) + [
+        Marker.LINE_LIST
+    ]
     assert len(markers[-1].points) == len(markers[-1].colors) == 2 * 6 * config.num_sps
 
 
 def test_plan_trajectory_from_an_explicit_start_latches_the_plan(ros, config):
-    response = ros.call(GetPlan, "/planner/plan_trajectory", request(NEAR_GOAL, NEAR_START), CALL_TIMEOUT)
+    response = ros.call(
+        GetPlan, "/planner/plan_trajectory", request(NEAR_GOAL, NEAR_START), CALL_TIMEOUT
+    )
     result = plan(config, NEAR_GOAL, NEAR_START, PlanSettings(method="auto"))
     expected = joint_trajectory(result)
     plates = result.path.plates
@@ -141,8 +166,12 @@ def test_plan_trajectory_from_an_explicit_start_latches_the_plan(ros, config):
     jt = late_message(ros, JointTrajectory, "/planner/joint_trajectory")
     assert jt.joint_names == joint_names(config.num_sps) and len(jt.joint_names) == 24
     assert len(jt.points) == len(expected.times)
-    np.testing.assert_allclose([p.positions for p in jt.points], expected.positions, rtol=0, atol=1e-12)
-    np.testing.assert_allclose([p.velocities for p in jt.points], expected.velocities, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        [p.positions for p in jt.points], expected.positions, rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        [p.velocities for p in jt.points], expected.velocities, rtol=0, atol=1e-12
+    )
     np.testing.assert_allclose([p.effort for p in jt.points], expected.efforts, rtol=0, atol=1e-9)
     times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in jt.points]
     np.testing.assert_allclose(times, expected.times, rtol=0, atol=1e-9)
@@ -151,7 +180,9 @@ def test_plan_trajectory_from_an_explicit_start_latches_the_plan(ros, config):
     assert multi.joint_names == [f"plate{i}" for i in range(1, config.num_sps + 1)]
     last = multi.points[-1].transforms
     for t, T in zip(last, plates[-1, 1:]):
-        assert np.allclose([t.translation.x, t.translation.y, t.translation.z], T[:3, 3], atol=POSE_TOL)
+        assert np.allclose(
+            [t.translation.x, t.translation.y, t.translation.z], T[:3, 3], atol=POSE_TOL
+        )
     final = late_message(ros, PoseArray, "/planner/plates")
     for pose, T in zip(final.poses, plates[-1]):
         assert max(pose_error(pose, T)) < POSE_TOL
@@ -159,15 +190,26 @@ def test_plan_trajectory_from_an_explicit_start_latches_the_plan(ros, config):
 
 def test_plan_trajectory_from_the_measured_pose_and_not_from_a_stale_one(ros, config):
     rest = config.rest_plates()
-    timer = ros.probe.create_timer(0.05, lambda: ros.measured.publish(
-        plates_to_pose_array(rest, ros.probe.get_clock().now().to_msg())))
+    timer = ros.probe.create_timer(
+        0.05,
+        lambda: ros.measured.publish(
+            plates_to_pose_array(rest, ros.probe.get_clock().now().to_msg())
+        ),
+    )
     try:
         ros.diagnostics.wait_for(
-            lambda m: any(s.name == "planner: status" and any(
-                v.key == "measured_pose_age_s" and v.value != "none" for v in s.values) for s in m.status),
-            WAIT, "the planner to receive a measured pose")
+            lambda m: any(
+                s.name == "planner: status"
+                and any(v.key == "measured_pose_age_s" and v.value != "none" for v in s.values)
+                for s in m.status
+            ),
+            WAIT,
+            "the planner to receive a measured pose",
+        )
         empty = PoseStamped()  # header.frame_id "": start from the current measured pose
-        response = ros.call(GetPlan, "/planner/plan_trajectory", request(NEAR_GOAL, empty), CALL_TIMEOUT)
+        response = ros.call(
+            GetPlan, "/planner/plan_trajectory", request(NEAR_GOAL, empty), CALL_TIMEOUT
+        )
     finally:
         ros.probe.destroy_timer(timer)
     assert len(response.plan.poses) > 2
@@ -177,10 +219,17 @@ def test_plan_trajectory_from_the_measured_pose_and_not_from_a_stale_one(ros, co
     timeout = ros.node.get_parameter("measured_pose_timeout").value
     seen = len(ros.diagnostics.messages)
     time.sleep(1.5 * timeout)
-    stale = ros.call(GetPlan, "/planner/plan_trajectory", request(NEAR_GOAL, PoseStamped()), CALL_TIMEOUT)
+    stale = ros.call(
+        GetPlan, "/planner/plan_trajectory", request(NEAR_GOAL, PoseStamped()), CALL_TIMEOUT
+    )
     assert stale.plan.poses == []
-    diagnostic(ros, "planner: plan_trajectory", lambda s: s.level == DiagnosticStatus.ERROR and "s old" in s.message,
-               "the stale-pose rejection", seen)
+    diagnostic(
+        ros,
+        "planner: plan_trajectory",
+        lambda s: s.level == DiagnosticStatus.ERROR and "s old" in s.message,
+        "the stale-pose rejection",
+        seen,
+    )
 
 
 # --- malformed requests ----------------------------------------------------------------
@@ -199,22 +248,45 @@ def _scale_quaternion(pose, s):
 
 
 MALFORMED = {
-    "nan_position": ("plan_pose", lambda: request(edited(GOAL, lambda p: setattr(p.position, "y", math.nan))),
-                     "goal.pose: position"),
-    "non_unit_quaternion": ("plan_pose", lambda: request(edited(GOAL, lambda p: _scale_quaternion(p, 1.01))),
-                            "not 1 within"),
-    "nan_quaternion": ("plan_pose", lambda: request(edited(GOAL, lambda p: setattr(p.orientation, "x", math.nan))),
-                       "goal.pose.orientation: quaternion"),
+    "nan_position": (
+        "plan_pose",
+        lambda: request(edited(GOAL, lambda p: setattr(p.position, "y", math.nan))),
+        "goal.pose: position",
+    ),
+    "non_unit_quaternion": (
+        "plan_pose",
+        lambda: request(edited(GOAL, lambda p: _scale_quaternion(p, 1.01))),
+        "not 1 within",
+    ),
+    "nan_quaternion": (
+        "plan_pose",
+        lambda: request(edited(GOAL, lambda p: setattr(p.orientation, "x", math.nan))),
+        "goal.pose.orientation: quaternion",
+    ),
     "wrong_frame": ("plan_pose", lambda: request(stamped(GOAL, "map")), "frame_id is 'map'"),
     "unreachable": ("plan_pose", lambda: request([3.0, 0.0, 4.0, 0.0, 0.0, 0.0]), "reach"),
-    "unreachable_trajectory": ("plan_trajectory", lambda: request([3.0, 0.0, 4.0, 0.0, 0.0, 0.0], NEAR_START),
-                               "goal_infeasible"),
-    "start_wrong_frame": ("plan_trajectory", lambda: request(NEAR_GOAL, stamped(NEAR_START, "odom")),
-                          "start: header.frame_id is 'odom'"),
-    "start_nan": ("plan_trajectory",
-                  lambda: request(NEAR_GOAL, edited(NEAR_START, lambda p: setattr(p.position, "z", math.nan))),
-                  "start.pose: position"),
-    "no_measured_pose": ("plan_trajectory", lambda: request(NEAR_GOAL, PoseStamped()), "measured pose"),
+    "unreachable_trajectory": (
+        "plan_trajectory",
+        lambda: request([3.0, 0.0, 4.0, 0.0, 0.0, 0.0], NEAR_START),
+        "goal_infeasible",
+    ),
+    "start_wrong_frame": (
+        "plan_trajectory",
+        lambda: request(NEAR_GOAL, stamped(NEAR_START, "odom")),
+        "start: header.frame_id is 'odom'",
+    ),
+    "start_nan": (
+        "plan_trajectory",
+        lambda: request(
+            NEAR_GOAL, edited(NEAR_START, lambda p: setattr(p.position, "z", math.nan))
+        ),
+        "start.pose: position",
+    ),
+    "no_measured_pose": (
+        "plan_trajectory",
+        lambda: request(NEAR_GOAL, PoseStamped()),
+        "measured pose",
+    ),
 }
 
 
@@ -224,8 +296,13 @@ def test_malformed_request_is_refused_with_its_reason_and_the_node_keeps_serving
     seen = len(ros.diagnostics.messages)
     response = ros.call(GetPlan, f"/planner/{service}", make(), CALL_TIMEOUT)
     assert response.plan.poses == []
-    diagnostic(ros, f"planner: {service}", lambda s: s.level == DiagnosticStatus.ERROR and reason in s.message,
-               f"the {case} rejection naming {reason!r}", seen)
+    diagnostic(
+        ros,
+        f"planner: {service}",
+        lambda s: s.level == DiagnosticStatus.ERROR and reason in s.message,
+        f"the {case} rejection naming {reason!r}",
+        seen,
+    )
     good = ros.call(GetPlan, "/planner/plan_pose", request(GOAL), CALL_TIMEOUT)
     assert len(good.plan.poses) == 1
 
@@ -249,7 +326,9 @@ BAD_PARAMETERS = [
 ]
 
 
-@pytest.mark.parametrize("name, value", BAD_PARAMETERS, ids=[f"{n}={v}" for n, v in BAD_PARAMETERS])
+@pytest.mark.parametrize(
+    "name, value", BAD_PARAMETERS, ids=[f"{n}={v}" for n, v in BAD_PARAMETERS]
+)
 def test_bad_parameter_is_refused_with_a_reason(ros, name, value):
     before = ros.node.get_parameter(name).value
     result = set_parameter(ros, name, value)
@@ -257,10 +336,18 @@ def test_bad_parameter_is_refused_with_a_reason(ros, name, value):
     assert ros.node.get_parameter(name).value == before
 
 
-@pytest.mark.parametrize("name, value", [("enforce_force_max", "yes"), ("opt.starts", 2.5), ("method", None),
-                                         ("trust.max_steps", True)])
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("enforce_force_max", "yes"),
+        ("opt.starts", 2.5),
+        ("method", None),
+        ("trust.max_steps", True),
+    ],
+)
 def test_settings_refuse_values_of_the_wrong_type(config, name, value):
-    """Over ROS, rclpy's type check refuses these first; the settings refuse them on their own too."""
+    """Over ROS, rclpy's type check refuses these first; the settings refuse them on their own
+    too."""
     with pytest.raises(ConfigError, match=rf"^{name}: "):
         planner_settings({**NODE_DEFAULTS, name: value}, config)
 
@@ -273,13 +360,23 @@ def test_the_table_is_declared_and_described_over_the_parameter_services(ros):
     assert set(ros.node.list_parameters([], 0).names) - rclpy_own == set(table.names)
     client = AsyncParameterClient(ros.probe, "planner")
     assert client.wait_for_services(timeout_sec=WAIT)
-    got = ros.result(client.describe_parameters(["trust.eps_rot", "assembler_config", "opt.starts"]), WAIT,
-                     "describe").descriptors
+    got = ros.result(
+        client.describe_parameters(["trust.eps_rot", "assembler_config", "opt.starts"]),
+        WAIT,
+        "describe",
+    ).descriptors
     rot, robot, starts = got
-    assert rot.description.startswith(table["trust.eps_rot"].description) and rot.description.endswith("[rad]")
-    assert (rot.floating_point_range[0].from_value, rot.floating_point_range[0].to_value) == (0.0, math.pi)
+    assert rot.description.startswith(
+        table["trust.eps_rot"].description
+    ) and rot.description.endswith("[rad]")
+    assert (rot.floating_point_range[0].from_value, rot.floating_point_range[0].to_value) == (
+        0.0,
+        math.pi,
+    )
     assert rot.additional_constraints == "must lie in (0, pi] (rad)" and not rot.read_only
-    assert robot.read_only and not starts.read_only and not starts.integer_range  # ">= 1": no upper end
+    assert (
+        robot.read_only and not starts.read_only and not starts.integer_range
+    )  # ">= 1": no upper end
 
 
 def test_good_parameter_is_applied_to_the_next_request(ros):
@@ -298,16 +395,32 @@ def test_request_while_busy_is_refused_and_the_node_stays_responsive(ros):
     try:
         seen = len(ros.diagnostics.messages)
         slow = ros.call_async(GetPlan, "/planner/plan_trajectory", request(GOAL, FIG9_START))
-        diagnostic(ros, "planner: status", lambda s: s.message.startswith("busy: plan_trajectory"),
-                   "the planner to report busy", seen)
+        diagnostic(
+            ros,
+            "planner: status",
+            lambda s: s.message.startswith("busy: plan_trajectory"),
+            "the planner to report busy",
+            seen,
+        )
         refused = ros.call(GetPlan, "/planner/plan_pose", request(GOAL), CALL_TIMEOUT)
         assert refused.plan.poses == []
-        diagnostic(ros, "planner: plan_pose", lambda s: s.level == DiagnosticStatus.ERROR
-                   and s.message.startswith("busy: plan_trajectory"), "the busy rejection", seen)
+        diagnostic(
+            ros,
+            "planner: plan_pose",
+            lambda s: (
+                s.level == DiagnosticStatus.ERROR and s.message.startswith("busy: plan_trajectory")
+            ),
+            "the busy rejection",
+            seen,
+        )
         client = AsyncParameterClient(ros.probe, "planner")
-        got = ros.result(client.get_parameters(["method"]), WAIT, "a parameter read during the solve")
+        got = ros.result(
+            client.get_parameters(["method"]), WAIT, "a parameter read during the solve"
+        )
         assert got.values[0].string_value == "trust"
-        assert not slow.done(), "the long plan ended before the checks: they did not run during a solve"
+        assert not slow.done(), (
+            "the long plan ended before the checks: they did not run during a solve"
+        )
         done = ros.result(slow, SLOW_TIMEOUT, "the long plan")
         assert len(done.plan.poses) > 2
     finally:

@@ -1,4 +1,5 @@
-"""`assembler rom` (assembler_ros/rom.py): goals on shells, the per-goal task, alpha shapes, the command."""
+"""`assembler rom` (assembler_ros/rom.py): goals on shells, the per-goal task, alpha shapes, the
+command."""
 
 import json
 import math
@@ -26,7 +27,9 @@ def test_fibonacci_sphere_is_even():
 
 def test_shells_cover_the_whole_reach_with_even_density(config):
     s = rom.RomSettings(shells=5, points=200)
-    height = np.linalg.norm(forward_kinematics(config.sp(0), np.full(6, config.length_max)).T_bottom_top[:3, 3])
+    height = np.linalg.norm(
+        forward_kinematics(config.sp(0), np.full(6, config.length_max)).T_bottom_top[:3, 3]
+    )
     assert rom.full_extension_radius(config) == pytest.approx(config.num_sps * height)
     radius = rom.outer_radius(config, s)
     shells = rom.shells(s, radius)
@@ -35,7 +38,9 @@ def test_shells_cover_the_whole_reach_with_even_density(config):
     for r, pts in shells:
         assert np.allclose(np.linalg.norm(pts, axis=1), r)
     moved = rom.RomSettings(centre=(0.1, 0.0, 0.5))
-    assert rom.outer_radius(config, moved) == pytest.approx(rom.full_extension_radius(config) + math.hypot(0.1, 0.5))
+    assert rom.outer_radius(config, moved) == pytest.approx(
+        rom.full_extension_radius(config) + math.hypot(0.1, 0.5)
+    )
 
 
 @pytest.mark.parametrize("direction", [(0, 0, 1), (1, 0, 0), (0.3, -0.4, 0.5), (0.2, 0.1, -0.6)])
@@ -59,25 +64,41 @@ def test_goals_are_positions_times_orientations(config):
 
 def test_alpha_shape_volume_is_the_hull_for_a_large_radius_and_leaves_holes():
     rng = np.random.default_rng(0)
-    cube = np.vstack([np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T, rng.uniform(0, 1, (200, 3))])
+    cube = np.vstack(
+        [np.array(np.meshgrid(*[[0, 1]] * 3)).reshape(3, -1).T, rng.uniform(0, 1, (200, 3))]
+    )
     shape = rom.alpha_shape(cube, np.inf)  # every tetrahedron: the convex hull
-    assert shape.volume == pytest.approx(ConvexHull(cube).volume, rel=1e-9) and shape.volume == pytest.approx(1.0)
-    edges = np.sort(np.concatenate([shape.faces[:, [0, 1]], shape.faces[:, [1, 2]], shape.faces[:, [0, 2]]]), axis=1)
+    assert shape.volume == pytest.approx(
+        ConvexHull(cube).volume, rel=1e-9
+    ) and shape.volume == pytest.approx(1.0)
+    edges = np.sort(
+        np.concatenate([shape.faces[:, [0, 1]], shape.faces[:, [1, 2]], shape.faces[:, [0, 2]]]),
+        axis=1,
+    )
     assert np.all(np.unique(edges, axis=0, return_counts=True)[1] % 2 == 0)  # a closed boundary
     s = rom.RomSettings(shells=8, points=400, radius=1.0)
     ball = np.vstack([p for _, p in rom.shells(s, 1.0)])
     hollow = ball[np.linalg.norm(ball, axis=1) > 0.45]  # shells from 0.5 m out: a 0.5 m hole
     alpha = rom.ALPHA_SPACINGS * rom.sample_spacing(s, 1.0)
     assert rom.alpha_shape(ball, alpha).volume == pytest.approx(ConvexHull(ball).volume, rel=1e-6)
-    assert rom.alpha_shape(hollow, alpha).volume == pytest.approx(ConvexHull(ball).volume * (1 - 0.5 ** 3), rel=0.05)
+    assert rom.alpha_shape(hollow, alpha).volume == pytest.approx(
+        ConvexHull(ball).volume * (1 - 0.5**3), rel=0.05
+    )
     assert rom.alpha_shape(ball[:3], alpha).volume == 0.0
-    assert rom.alpha_shape(np.column_stack([rng.uniform(size=(20, 2)), np.zeros(20)]), alpha).volume == 0.0
+    assert (
+        rom.alpha_shape(np.column_stack([rng.uniform(size=(20, 2)), np.zeros(20)]), alpha).volume
+        == 0.0
+    )
 
 
 def test_evaluate_goal_under_each_payload(config):
     rest_goal = np.array([0, 0, 4 * config.rest_pose[2], 0, 0, 0])
     row = rom.evaluate_goal(config, (rest_goal, (0.0, config.payload_mass, 40.0)))
-    assert row["sik"] == {"valid": True, "force_valid": True, "max_force": pytest.approx(104.2232, abs=1e-3)}
+    assert row["sik"] == {
+        "valid": True,
+        "force_valid": True,
+        "max_force": pytest.approx(104.2232, abs=1e-3),
+    }
     assert row["opt"]["status"] == "optimal" and row["opt"]["valid"] and row["opt"]["force_valid"]
     assert set(row["opt_by_payload"]) == set(row["sik_by_payload"]) == {"0", "5", "40"}
     assert row["opt_by_payload"]["5"]["max_force"] == row["opt"]["max_force"]
@@ -93,12 +114,22 @@ def test_rom_command_writes_rows_summary_and_plots_and_resumes(capsys, tmp_path)
     rows = [json.loads(line) for line in (out / rom.ROWS).read_text().splitlines()]
     assert sorted(r["index"] for r in rows) == list(range(12))
     r = rows[0]
-    assert {"index", "goal", "shell", "sik", "opt", "opt_by_payload"} <= set(r) and len(r["goal"]) == 6
-    assert {"valid", "max_force"} <= set(r["sik"]) and set(r["opt"]) == {"status", "valid", "force_valid", "max_force"}
+    assert {"index", "goal", "shell", "sik", "opt", "opt_by_payload"} <= set(r) and len(
+        r["goal"]
+    ) == 6
+    assert {"valid", "max_force"} <= set(r["sik"]) and set(r["opt"]) == {
+        "status",
+        "valid",
+        "force_valid",
+        "max_force",
+    }
     assert set(r["opt_by_payload"]) == {"12"}
     summary = json.loads((out / rom.SUMMARY_JSON).read_text())
     assert summary["sampling"]["goals"] == summary["sampling"]["positions"] == 12
-    assert [c["payload_kg"] for c in summary["payload_curve"]] == [5, 12]  # the configured one and --payloads
+    assert [c["payload_kg"] for c in summary["payload_curve"]] == [
+        5,
+        12,
+    ]  # the configured one and --payloads
     assert all(v >= 0 for v in summary["volumes_m3"].values()) and summary["alpha_radius_m"] > 0
     assert len(summary["claims"]) == 3 and "Holds" in (out / rom.SUMMARY_MD).read_text()
     for png in ("fig12_rom.png", "fig2a_force_valid_rom.png", "payload_capacity.png"):
@@ -110,22 +141,27 @@ def test_rom_command_writes_rows_summary_and_plots_and_resumes(capsys, tmp_path)
     again = [json.loads(line) for line in (out / rom.ROWS).read_text().splitlines()]
     assert sorted(r["index"] for r in again) == list(range(12))
     assert (out / rom.ROWS).read_text().splitlines()[:5] == lines[:5]
-    code = main(["rom", *TINY, "--payloads", "0", "--out", str(out), "--resume"])  # other payloads: refused
+    code = main(
+        ["rom", *TINY, "--payloads", "0", "--out", str(out), "--resume"]
+    )  # other payloads: refused
     assert code == 2 and "other ROM settings" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--points", "0"], "--points"),
-    (["--shells", "0"], "--shells"),
-    (["--orientations", "0"], "--orientations"),
-    (["--payloads", "5", "-1"], "--payloads"),
-    (["--payloads", "nan"], "--payloads"),
-    (["--centre", "nan", "0", "0"], "--centre"),
-    (["--radius", "0"], "--radius"),
-    (["--alpha", "-1"], "--alpha"),
-    (["--perturbation", "inf"], "--perturbation"),
-    (["--scheduler", "local:zero"], "--scheduler"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--points", "0"], "--points"),
+        (["--shells", "0"], "--shells"),
+        (["--orientations", "0"], "--orientations"),
+        (["--payloads", "5", "-1"], "--payloads"),
+        (["--payloads", "nan"], "--payloads"),
+        (["--centre", "nan", "0", "0"], "--centre"),
+        (["--radius", "0"], "--radius"),
+        (["--alpha", "-1"], "--alpha"),
+        (["--perturbation", "inf"], "--perturbation"),
+        (["--scheduler", "local:zero"], "--scheduler"),
+    ],
+)
 @pytest.mark.usefixtures("no_stray_output")
 def test_bad_rom_arguments_are_one_line_exit_2(capsys, tmp_path, argv, needle):
     code = main(["rom", *argv, "--out", str(tmp_path / "rom")])

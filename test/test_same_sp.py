@@ -47,7 +47,9 @@ def random_valid_shared_stacks(config, rng, count):
     for _ in range(100 * count):
         R = rotvec_to_matrix(rng.uniform(0, MAX_SHARED_ROTATION) * random_unit(rng))
         t, phi = rng.uniform(0, MAX_SHARED_TILT), rng.uniform(0, 2 * math.pi)
-        p = rng.uniform(*SHARED_LENGTH) * np.array([math.sin(t) * math.cos(phi), math.sin(t) * math.sin(phi), math.cos(t)])
+        p = rng.uniform(*SHARED_LENGTH) * np.array(
+            [math.sin(t) * math.cos(phi), math.sin(t) * math.sin(phi), math.cos(t)]
+        )
         plates = same_sp_stack(config, make_transform(R, p))
         if kinematic_violations(config, plates) == []:
             out.append(plates)
@@ -87,7 +89,13 @@ def test_end_effector_hits_any_goal(config):
     including rotation vectors longer than 2 pi."""
     rng = np.random.default_rng(12)
     for _ in range(N_RANDOM_GOALS):
-        goal = np.concatenate([rng.uniform(-1.5, 1.5, 2), [rng.uniform(-1.0, 3.0)], rng.uniform(0, 9.0) * random_unit(rng)])
+        goal = np.concatenate(
+            [
+                rng.uniform(-1.5, 1.5, 2),
+                [rng.uniform(-1.0, 3.0)],
+                rng.uniform(0, 9.0) * random_unit(rng),
+            ]
+        )
         result = same_sp_init(config, goal)
         plates = result.T_base_plate
         assert plates.shape == (config.num_sps + 1, 4, 4)
@@ -139,7 +147,9 @@ def test_neither_try_accepted_returns_the_more_vertical(config):
     r = goal[3:]
     theta = np.linalg.norm(r)
     first = first_try_translation(n, goal)
-    second = first_try_translation(n, np.concatenate([goal[:3], r * (theta - 2 * math.pi) / theta]))
+    second = first_try_translation(
+        n, np.concatenate([goal[:3], r * (theta - 2 * math.pi) / theta])
+    )
     assert tilt(first) > math.radians(60.0) and tilt(second) > math.radians(60.0)
 
     result = same_sp_init(config, goal)

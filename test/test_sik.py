@@ -86,7 +86,9 @@ def test_spline_passes_through_base_and_goal(config):
     h = float(config.rest_pose[2])
     for n in (2, 3, 4, 6):
         for _ in range(10):
-            goal = np.concatenate([rng.uniform(-0.5, 0.5, 2), [rng.uniform(1.0, 2.5)], rng.uniform(-0.6, 0.6, 3)])
+            goal = np.concatenate(
+                [rng.uniform(-0.5, 0.5, 2), [rng.uniform(1.0, 2.5)], rng.uniform(-0.6, 0.6, 3)]
+            )
             T_goal = taa_to_transform(goal)
             centres = spline_centres(n, h, T_goal)
             assert centres.shape == (n + 1, 3)
@@ -149,7 +151,9 @@ def test_translation_scale_interval_keeps_legs_in_bounds(config, i):
         if interval is None:
             found["none"] += 1
             # No scale on a fine grid works either.
-            assert not any(in_bounds(sp, scaled(T, s), tol=-LENGTH_TOL) for s in np.linspace(0, 3, 601))
+            assert not any(
+                in_bounds(sp, scaled(T, s), tol=-LENGTH_TOL) for s in np.linspace(0, 3, 601)
+            )
             continue
         lo, hi = map(float, interval)
         assert 0.0 <= lo <= hi < math.inf

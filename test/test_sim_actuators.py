@@ -1,4 +1,5 @@
-"""Simulated actuators: limited tracking and the device state machine (assembler_ros.sim.actuators)."""
+"""Simulated actuators: limited tracking and the device state machine
+(assembler_ros.sim.actuators)."""
 
 import numpy as np
 import pytest
@@ -68,11 +69,13 @@ def test_quick_stop_and_heartbeat_loss_brake_at_the_acceleration_limit():
     assert np.all(bank.states == ActuatorState.QUICK_STOP)
     p0 = bank.positions[0]
     run(bank, 0.2)
-    braking = v0 ** 2 / (2 * LIMITS.acceleration_max)
+    braking = v0**2 / (2 * LIMITS.acceleration_max)
     assert bank.positions[0] - p0 == pytest.approx(braking, rel=0.05) and not bank.moving
     bank2 = enabled_bank()
     bank2.heartbeat_lost()
-    assert np.all(bank2.states == ActuatorState.QUICK_STOP) and np.all(bank2.faults == Fault.HEARTBEAT_TIMEOUT)
+    assert np.all(bank2.states == ActuatorState.QUICK_STOP) and np.all(
+        bank2.faults == Fault.HEARTBEAT_TIMEOUT
+    )
 
 
 def test_stuck_actuator_does_not_move_and_reports_nothing():

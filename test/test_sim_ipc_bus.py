@@ -19,16 +19,33 @@ FRAMES = [  # every field the bus carries
     can.Message(arbitration_id=0x123, data=b"\x01\x02\x03", is_extended_id=False),
     can.Message(arbitration_id=0x1ABCDEF0, data=bytes(8), is_extended_id=True),
     can.Message(arbitration_id=0x7FF, is_remote_frame=True, dlc=4, is_extended_id=False),
-    can.Message(arbitration_id=0x40, data=bytes(range(8)), is_error_frame=True, is_extended_id=True),
-    can.Message(arbitration_id=0x10, data=bytes(range(64)), is_fd=True, bitrate_switch=True,
-                error_state_indicator=True, is_extended_id=False),
+    can.Message(
+        arbitration_id=0x40, data=bytes(range(8)), is_error_frame=True, is_extended_id=True
+    ),
+    can.Message(
+        arbitration_id=0x10,
+        data=bytes(range(64)),
+        is_fd=True,
+        bitrate_switch=True,
+        error_state_indicator=True,
+        is_extended_id=False,
+    ),
     can.Message(arbitration_id=0x0, data=b"", is_extended_id=False),
 ]
 
 
 def fields(msg: can.Message) -> tuple:
-    return (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, msg.is_fd,
-            msg.bitrate_switch, msg.error_state_indicator, msg.dlc, bytes(msg.data))
+    return (
+        msg.arbitration_id,
+        msg.is_extended_id,
+        msg.is_remote_frame,
+        msg.is_error_frame,
+        msg.is_fd,
+        msg.bitrate_switch,
+        msg.error_state_indicator,
+        msg.dlc,
+        bytes(msg.data),
+    )
 
 
 def _peer(channel, conn, send_ids, expect):
@@ -56,7 +73,9 @@ class Peers:
         self.pipes, self.processes = [], []
         for send_ids, expect in specs:
             mine, theirs = SPAWN.Pipe()
-            process = SPAWN.Process(target=_peer, args=(channel, theirs, send_ids, expect), daemon=True)
+            process = SPAWN.Process(
+                target=_peer, args=(channel, theirs, send_ids, expect), daemon=True
+            )
             process.start()
             self.pipes.append(mine)
             self.processes.append(process)
@@ -119,7 +138,9 @@ def test_frames_cross_processes_intact(channel, peers):
 
 def test_every_frame_reaches_every_other_peer(channel, peers):
     with can.Bus(interface="ipc", channel=channel) as sniffer:
-        two = peers(([1], 2), ([2], 2))  # each of them sends one frame and hears the other's and ours
+        two = peers(
+            ([1], 2), ([2], 2)
+        )  # each of them sends one frame and hears the other's and ours
         assert sniffer.peers == 2
         two.go()
         sniffer.send(can.Message(arbitration_id=3, data=b"\x03", is_extended_id=False))
@@ -132,10 +153,18 @@ def test_every_frame_reaches_every_other_peer(channel, peers):
 def test_a_frame_no_controller_could_send_is_refused(channel):
     with can.Bus(interface="ipc", channel=channel) as bus:
         for msg, reason in [
-            (can.Message(arbitration_id=1, data=bytes(9), is_extended_id=False), "9 data bytes exceed the classic "
-                                                                                "CAN maximum of 8"),
-            (can.Message(arbitration_id=1, data=bytes(65), is_fd=True), "65 data bytes exceed the CAN FD maximum"),
-            (can.Message(arbitration_id=0x800, is_extended_id=False), "arbitration id 0x800 does not fit 11 bits"),
+            (
+                can.Message(arbitration_id=1, data=bytes(9), is_extended_id=False),
+                "9 data bytes exceed the classic CAN maximum of 8",
+            ),
+            (
+                can.Message(arbitration_id=1, data=bytes(65), is_fd=True),
+                "65 data bytes exceed the CAN FD maximum",
+            ),
+            (
+                can.Message(arbitration_id=0x800, is_extended_id=False),
+                "arbitration id 0x800 does not fit 11 bits",
+            ),
         ]:
             with pytest.raises(ValueError, match=reason):
                 bus.send(msg)
@@ -147,10 +176,14 @@ def test_malformed_and_oversized_frames_are_clear_errors_and_the_bus_goes_on(cha
         raw.connect(slot_name(channel, 0))  # a peer that does not speak the protocol
         try:
             raw.send(b"junk")
-            with pytest.raises(can.CanOperationError, match="malformed frame: 4 bytes without the 16-byte header"):
+            with pytest.raises(
+                can.CanOperationError, match="malformed frame: 4 bytes without the 16-byte header"
+            ):
                 bus.recv(1.0)
             raw.send(HEADER.pack(MAGIC, 0, 0.0, 1, 8) + bytes(200))
-            with pytest.raises(can.CanOperationError, match="malformed frame: longer than 80 bytes"):
+            with pytest.raises(
+                can.CanOperationError, match="malformed frame: longer than 80 bytes"
+            ):
                 bus.recv(1.0)
             raw.send(HEADER.pack(MAGIC, 0, 0.0, 1, 9) + bytes(9))
             with pytest.raises(can.CanOperationError, match="malformed frame: 9 data bytes"):
@@ -176,7 +209,9 @@ def test_a_dead_peer_neither_hangs_nor_fails_the_others(channel, peers):
 def test_slots_run_out_with_a_clear_error_and_shutdown_is_final(channel):
     buses = [can.Bus(interface="ipc", channel=channel) for _ in range(ipc_bus.MAX_PEERS)]
     try:
-        with pytest.raises(can.CanInitializationError, match=f"all {ipc_bus.MAX_PEERS} peer slots are taken"):
+        with pytest.raises(
+            can.CanInitializationError, match=f"all {ipc_bus.MAX_PEERS} peer slots are taken"
+        ):
             can.Bus(interface="ipc", channel=channel)
         assert buses[0].peers == ipc_bus.MAX_PEERS - 1
     finally:

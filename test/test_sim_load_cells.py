@@ -12,22 +12,33 @@ FULL_SCALE = 1048.575
 
 
 def cells(config, noise=0.0, offsets=None, seed=0):
-    return LoadCells(config, noise, np.zeros(24) if offsets is None else offsets, np.random.default_rng(seed),
-                     FULL_SCALE)
+    return LoadCells(
+        config,
+        noise,
+        np.zeros(24) if offsets is None else offsets,
+        np.random.default_rng(seed),
+        FULL_SCALE,
+    )
 
 
 def test_rest_stack_forces_match_the_notes_reference(config):
     forces = cells(config).true_forces(rest_lengths(config)).reshape(4, 6)
-    np.testing.assert_allclose(forces.max(axis=1), [104.2232, 76.7432, 49.2633, 21.7833], atol=2e-3)
+    np.testing.assert_allclose(
+        forces.max(axis=1), [104.2232, 76.7432, 49.2633, 21.7833], atol=2e-3
+    )
 
 
-def test_forces_are_the_statics_of_the_stack_whose_lengths_were_measured(config, random_valid_stack):
+def test_forces_are_the_statics_of_the_stack_whose_lengths_were_measured(
+    config, random_valid_stack
+):
     rng = np.random.default_rng(3)
     lc = cells(config)
     for _ in range(3):
         plates = random_valid_stack(rng)
         lengths = chain_leg_lengths(config, plates).reshape(24)
-        np.testing.assert_allclose(lc.true_forces(lengths), leg_forces(config, plates).reshape(24), atol=1e-6)
+        np.testing.assert_allclose(
+            lc.true_forces(lengths), leg_forces(config, plates).reshape(24), atol=1e-6
+        )
 
 
 def test_noise_offsets_spikes_and_saturation(config):

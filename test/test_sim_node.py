@@ -1,4 +1,5 @@
-"""The simulator as a ROS 2 node: settings and fault injection by parameter (assembler_ros.nodes.sim)."""
+"""The simulator as a ROS 2 node: settings and fault injection by parameter
+(assembler_ros.nodes.sim)."""
 
 import re
 import signal
@@ -38,29 +39,43 @@ def sim_node():
 
 
 def test_settings_and_faults_from_parameters(sim_node):
-    node = sim_node(stuck_legs=[2, 3], force_offsets=[1.5] * 24, force_noise_std=0.0, drop_rate=0.25)
+    node = sim_node(
+        stuck_legs=[2, 3], force_offsets=[1.5] * 24, force_noise_std=0.0, drop_rate=0.25
+    )
     sim = node.sim
     assert np.flatnonzero(sim._bank.stuck).tolist() == [2, 3] and sim._drop_rate == 0.25
     assert np.all(sim._cells.offsets == 1.5) and sim._cells.noise_std == 0.0
-    results = node.set_parameters([Parameter("stuck_legs", value=[5]), Parameter("silenced_feedback", value=[0, 23]),
-                                   Parameter("silenced_load_cells", value=[7]), Parameter("spiked_legs", value=[1]),
-                                   Parameter("spike_force", value=120.0), Parameter("drop_rate", value=0.0)])
+    results = node.set_parameters(
+        [
+            Parameter("stuck_legs", value=[5]),
+            Parameter("silenced_feedback", value=[0, 23]),
+            Parameter("silenced_load_cells", value=[7]),
+            Parameter("spiked_legs", value=[1]),
+            Parameter("spike_force", value=120.0),
+            Parameter("drop_rate", value=0.0),
+        ]
+    )
     assert all(r.successful for r in results)
     assert np.flatnonzero(sim._bank.stuck).tolist() == [5]
     assert np.flatnonzero(sim._silent_feedback).tolist() == [0, 23]
     assert np.flatnonzero(sim._silent_cells).tolist() == [7]
     assert np.flatnonzero(sim._cells.spikes).tolist() == [1] and sim._cells.spikes[1] == 120.0
-    assert node.set_parameters([Parameter("silenced_feedback", Parameter.Type.INTEGER_ARRAY, [])])[0].successful
+    assert node.set_parameters([Parameter("silenced_feedback", Parameter.Type.INTEGER_ARRAY, [])])[
+        0
+    ].successful
     assert not np.any(sim._silent_feedback)
 
 
-@pytest.mark.parametrize("name, value, reason", [
-    ("stuck_legs", [24], r"stuck_legs: leg indices lie in 0..23, got \[24\]"),
-    ("drop_rate", 1.5, r"drop_rate must lie in \[0, 1\]"),
-    ("velocity_max", 0.1, "velocity_max: fixed at start"),
-    ("force_offsets", [1.0] * 24, "force_offsets: fixed at start"),  # read once, at start
-    ("initial_lengths", [0.48] * 24, "initial_lengths: fixed at start"),
-])
+@pytest.mark.parametrize(
+    "name, value, reason",
+    [
+        ("stuck_legs", [24], r"stuck_legs: leg indices lie in 0..23, got \[24\]"),
+        ("drop_rate", 1.5, r"drop_rate must lie in \[0, 1\]"),
+        ("velocity_max", 0.1, "velocity_max: fixed at start"),
+        ("force_offsets", [1.0] * 24, "force_offsets: fixed at start"),  # read once, at start
+        ("initial_lengths", [0.48] * 24, "initial_lengths: fixed at start"),
+    ],
+)
 def test_bad_parameters_are_refused_with_a_reason(sim_node, name, value, reason):
     result = sim_node().set_parameters([Parameter(name, value=value)])[0]
     assert not result.successful
@@ -68,8 +83,18 @@ def test_bad_parameters_are_refused_with_a_reason(sim_node, name, value, reason)
 
 
 def test_the_script_runs_and_stops_on_sigint():
-    proc = subprocess.Popen([sys.executable, "-m", "assembler_ros.nodes.sim", "--ros-args", "-p",
-                             f"channel:=simproc-{uuid.uuid4().hex[:8]}"], stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "assembler_ros.nodes.sim",
+            "--ros-args",
+            "-p",
+            f"channel:=simproc-{uuid.uuid4().hex[:8]}",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 15
         line = ""
@@ -86,7 +111,9 @@ def test_the_script_runs_and_stops_on_sigint():
 
 
 def test_a_wrong_length_leg_list_at_start_is_a_clear_error(sim_node):
-    with pytest.raises(InvalidParameterValueException, match="force_offsets: expected 24 values or none"):
+    with pytest.raises(
+        InvalidParameterValueException, match="force_offsets: expected 24 values or none"
+    ):
         sim_node(force_offsets=[1.0, 2.0])
 
 
@@ -95,6 +122,12 @@ def test_the_table_is_declared_and_described(sim_node):
     rclpy_own = {"use_sim_time", "start_type_description_service"}
     assert set(node.list_parameters([], 0).names) - rclpy_own == set(PARAMETERS.names)
     drop, speed, stuck = node.describe_parameters(["drop_rate", "velocity_max", "stuck_legs"])
-    assert (drop.floating_point_range[0].from_value, drop.floating_point_range[0].to_value) == (0.0, 1.0)
+    assert (drop.floating_point_range[0].from_value, drop.floating_point_range[0].to_value) == (
+        0.0,
+        1.0,
+    )
     assert not drop.read_only and speed.read_only and speed.description.endswith("[m/s]")
-    assert stuck.type == Parameter.Type.INTEGER_ARRAY.value and stuck.additional_constraints == "leg indices lie in 0..23"
+    assert (
+        stuck.type == Parameter.Type.INTEGER_ARRAY.value
+        and stuck.additional_constraints == "leg indices lie in 0..23"
+    )

@@ -19,7 +19,9 @@ def rig(config):
     """(simulator, host bus) on a fresh virtual channel; the simulator has no noise."""
     channel = f"sim-{uuid.uuid4().hex[:8]}"
     host = can.Bus(interface="virtual", channel=channel)
-    sim = Simulator.open("virtual", channel, config, SimConfig(force_noise_std=0.0, heartbeat_timeout=0.2)).start()
+    sim = Simulator.open(
+        "virtual", channel, config, SimConfig(force_noise_std=0.0, heartbeat_timeout=0.2)
+    ).start()
     yield sim, host
     sim.close()
     host.shutdown()
@@ -28,6 +30,7 @@ def rig(config):
 def collect(host, seconds):
     """Decoded frames received within ``seconds`` (bounded)."""
     import time
+
     out, deadline = [], time.monotonic() + seconds
     while (left := deadline - time.monotonic()) > 0:
         msg = host.recv(timeout=left)
@@ -37,7 +40,8 @@ def collect(host, seconds):
 
 
 def enable_and_stream(host, target, cycles):
-    """Enable the actuators and stream ``target`` (24,) m with a heartbeat for ``cycles`` x 10 ms."""
+    """Enable the actuators and stream ``target`` (24,) m with a heartbeat for ``cycles`` x
+    10 ms."""
     host.send(PROTO.heartbeat(100))  # alive first, or the enable times out at once
     host.send(PROTO.command(Command.ENABLE))
     for k in range(cycles):
@@ -57,10 +61,18 @@ def test_each_heartbeat_is_answered_with_feedback_and_load_cells(rig, config):
     frames = answer(host, 1)
     feedback = sorted((f for f in frames if isinstance(f, P.FeedbackFrame)), key=lambda f: f.group)
     cells = sorted((f for f in frames if isinstance(f, P.LoadCellFrame)), key=lambda f: f.group)
-    assert [f.group for f in feedback] == list(range(8)) and [f.group for f in cells] == list(range(8))
-    np.testing.assert_allclose(np.concatenate([f.positions for f in feedback]), rest_lengths(config), atol=0.5e-6)
-    np.testing.assert_allclose(np.concatenate([f.forces for f in cells]), sim.true_forces(), atol=0.5e-3)
-    assert not [f for f in answer(host, 1) if isinstance(f, P.FeedbackFrame)]  # same counter: not a new beat
+    assert [f.group for f in feedback] == list(range(8)) and [f.group for f in cells] == list(
+        range(8)
+    )
+    np.testing.assert_allclose(
+        np.concatenate([f.positions for f in feedback]), rest_lengths(config), atol=0.5e-6
+    )
+    np.testing.assert_allclose(
+        np.concatenate([f.forces for f in cells]), sim.true_forces(), atol=0.5e-3
+    )
+    assert not [
+        f for f in answer(host, 1) if isinstance(f, P.FeedbackFrame)
+    ]  # same counter: not a new beat
 
 
 def test_status_is_periodic_and_sent_on_change(rig):
@@ -71,7 +83,11 @@ def test_status_is_periodic_and_sent_on_change(rig):
     host.send(PROTO.command(Command.ENABLE))
     changed = [f for f in collect(host, 0.05) if isinstance(f, P.StatusFrame)]
     # every group reports the change at once (a periodic DISABLED one may precede it)
-    assert {f.group for f in changed if all(s is ActuatorState.ENABLED for s in f.states)} == {0, 1, 2}, changed
+    assert {f.group for f in changed if all(s is ActuatorState.ENABLED for s in f.states)} == {
+        0,
+        1,
+        2,
+    }, changed
 
 
 def test_enabled_actuators_follow_setpoints_and_stop_without_heartbeat(rig, config, wait_until):
@@ -79,7 +95,9 @@ def test_enabled_actuators_follow_setpoints_and_stop_without_heartbeat(rig, conf
     target = rest_lengths(config) + 0.002
     enable_and_stream(host, target, 30)
     np.testing.assert_allclose(sim.positions(), target, atol=0.5e-6)  # the wire rounds to 1 um
-    wait_until(lambda: np.all(sim.states()[1] == Fault.HEARTBEAT_TIMEOUT), 1.0, "heartbeat timeout")
+    wait_until(
+        lambda: np.all(sim.states()[1] == Fault.HEARTBEAT_TIMEOUT), 1.0, "heartbeat timeout"
+    )
     assert np.all(sim.states()[0] == ActuatorState.QUICK_STOP)
 
 
@@ -89,13 +107,23 @@ def test_fault_injection_silence_spike_fault_error_frame(rig):
     sim.silence_load_cells([23])
     sim.spike_load_cell([0], 900.0)
     frames = answer(host, 1)
-    assert sorted(f.group for f in frames if isinstance(f, P.FeedbackFrame)) == [0, 2, 3, 4, 5, 6, 7]
+    assert sorted(f.group for f in frames if isinstance(f, P.FeedbackFrame)) == [
+        0,
+        2,
+        3,
+        4,
+        5,
+        6,
+        7,
+    ]
     cells = {f.group: f for f in frames if isinstance(f, P.LoadCellFrame)}
     assert sorted(cells) == list(range(7))
     assert cells[0].forces[0] == pytest.approx(sim.true_forces()[0] + 900.0, abs=1e-3)
     sim.fault_actuator([5], Fault.OVERCURRENT)
     status = [f for f in collect(host, 0.05) if isinstance(f, P.StatusFrame) and f.group == 0]
-    assert status[-1].states[5] is ActuatorState.FAULT and status[-1].faults[5] is Fault.OVERCURRENT
+    assert (
+        status[-1].states[5] is ActuatorState.FAULT and status[-1].faults[5] is Fault.OVERCURRENT
+    )
     sim.inject_error_frame(P.ERR_BUSOFF)
     errors = [f for f in collect(host, 0.05) if isinstance(f, P.ErrorFrame)]
     assert errors and errors[0].fatal and errors[0].description == "bus-off"
@@ -107,13 +135,18 @@ def test_stuck_actuator_and_drop_rate(rig, config):
     target = rest_lengths(config) + 0.001
     enable_and_stream(host, target, 20)
     positions = sim.positions()
-    assert positions[1] == pytest.approx(target[1] - 0.001) and positions[2] == pytest.approx(target[2])
+    assert positions[1] == pytest.approx(target[1] - 0.001) and positions[2] == pytest.approx(
+        target[2]
+    )
     sim.set_drop_rate(0.5)
     before = sim.stats()
     for k in range(100, 140):
         answer(host, k, 0.005)
     after = sim.stats()
-    dropped, handled = after.dropped - before.dropped, after.sent - before.sent + after.received - before.received
+    dropped, handled = (
+        after.dropped - before.dropped,
+        after.sent - before.sent + after.received - before.received,
+    )
     assert 0.35 < dropped / (dropped + handled) < 0.65
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         sim.set_drop_rate(1.5)
@@ -140,9 +173,12 @@ def test_a_late_device_thread_takes_the_queued_heartbeats_before_judging_the_hos
     # Frames that waited in the queue while the device thread was descheduled (it shares a
     # GIL) are the host's, on time: no heartbeat-timeout quick stop for them.
     import time
+
     channel = f"late-{uuid.uuid4().hex[:8]}"
     host = can.Bus(interface="virtual", channel=channel)
-    sim = Simulator.open("virtual", channel, config, SimConfig(force_noise_std=0.0, heartbeat_timeout=0.1))
+    sim = Simulator.open(
+        "virtual", channel, config, SimConfig(force_noise_std=0.0, heartbeat_timeout=0.1)
+    )
     try:
         host.send(PROTO.heartbeat(1))
         host.send(PROTO.command(Command.ENABLE))
@@ -152,7 +188,10 @@ def test_a_late_device_thread_takes_the_queued_heartbeats_before_judging_the_hos
         sim.start()
         time.sleep(0.03)  # drained, and well inside the heartbeat timeout since the last one
         states, faults = sim.states()
-        assert np.all(states == ActuatorState.ENABLED) and np.all(faults == Fault.NONE), (states, faults)
+        assert np.all(states == ActuatorState.ENABLED) and np.all(faults == Fault.NONE), (
+            states,
+            faults,
+        )
     finally:
         sim.close()
         host.shutdown()

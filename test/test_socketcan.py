@@ -40,11 +40,19 @@ def vcan():
         pytest.skip(problem)
     if not Path(f"/sys/class/net/{CHANNEL}").exists():
         if os.environ.get("ASSEMBLER_NETNS") != "1" or os.geteuid() != 0:
-            pytest.skip(f"no {CHANNEL} interface (create it: ip link add dev {CHANNEL} type vcan; ip link set up {CHANNEL})")
-        made = subprocess.run(["ip", "link", "add", "dev", CHANNEL, "type", "vcan"], capture_output=True, text=True)
+            pytest.skip(
+                f"no {CHANNEL} interface (create it: ip link add dev {CHANNEL} type vcan; "
+                f"ip link set up {CHANNEL})"
+            )
+        made = subprocess.run(
+            ["ip", "link", "add", "dev", CHANNEL, "type", "vcan"], capture_output=True, text=True
+        )
         if made.returncode != 0:
-            pytest.skip(f"no {CHANNEL} in this network namespace and 'ip link add dev {CHANNEL} type vcan' "
-                        f"failed: {made.stderr.strip()} (is the vcan module loaded?)")
+            pytest.skip(
+                f"no {CHANNEL} in this network namespace and "
+                f"'ip link add dev {CHANNEL} type vcan' failed: {made.stderr.strip()} "
+                "(is the vcan module loaded?)"
+            )
         subprocess.run(["ip", "link", "set", "up", CHANNEL], check=True)
     return CHANNEL
 
@@ -54,14 +62,23 @@ def test_trajectory_over_vcan(vcan, config, wait_until, leg_motion):
     cfg = driver_config({"interface": "socketcan", "channel": vcan, "rate_hz": 100.0}, config)
     driver = LegDriver(cfg, can.Bus(interface="socketcan", channel=vcan), owns_bus=True).start()
     try:
-        wait_until(lambda: all(c.level is not Level.ERROR for c in driver.snapshot().conditions), 2.0, "feedback")
+        wait_until(
+            lambda: all(c.level is not Level.ERROR for c in driver.snapshot().conditions),
+            2.0,
+            "feedback",
+        )
         assert driver.enable(True).ok
         start = driver.snapshot().positions
         goal = start + 0.004 * np.where(np.arange(24) % 2, 1, -1)
         duration, points = leg_motion(start, goal, cfg.velocity_max)
         assert driver.submit(LEG_NAMES, points).ok and driver.execute().ok
-        snap = wait_until(lambda: driver.snapshot().mode is Mode.HOLD and driver.snapshot(), duration + 2, "goal")
-        assert snap.goals[-1].state is GoalState.SUCCEEDED and np.max(np.abs(snap.positions - goal)) < 1e-4
+        snap = wait_until(
+            lambda: driver.snapshot().mode is Mode.HOLD and driver.snapshot(), duration + 2, "goal"
+        )
+        assert (
+            snap.goals[-1].state is GoalState.SUCCEEDED
+            and np.max(np.abs(snap.positions - goal)) < 1e-4
+        )
         assert driver.safe_stop().endswith("actuators disabled (they hold unpowered)")
     finally:
         driver.close()

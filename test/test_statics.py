@@ -21,7 +21,14 @@ N_POSES = 20  # random valid stacks per property
 SINGLE_SP_REFERENCE = {
     (0.0, 0.0, 0.5069351, 0.0, 0.0, 0.0): [21.7828, 21.7828, 21.7833, 21.7828, 21.7828, 21.7833],
     (0.03, -0.02, 0.49, 0.08, -0.05, 0.10): [29.9175, 37.4424, 5.7734, 12.5500, 40.2632, 4.4142],
-    (-0.06, 0.04, 0.46, -0.15, 0.20, -0.10): [8.9096, -13.4023, 55.9866, 38.1537, -13.0680, 52.5088],
+    (-0.06, 0.04, 0.46, -0.15, 0.20, -0.10): [
+        8.9096,
+        -13.4023,
+        55.9866,
+        38.1537,
+        -13.0680,
+        52.5088,
+    ],
 }
 REST_STACK_MAX_FORCE = [104.2232, 76.7432, 49.2633, 21.7833]  # N, SP 0..3
 REST_STACK_BASE_LOAD = 699.2568  # N
@@ -48,7 +55,9 @@ def test_single_sp_reference_forces(config, taa):
 def test_rest_stack_reference_forces(config):
     plates = config.rest_plates()
     forces = leg_forces(config, plates)
-    np.testing.assert_allclose(np.abs(forces).max(axis=1), REST_STACK_MAX_FORCE, rtol=0, atol=FORCE_TOL)
+    np.testing.assert_allclose(
+        np.abs(forces).max(axis=1), REST_STACK_MAX_FORCE, rtol=0, atol=FORCE_TOL
+    )
     assert np.all(forces > 0)  # everything in compression at rest
 
     g = np.linalg.norm(config.gravity)
@@ -70,7 +79,9 @@ def plate_loads(config, plates, forces, k):
     loads = [(plates[k][:3, 3], config.plate_masses[k] * g)]
     below = k - 1  # SP whose top plate this is
     for j in range(6):
-        loads.append((top[below, j], forces[below, j] * u[below, j]))  # leg pushes plate up along +u
+        loads.append(
+            (top[below, j], forces[below, j] * u[below, j])
+        )  # leg pushes plate up along +u
         loads.append((top[below, j] - config.shaft_cog * u[below, j], config.shaft_mass * g))
     if k < config.num_sps:  # SP k stands on this plate
         for j in range(6):
@@ -82,7 +93,9 @@ def plate_loads(config, plates, forces, k):
     return loads
 
 
-@pytest.mark.parametrize("payload_point", [[0.0, 0.0, 0.0], [0.12, -0.05, 0.3]], ids=["origin", "offset"])
+@pytest.mark.parametrize(
+    "payload_point", [[0.0, 0.0, 0.0], [0.12, -0.05, 0.3]], ids=["origin", "offset"]
+)
 def test_every_plate_is_in_equilibrium(config, random_valid_stack, payload_point):
     cfg = config.replace(payload_point=np.array(payload_point))
     rng = np.random.default_rng(31)
@@ -144,6 +157,10 @@ def test_forces_are_affine_in_payload_mass(config, random_valid_stack):
     rng = np.random.default_rng(34)
     for _ in range(N_POSES):
         plates = random_valid_stack(rng)
-        f0, f5, f10 = (leg_forces(config.replace(payload_mass=m), plates) for m in (0.0, 5.0, 10.0))
-        np.testing.assert_allclose(f10 - f5, f5 - f0, rtol=0, atol=INVARIANCE_REL_TOL * np.abs(f10).max())
+        f0, f5, f10 = (
+            leg_forces(config.replace(payload_mass=m), plates) for m in (0.0, 5.0, 10.0)
+        )
+        np.testing.assert_allclose(
+            f10 - f5, f5 - f0, rtol=0, atol=INVARIANCE_REL_TOL * np.abs(f10).max()
+        )
         assert np.abs(f10 - f5).max() > 1.0  # N: the payload does load the legs

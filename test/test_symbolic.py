@@ -15,10 +15,9 @@ from assembler_ros.core import datasets, symbolic
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.kinematics import leg_vectors, sp_margins
-from assembler_ros.core.transforms import cayley
 from assembler_ros.core.same_sp import same_sp_tries
 from assembler_ros.core.statics import leg_forces, leg_jacobian, leg_joints, sp_wrenches
-from assembler_ros.core.transforms import make_transform, rotvec_to_matrix
+from assembler_ros.core.transforms import cayley, make_transform, rotvec_to_matrix
 
 N_STACKS = 20  # random valid stacks per parity property
 N_TILTED_GOALS = 4  # Extreme stacks whose goals give the tilted same-SP stacks
@@ -97,7 +96,9 @@ def tilted_stacks(config):
     out = [t.T_base_plate for goal, _ in stacks for t in same_sp_tries(config, goal)]
     # And one strongly tilted stack by hand: 40 deg about a horizontal axis per SP.
     R = rotvec_to_matrix(math.radians(40.0) * np.array([0.6, 0.8, 0.0]))
-    out.append(compose(np.repeat(make_transform(R, [0.1, -0.05, 0.45])[None], config.num_sps, axis=0)))
+    out.append(
+        compose(np.repeat(make_transform(R, [0.1, -0.05, 0.45])[None], config.num_sps, axis=0))
+    )
     return out
 
 
@@ -107,7 +108,11 @@ def rotation_angle_deg(R):
 
 def test_tilted_stacks_are_strongly_rotated(config):
     """The tilted set really exercises large rotations (guards the fixture, not the module)."""
-    angles = [rotation_angle_deg(T[:3, :3]) for plates in tilted_stacks(config) for T in decompose(plates)]
+    angles = [
+        rotation_angle_deg(T[:3, :3])
+        for plates in tilted_stacks(config)
+        for T in decompose(plates)
+    ]
     assert max(angles) >= TILTED_MIN_ANGLE_DEG
 
 
@@ -132,7 +137,9 @@ def test_sp_legs_match_numpy(config, sp_functions, stacks):
         rel = decompose(plates)
         for i in range(config.num_sps):
             f, _ = sp_functions[i]
-            b, L = (np.asarray(v) for v in f(*pose_values(plates[i]), *pose_values(plates[i + 1]))[:2])
+            b, L = (
+                np.asarray(v) for v in f(*pose_values(plates[i]), *pose_values(plates[i + 1]))[:2]
+            )
             np.testing.assert_allclose(b, bottom[i], rtol=0, atol=POSITION_TOL)
             np.testing.assert_allclose(L, top[i] - bottom[i], rtol=0, atol=POSITION_TOL)
             # Same legs as kinematics.leg_vectors (SP frame), rotated into the base frame.
@@ -149,15 +156,23 @@ def test_sp_constraints_match_margins(config, sp_functions, stacks):
             expected = sp_margins(config.sp(i), rel[i])
             assert set(names) == set(expected)
             for name, v in zip(names, values):
-                np.testing.assert_allclose(np.asarray(v).ravel(), expected[name], rtol=0, atol=MARGIN_TOL,
-                                           err_msg=f"SP {i} {name}")
+                np.testing.assert_allclose(
+                    np.asarray(v).ravel(),
+                    expected[name],
+                    rtol=0,
+                    atol=MARGIN_TOL,
+                    err_msg=f"SP {i} {name}",
+                )
 
 
 def test_tilted_stacks_include_violations(config):
     """Parity must hold where constraints are violated too: the tilted set has some."""
-    margins = [m for plates in tilted_stacks(config)
-               for i, T in enumerate(decompose(plates))
-               for m in sp_margins(config.sp(i), T).values()]
+    margins = [
+        m
+        for plates in tilted_stacks(config)
+        for i, T in enumerate(decompose(plates))
+        for m in sp_margins(config.sp(i), T).values()
+    ]
     assert min(float(np.min(m)) for m in margins) < 0
 
 
@@ -172,7 +187,9 @@ def check_loads(config, W_sym, Jt_sym, plates):
     bottom, top = leg_joints(config, plates)
     Jt = np.array([np.asarray(j) for j in Jt_sym])
     for i in range(n):
-        np.testing.assert_allclose(Jt[i], leg_jacobian(bottom[i], top[i]), rtol=0, atol=JACOBIAN_TOL)
+        np.testing.assert_allclose(
+            Jt[i], leg_jacobian(bottom[i], top[i]), rtol=0, atol=JACOBIAN_TOL
+        )
     tau = np.linalg.solve(Jt, -W[..., None])[..., 0]
     np.testing.assert_allclose(tau, leg_forces(config, plates), rtol=0, atol=FORCE_TOL)
 
@@ -180,11 +197,15 @@ def check_loads(config, W_sym, Jt_sym, plates):
 def test_loads_match_statics_config_payload(config, loads_symbolic_payload, stacks):
     n = config.num_sps
     for plates in stacks:
-        out = loads_symbolic_payload(*plate_args(plates), config.payload_mass, config.payload_point.reshape(3, 1))
+        out = loads_symbolic_payload(
+            *plate_args(plates), config.payload_mass, config.payload_point.reshape(3, 1)
+        )
         check_loads(config, out[:n], out[n:], plates)
 
 
-def test_loads_match_statics_other_payload(config, loads_symbolic_payload, loads_other_payload, stacks):
+def test_loads_match_statics_other_payload(
+    config, loads_symbolic_payload, loads_other_payload, stacks
+):
     n = config.num_sps
     other = config.replace(payload_mass=OTHER_PAYLOAD_MASS, payload_point=OTHER_PAYLOAD_POINT)
     for plates in stacks:
@@ -192,7 +213,9 @@ def test_loads_match_statics_other_payload(config, loads_symbolic_payload, loads
         out = loads_other_payload(*plate_args(plates))
         check_loads(other, out[:n], out[n:], plates)
         # ... and as parameters of the symbolic-payload function.
-        out = loads_symbolic_payload(*plate_args(plates), OTHER_PAYLOAD_MASS, OTHER_PAYLOAD_POINT.reshape(3, 1))
+        out = loads_symbolic_payload(
+            *plate_args(plates), OTHER_PAYLOAD_MASS, OTHER_PAYLOAD_POINT.reshape(3, 1)
+        )
         check_loads(other, out[:n], out[n:], plates)
 
 
@@ -232,9 +255,13 @@ def test_cayley_is_rotation_with_half_tangent_angle(cayley_function):
         assert np.linalg.det(R) == pytest.approx(1.0, abs=ROTATION_TOL)
         norm = np.linalg.norm(w)
         rotvec = np.zeros(3) if norm == 0 else 2 * math.atan(norm) * w / norm
-        np.testing.assert_allclose(R, rotvec_to_matrix(rotvec), rtol=0, atol=ROTATION_TOL, err_msg=f"w={w}")
+        np.testing.assert_allclose(
+            R, rotvec_to_matrix(rotvec), rtol=0, atol=ROTATION_TOL, err_msg=f"w={w}"
+        )
 
 
 def test_numpy_cayley_twin_matches(cayley_function):
     for w in gibbs_vectors():
-        np.testing.assert_allclose(cayley(w), np.asarray(cayley_function(w)), rtol=0, atol=ROTATION_TOL)
+        np.testing.assert_allclose(
+            cayley(w), np.asarray(cayley_function(w)), rtol=0, atol=ROTATION_TOL
+        )

@@ -27,7 +27,9 @@ PEAK_RTOL = 1e-3  # relative: exact peak vs the max of VERY_DENSE samples (verte
 POSITION_TOL = 1e-12  # m: the spline reproduces a waypoint up to float rounding
 END_VELOCITY_TOL = 1e-12  # m/s: the spline is at rest at both ends
 MONOTONE_TOL = 1e-12  # m: a leg may leave its waypoints' range by float rounding only
-IN_SEGMENT = 1.0 - 1e-12  # fraction: last sample kept inside its segment (acceleration jumps at knots)
+IN_SEGMENT = (
+    1.0 - 1e-12
+)  # fraction: last sample kept inside its segment (acceleration jumps at knots)
 #: s, per v_max / a_max: slack over the time-optimal trapezoid d / v_max + v_max / a_max for a
 #: straight line at the planner's waypoint spacing. A cubic Hermite segment ramps its
 #: velocity with a non-constant acceleration, so the first and last few segments take
@@ -58,11 +60,14 @@ def random_walk(rng, k):
     steps *= rng.random((k - 1, N_LEGS)) < 0.7  # idle legs and, rarely, idle waypoints
     steps[rng.integers(k - 1)] = 0.0  # at least one waypoint with no motion at all
     start = rng.uniform(L_MIN, L_MAX, N_LEGS)
-    return np.clip(start + np.concatenate([np.zeros((1, N_LEGS)), np.cumsum(steps, axis=0)]), L_MIN, L_MAX)
+    return np.clip(
+        start + np.concatenate([np.zeros((1, N_LEGS)), np.cumsum(steps, axis=0)]), L_MIN, L_MAX
+    )
 
 
 def straight_line(rng, d, spacing):
-    """(K, 24): a straight move in which the largest leg change is d, waypoints <= spacing apart."""
+    """(K, 24): a straight move in which the largest leg change is d, waypoints <= spacing
+    apart."""
     k = max(2, math.ceil(d / spacing) + 1)
     direction = rng.uniform(-1.0, 1.0, N_LEGS)
     direction *= d / np.max(np.abs(direction))
@@ -91,7 +96,9 @@ def segment_samples(spline, n, nu):
     x = spline.x
     u = np.linspace(0.0, IN_SEGMENT, n)
     t = x[:-1, None] + np.diff(x)[:, None] * u[None, :]
-    t = np.minimum(t, np.nextafter(x[1:], -np.inf)[:, None])  # rounding must not reach the next knot
+    t = np.minimum(
+        t, np.nextafter(x[1:], -np.inf)[:, None]
+    )  # rounding must not reach the next knot
     return spline(t.ravel(), nu).reshape(len(x) - 1, n, -1)
 
 
@@ -115,7 +122,9 @@ def test_spline_passes_through_waypoints_at_rest_at_the_ends(positions, v_max, a
     ends = spline(timing.times[[0, -1]], 1)
     np.testing.assert_allclose(ends, 0.0, rtol=0, atol=END_VELOCITY_TOL)
     # The reported waypoint velocities are the spline's (what a JointTrajectory carries).
-    np.testing.assert_allclose(timing.velocities, spline(timing.times, 1), rtol=0, atol=END_VELOCITY_TOL)
+    np.testing.assert_allclose(
+        timing.velocities, spline(timing.times, 1), rtol=0, atol=END_VELOCITY_TOL
+    )
     np.testing.assert_allclose(timing.velocities[[0, -1]], 0.0, rtol=0, atol=END_VELOCITY_TOL)
 
 
@@ -199,13 +208,19 @@ def test_straight_line_duration(d, v_max, a_max):
     assert lower <= duration <= upper
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation: the stretch loop slows dense paths "
-                                       "(1 mm spacing runs a 0.19 m line at ~1/2 of v_max); the planner uses 5 mm")
+@pytest.mark.xfail(
+    strict=True,
+    reason="known limitation: the stretch loop slows dense paths "
+    "(1 mm spacing runs a 0.19 m line at ~1/2 of v_max); the planner uses 5 mm",
+)
 def test_straight_line_duration_does_not_depend_on_waypoint_density(config):
     rng = np.random.default_rng(11)
     d, v_max, a_max = 0.19, config.velocity_max, config.acceleration_max
     positions = straight_line(rng, d, 0.001)
-    assert time_parameterise(positions, v_max, a_max).duration <= line_duration_bounds(d, v_max, a_max)[1]
+    assert (
+        time_parameterise(positions, v_max, a_max).duration
+        <= line_duration_bounds(d, v_max, a_max)[1]
+    )
 
 
 # --- degenerate input ----------------------------------------------------------------
@@ -220,8 +235,17 @@ def test_single_waypoint_takes_no_time():
     assert np.all(timing.velocities == 0.0)
 
 
-@pytest.mark.parametrize("v_max, a_max", [(0.0, 0.1), (-0.025, 0.1), (0.025, 0.0), (0.025, -1.0),
-                                          (float("nan"), 0.1), (0.025, float("nan"))])
+@pytest.mark.parametrize(
+    "v_max, a_max",
+    [
+        (0.0, 0.1),
+        (-0.025, 0.1),
+        (0.025, 0.0),
+        (0.025, -1.0),
+        (float("nan"), 0.1),
+        (0.025, float("nan")),
+    ],
+)
 def test_non_positive_limits_rejected(v_max, a_max):
     positions = straight_line(np.random.default_rng(5), 0.01, WAYPOINT_SPACING)
     with pytest.raises(TimingError):

@@ -31,7 +31,9 @@ GEODESIC_ROT_TOL = 1e-9  # rad: rotation angle fractions, after a rotvec round t
 ENERGY_RTOL = 1e-12  # relative: motion_energy vs the analytic sum, same arithmetic up to order
 ENERGY_NOISE = 1e-9  # J: "free" motions may cost float noise (1e-16 m length changes x 100 N)
 UNMOVED_TOL = 1e-12  # m: leg length change of an SP whose relative pose did not change
-LIFT_RTOL = 1e-6  # relative: virtual work of a 1 mm lift vs weight x dz (first-order exact; measured 3e-8)
+LIFT_RTOL = (
+    1e-6  # relative: virtual work of a 1 mm lift vs weight x dz (first-order exact; measured 3e-8)
+)
 SCALE_RTOL = 1e-9  # relative: statics are linear in gravity
 RAISE = 0.001  # m: SP 0's top plate lifted for the energy checks
 N_RANDOM = 3  # random stack pairs
@@ -69,7 +71,9 @@ def check_leg_interpolation(config, T_from, T_to, spacing):
     l_from, l_to = chain_leg_lengths(config, T_from), chain_leg_lengths(config, T_to)
     steps = len(seg.plates)
     largest = float(np.max(np.abs(l_to - l_from)))
-    assert steps == max(1, math.ceil(largest / spacing))  # the fewest waypoints that keep the spacing
+    assert steps == max(
+        1, math.ceil(largest / spacing)
+    )  # the fewest waypoints that keep the spacing
     np.testing.assert_array_equal(seg.plates[-1], T_to)  # the target itself, not an FK answer
     lengths = np.array([chain_leg_lengths(config, p) for p in seg.plates])
     for s, got in enumerate(lengths, start=1):
@@ -119,8 +123,9 @@ def test_interpolate_sp_poses_on_the_geodesic(config, random_valid_stack, datase
         for s, plates in enumerate(seg.plates[:-1], start=1):
             u = s / steps
             for a, b, r in zip(rel_a, rel_b, decompose(plates)):
-                np.testing.assert_allclose(r[:3, 3], (1 - u) * a[:3, 3] + u * b[:3, 3], rtol=0,
-                                           atol=GEODESIC_POS_TOL)
+                np.testing.assert_allclose(
+                    r[:3, 3], (1 - u) * a[:3, 3] + u * b[:3, 3], rtol=0, atol=GEODESIC_POS_TOL
+                )
                 total = rotation_angle(a[:3, :3].T @ b[:3, :3])
                 assert total < np.pi - 1e-3  # the geodesic is unique
                 from_a = rotation_angle(a[:3, :3].T @ r[:3, :3])
@@ -128,7 +133,10 @@ def test_interpolate_sp_poses_on_the_geodesic(config, random_valid_stack, datase
                 assert from_a == pytest.approx(u * total, abs=GEODESIC_ROT_TOL)
                 assert to_b == pytest.approx((1 - u) * total, abs=GEODESIC_ROT_TOL)
                 if total > 1e-6:  # the same axis as the whole rotation
-                    w_ab, w_ar = matrix_to_rotvec(a[:3, :3].T @ b[:3, :3]), matrix_to_rotvec(a[:3, :3].T @ r[:3, :3])
+                    w_ab, w_ar = (
+                        matrix_to_rotvec(a[:3, :3].T @ b[:3, :3]),
+                        matrix_to_rotvec(a[:3, :3].T @ r[:3, :3]),
+                    )
                     np.testing.assert_allclose(w_ar, u * w_ab, rtol=0, atol=GEODESIC_ROT_TOL)
 
 
@@ -162,28 +170,37 @@ def test_path_through_several_poses(config, random_valid_stack):
     steps = np.abs(np.diff(path.leg_lengths.reshape(len(path.reports), -1), axis=0))
     assert steps.max() <= WAYPOINT_SPACING + SPACING_TOL
     assert path.plates.shape == (len(path.reports), config.num_sps + 1, 4, 4)
-    assert path.leg_forces.shape == path.leg_lengths.shape == (len(path.reports), config.num_sps, 6)
+    assert (
+        path.leg_forces.shape == path.leg_lengths.shape == (len(path.reports), config.num_sps, 6)
+    )
 
 
 def _spoiling(limit):
     """An interpolator (the legs one) whose waypoints turn invalid on pairs whose legs move
     more than ``limit`` m: a stand-in for a non-convex valid set between two poses."""
+
     def interpolate(config, T_from, T_to, spacing):
         seg = interpolate_legs(config, T_from, T_to, spacing)
-        far = np.max(np.abs(chain_leg_lengths(config, T_to) - chain_leg_lengths(config, T_from))) > limit
+        far = (
+            np.max(np.abs(chain_leg_lengths(config, T_to) - chain_leg_lengths(config, T_from)))
+            > limit
+        )
         if far and len(seg.plates) > 1:
             bad = seg.plates[0].copy()
             bad[1, 2, 3] += 1.0  # plate 1 a metre up: legs out of range
             return dataclasses.replace(seg, plates=[bad] + seg.plates[1:])
         return seg
+
     return interpolate
 
 
 def _midpoint(config):
     """A bridge: the SP-pose geodesic's middle waypoint (valid between two nearby valid stacks)."""
+
     def bridge(T_from, T_to):
         plates = interpolate_sp_poses(config, T_from, T_to, WAYPOINT_SPACING).plates
         return plates[len(plates) // 2 - 1] if len(plates) > 1 else None
+
     return bridge
 
 
@@ -194,7 +211,9 @@ def test_path_through_bridges_a_pair_no_interpolation_joins(config, random_valid
     spoiled = (_spoiling(reach / 3),)
     unbridged, _, broken, joined = path_through(config, [A, B], interpolators=spoiled)
     assert broken is None and not unbridged.valid and len(joined) == 2
-    path, _, broken, joined = path_through(config, [A, B], interpolators=spoiled, bridge=_midpoint(config))
+    path, _, broken, joined = path_through(
+        config, [A, B], interpolators=spoiled, bridge=_midpoint(config)
+    )
     assert broken is None and path.valid
     assert len(joined) > 2  # the bridges are planned poses of the path, in order, each a waypoint
     for T in joined:
@@ -212,9 +231,13 @@ def test_path_through_bridges_no_deeper_than_asked(config, random_valid_stack):
         return _midpoint(config)(T_from, T_to)
 
     never = (_spoiling(0.0),)  # every pair spoiled: bridging cannot succeed
-    path, _, _, joined = path_through(config, [A, B], interpolators=never, bridge=counting, bridge_depth=2)
+    path, _, _, joined = path_through(
+        config, [A, B], interpolators=never, bridge=counting, bridge_depth=2
+    )
     assert not path.valid and len(joined) == 2
-    assert len(calls) == 1 + 1  # depth 2: the pair, then the first half (invalid, so not its sibling)
+    assert (
+        len(calls) == 1 + 1
+    )  # depth 2: the pair, then the first half (invalid, so not its sibling)
 
 
 # --- path_metrics --------------------------------------------------------------------
@@ -301,7 +324,9 @@ def test_motion_energy_compression(config):
     rest = config.rest_plates()
     a, b = evaluate(config, rest), evaluate(config, raised(config, rest))
     dl = b.leg_lengths - a.leg_lengths
-    assert np.all(dl[0] > 0) and np.all(np.abs(dl[1:]) <= UNMOVED_TOL)  # SP 0 extends, others do not
+    assert np.all(dl[0] > 0) and np.all(
+        np.abs(dl[1:]) <= UNMOVED_TOL
+    )  # SP 0 extends, others do not
     assert np.all(a.leg_forces > 0) and np.all(b.leg_forces > 0)  # all under compression
     expected = analytic_energy(a, b)
     assert motion_energy(Path((a, b))) == pytest.approx(expected, rel=ENERGY_RTOL)
@@ -330,8 +355,12 @@ def test_motion_energy_is_the_lift_work(config):
     (NOTES.md, statics); its own motors load the base.
     """
     n = config.num_sps
-    carried = (config.payload_mass + float(np.sum(config.plate_masses[1:])) + 6 * n * config.shaft_mass
-               + 6 * (n - 1) * config.motor_mass)
+    carried = (
+        config.payload_mass
+        + float(np.sum(config.plate_masses[1:]))
+        + 6 * n * config.shaft_mass
+        + 6 * (n - 1) * config.motor_mass
+    )
     weight = carried * float(np.linalg.norm(config.gravity))
     rest = config.rest_plates()
     a, b = evaluate(config, rest), evaluate(config, raised(config, rest))

@@ -55,7 +55,9 @@ def test_rotvec_to_matrix_matches_scipy():
 def test_rotvec_to_matrix_and_skew_broadcast_over_leading_axes():
     """A (..., 3) batch gives exactly the (3,) results, small angles (series) included."""
     rng = np.random.default_rng(7)
-    r = np.vstack([rotvecs(rng, 20, 0, 2 * np.pi), rotvecs(rng, 4, 0, 1e-9), np.zeros((1, 3))]).reshape(5, 5, 3)
+    r = np.vstack(
+        [rotvecs(rng, 20, 0, 2 * np.pi), rotvecs(rng, 4, 0, 1e-9), np.zeros((1, 3))]
+    ).reshape(5, 5, 3)
     R, S = rotvec_to_matrix(r), skew(r)
     assert R.shape == S.shape == (5, 5, 3, 3)
     for idx in np.ndindex(5, 5):
@@ -72,7 +74,9 @@ def test_rotvec_to_matrix_and_skew_broadcast_over_leading_axes():
 def test_log_inverts_exp(lo, hi):
     rng = np.random.default_rng(3)
     for r in rotvecs(rng, N, lo, hi):
-        np.testing.assert_allclose(matrix_to_rotvec(rotvec_to_matrix(r)), r, rtol=0, atol=ROTVEC_TOL)
+        np.testing.assert_allclose(
+            matrix_to_rotvec(rotvec_to_matrix(r)), r, rtol=0, atol=ROTVEC_TOL
+        )
 
 
 def test_log_inverts_exp_near_zero():
@@ -114,7 +118,9 @@ def test_taa_round_trip():
         np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
         np.testing.assert_allclose(transform_to_taa(T), t, rtol=0, atol=ROTVEC_TOL)
     for T in random_transforms(rng, N):
-        np.testing.assert_allclose(taa_to_transform(transform_to_taa(T)), T, rtol=0, atol=MATRIX_TOL)
+        np.testing.assert_allclose(
+            taa_to_transform(transform_to_taa(T)), T, rtol=0, atol=MATRIX_TOL
+        )
 
 
 def test_inverse():

@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.kinematics import kinematic_violations, sp_margins
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions
+from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.trajectory import plate_distance
 from assembler_ros.core.transforms import inverse, rotvec_to_matrix, taa_to_transform
@@ -34,14 +34,22 @@ COSINE_TOL = 1e-7  # cosine: iterates keep the margin up to the solver's constra
 BEHAVED_TOL = 1e-6  # N: mid-path max force may equal the endpoint max force to within this
 DISTANCE_TOL = 1e-20  # m^2 / Frobenius^2: sp_frame_distance of a stack to itself is rounding only
 N_ROTATIONS = 20
-COSINE_CONSTRAINTS = ("bottom_angle", "top_angle", "plate_rotation_x", "plate_rotation_y", "plate_rotation_z")
+COSINE_CONSTRAINTS = (
+    "bottom_angle",
+    "top_angle",
+    "plate_rotation_x",
+    "plate_rotation_y",
+    "plate_rotation_z",
+)
 
 FIG9_GOAL = np.array(BENT_OVER_GOAL)
 FIG9_START = FIG9_GOAL * [-1, -1, 1, 1, 1, 1]  # the opposite bent-over pose
 #: The planner's (the paper's Table 3) settings, and the paper's Figure 9 ones.
 SETTINGS = {
     "table3": TrustRegionSettings(),
-    "figure9": TrustRegionSettings(eps_pos=0.2, eps_rot=math.pi / 3, lambda_force=0.04, lambda_avg=0.05),
+    "figure9": TrustRegionSettings(
+        eps_pos=0.2, eps_rot=math.pi / 3, lambda_force=0.04, lambda_avg=0.05
+    ),
 }
 
 
@@ -54,8 +62,11 @@ def goal_rel(plates):
 
 
 def min_cosine_margin(config, plates):
-    return min(float(np.min(sp_margins(config.sp(i), T)[name]))
-               for i, T in enumerate(decompose(plates)) for name in COSINE_CONSTRAINTS)
+    return min(
+        float(np.min(sp_margins(config.sp(i), T)[name]))
+        for i, T in enumerate(decompose(plates))
+        for name in COSINE_CONSTRAINTS
+    )
 
 
 # --- helpers of the method -----------------------------------------------------------
@@ -67,8 +78,12 @@ def test_frobenius_of_angle_is_the_distance_from_identity():
     for a in angles:
         axis = rng.normal(size=3)
         R = rotvec_to_matrix(axis / np.linalg.norm(axis) * a)
-        assert frobenius_of_angle(a) == pytest.approx(np.linalg.norm(R - np.eye(3)), abs=FROBENIUS_TOL)
-    assert frobenius_of_angle(math.pi / 6) == pytest.approx(2 * math.sqrt(2) * math.sin(math.pi / 12))
+        assert frobenius_of_angle(a) == pytest.approx(
+            np.linalg.norm(R - np.eye(3)), abs=FROBENIUS_TOL
+        )
+    assert frobenius_of_angle(math.pi / 6) == pytest.approx(
+        2 * math.sqrt(2) * math.sin(math.pi / 12)
+    )
 
 
 def test_sp_frame_distance(config, random_valid_stack):
@@ -138,8 +153,10 @@ def test_fig9_stops_at_the_first_iterate_within_reach_of_the_goal(fig9):
     """(26): the goal is appended from the first iterate within eps of it, not later."""
     settings, _, T_goal, tr = fig9
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
-    within = [dp <= settings.eps_pos and dr <= eps_rot_f
-              for dp, dr in (plate_distance(p, T_goal) for p in tr.poses[:-1])]
+    within = [
+        dp <= settings.eps_pos and dr <= eps_rot_f
+        for dp, dr in (plate_distance(p, T_goal) for p in tr.poses[:-1])
+    ]
     assert within[-1] and not any(within[:-1])
 
 
@@ -147,7 +164,9 @@ def test_fig9_iterates_valid_with_the_cosine_margin(config, fig9):
     settings, _, T_goal, tr = fig9
     for k, plates in enumerate(tr.poses):
         assert kinematic_violations(config, plates) == [], f"iterate {k}"
-        assert min_cosine_margin(config, plates) >= settings.cosine_margin - COSINE_TOL, f"iterate {k}"
+        assert min_cosine_margin(config, plates) >= settings.cosine_margin - COSINE_TOL, (
+            f"iterate {k}"
+        )
     assert kinematic_violations(config, tr.poses[-1], T_goal[-1]) == []
 
 
@@ -171,8 +190,9 @@ def test_step_toward_itself_stagnates(config, random_valid_stack):
     model = step_model(config)
     rng = np.random.default_rng(62)
     for init in [config.rest_plates()] + [random_valid_stack(rng) for _ in range(3)]:
-        plates, tau_max, ok = model.step(init, goal_rel(init), settings.lambda_force, 0.0,
-                                         max_force(config, init), settings)
+        plates, tau_max, ok = model.step(
+            init, goal_rel(init), settings.lambda_force, 0.0, max_force(config, init), settings
+        )
         assert ok
         moved_p, moved_r = plate_distance(plates, init)
         assert moved_p <= settings.eps_pos / 100
@@ -204,6 +224,12 @@ def test_bridge_lands_valid_and_about_half_way(config, fig9_endpoints):
     assert min_cosine_margin(config, mid) >= TrustRegionSettings().cosine_margin - COSINE_TOL
     dp, dr = plate_distance(T_start, T_goal)
     moved_p, moved_r = plate_distance(mid, T_start)
-    assert moved_p <= dp / 2 + TRUST_TOL and moved_r <= frobenius_of_angle(angle_of_frobenius(dr / 2)) + TRUST_TOL
-    e_start, e_mid = sp_frame_distance(T_start, goal_rel(T_goal)), sp_frame_distance(mid, goal_rel(T_goal))
+    assert (
+        moved_p <= dp / 2 + TRUST_TOL
+        and moved_r <= frobenius_of_angle(angle_of_frobenius(dr / 2)) + TRUST_TOL
+    )
+    e_start, e_mid = (
+        sp_frame_distance(T_start, goal_rel(T_goal)),
+        sp_frame_distance(mid, goal_rel(T_goal)),
+    )
     assert e_mid[0] < e_start[0] and e_mid[1] < e_start[1]  # nearer the goal than the start was

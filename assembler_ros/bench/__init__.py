@@ -23,11 +23,18 @@ def machine_line(load_before: tuple[float, float, float], details: str = "") -> 
     """When and where the run was (``details`` after the OS), with the load average
     ``load_before`` (os.getloadavg()) the run started with and the one at this call."""
     n = os.cpu_count()
-    load = " / ".join(f"{v:.2f}" for v in load_before), " / ".join(f"{v:.2f}" for v in os.getloadavg())
-    return (f"Run {datetime.datetime.now().astimezone():%Y-%m-%d %H:%M %Z} on {n} cores ({_cpu_model()}), "
-            f"Python {platform.python_version()}, {platform.system()} {platform.release()}"
-            f"{'; ' + details if details else ''}. Load average (1 / 5 / 15 min) {load[0]} before, {load[1]} "
-            f"after (the machine's other work included; {n} = every core busy).")
+    load = (
+        " / ".join(f"{v:.2f}" for v in load_before),
+        " / ".join(f"{v:.2f}" for v in os.getloadavg()),
+    )
+    return (
+        f"Run {datetime.datetime.now().astimezone():%Y-%m-%d %H:%M %Z} "
+        f"on {n} cores ({_cpu_model()}), "
+        f"Python {platform.python_version()}, {platform.system()} {platform.release()}"
+        f"{'; ' + details if details else ''}. "
+        f"Load average (1 / 5 / 15 min) {load[0]} before, {load[1]} "
+        f"after (the machine's other work included; {n} = every core busy)."
+    )
 
 
 def write_results(out_dir: str | Path, lines: list[str], label: str) -> Path:

@@ -73,10 +73,16 @@ def _healthy(driver: LegDriver, timeout: float = READY_TIMEOUT) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         snap = driver.snapshot()
-        if np.all(np.isfinite(snap.positions)) and np.all(np.isfinite(snap.forces)) and snap.level < Level.ERROR:
+        if (
+            np.all(np.isfinite(snap.positions))
+            and np.all(np.isfinite(snap.forces))
+            and snap.level < Level.ERROR
+        ):
             return
         time.sleep(0.02)
-    raise RuntimeError(f"bench: no healthy feedback within {timeout} s: {driver.snapshot().message}")
+    raise RuntimeError(
+        f"bench: no healthy feedback within {timeout} s: {driver.snapshot().message}"
+    )
 
 
 def _sweep(driver: LegDriver) -> tuple[np.ndarray, np.ndarray]:
@@ -91,8 +97,12 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
     config = driver_config({"channel": channel, "rate_hz": rate_hz}, assembler)
     sim = Simulator.open("virtual", channel, assembler).start()
     sniffer = can.Bus(interface="virtual", channel=channel)
-    driver = LegDriver(config, can.Bus(interface="virtual", channel=channel), owns_bus=True,
-                       timing_window=int(rate_hz * seconds) + 10).start()
+    driver = LegDriver(
+        config,
+        can.Bus(interface="virtual", channel=channel),
+        owns_bus=True,
+        timing_window=int(rate_hz * seconds) + 10,
+    ).start()
     try:
         _healthy(driver)
         result = driver.enable(True)
@@ -105,22 +115,30 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
         while sniffer.recv(timeout=0) is not None:  # nor the frames of the warm-up
             pass
         cpu0, wall0 = time.process_time(), time.monotonic()
-        threads = (driver.native_thread_id, sim.native_thread_id)
+        driver_tid, sim_tid = driver.native_thread_id, sim.native_thread_id
+        assert driver_tid is not None and sim_tid is not None  # both started above
+        threads = (driver_tid, sim_tid)
         tcpu0 = [_thread_cpu(t) for t in threads]
         k = stops = 0
         stop_reason = ""
         while time.monotonic() - wall0 < seconds:
             snap = driver.snapshot()
-            if snap.latch is not None:  # a safety stop: count it, re-arm, sweep on from where the legs are
+            # a safety stop: count it, re-arm, sweep on from where the legs are
+            if snap.latch is not None:
                 stops += 1
                 stop_reason = stop_reason or snap.latch.text
                 if not driver.enable(True).ok:
-                    raise RuntimeError(f"bench: re-enable after a stop failed: {driver.snapshot().message}")
+                    raise RuntimeError(
+                        f"bench: re-enable after a stop failed: {driver.snapshot().message}"
+                    )
                 k = 0
                 home, away = _sweep(driver)
             elif snap.mode is Mode.HOLD:
                 a, b = (home, away) if k % 2 == 0 else (away, home)
-                driver.submit(LEG_NAMES, [TrajectoryPoint(0.0, a.tolist()), TrajectoryPoint(duration, b.tolist())])
+                driver.submit(
+                    LEG_NAMES,
+                    [TrajectoryPoint(0.0, a.tolist()), TrajectoryPoint(duration, b.tolist())],
+                )
                 driver.execute()
                 k += 1
             while (msg := sniffer.recv(timeout=0)) is not None:
@@ -132,10 +150,24 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
         tcpu = [_thread_cpu(t) - c for t, c in zip(threads, tcpu0)]
         timing = driver.timing()
         snap = driver.snapshot()
-        return RateResult(rate_hz, wall, timing.rate_hz, timing.jitter_p50, timing.jitter_p99, timing.jitter_max,
-                          timing.overruns, cpu / wall, tcpu[0] / wall, tcpu[1] / wall,
-                          frames / wall,
-                          bits / wall / config.bitrate, config.bus_load.load, snap.counters.get("realtime", 0) > 0, stops, stop_reason)
+        return RateResult(
+            rate_hz,
+            wall,
+            timing.rate_hz,
+            timing.jitter_p50,
+            timing.jitter_p99,
+            timing.jitter_max,
+            timing.overruns,
+            cpu / wall,
+            tcpu[0] / wall,
+            tcpu[1] / wall,
+            frames / wall,
+            bits / wall / config.bitrate,
+            config.bus_load.load,
+            snap.counters.get("realtime", 0) > 0,
+            stops,
+            stop_reason,
+        )
     finally:
         driver.safe_stop()
         driver.close()
@@ -144,15 +176,22 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
 
 
 def _table(results: list[RateResult]) -> list[str]:
-    rows = ["| rate Hz | achieved Hz | jitter p50 ms | jitter p99 ms | jitter max ms | skipped cycles | "
-            "CPU process % | CPU control thread % | CPU simulator thread % | frames/s | bus load measured % | "
-            "bus load planned (worst case) % | safety stops |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows = [
+        "| rate Hz | achieved Hz | jitter p50 ms | jitter p99 ms | jitter max ms | "
+        "skipped cycles | "
+        "CPU process % | CPU control thread % | CPU simulator thread % | frames/s | "
+        "bus load measured % | "
+        "bus load planned (worst case) % | safety stops |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in results:
-        rows.append(f"| {r.rate_hz:g} | {r.achieved_hz:.2f} | {1e3 * r.jitter_p50:.3f} | {1e3 * r.jitter_p99:.3f} | "
-                    f"{1e3 * r.jitter_max:.3f} | {r.overruns} | {100 * r.cpu_process:.1f} | "
-                    f"{100 * r.cpu_driver:.1f} | {100 * r.cpu_sim:.1f} | {r.frames_per_s:.0f} | "
-                    f"{100 * r.load_measured:.1f} | {100 * r.load_planned:.1f} | {r.stops} |")
+        rows.append(
+            f"| {r.rate_hz:g} | {r.achieved_hz:.2f} | {1e3 * r.jitter_p50:.3f} | "
+            f"{1e3 * r.jitter_p99:.3f} | "
+            f"{1e3 * r.jitter_max:.3f} | {r.overruns} | {100 * r.cpu_process:.1f} | "
+            f"{100 * r.cpu_driver:.1f} | {100 * r.cpu_sim:.1f} | {r.frames_per_s:.0f} | "
+            f"{100 * r.load_measured:.1f} | {100 * r.load_planned:.1f} | {r.stops} |"
+        )
     return rows
 
 
@@ -161,26 +200,38 @@ def _verdicts(results: list[RateResult]) -> list[str]:
     for r in results:
         if r.rate_hz == 100:
             ok = r.jitter_p99 <= JITTER_TARGET
-            out.append(f"- 100 Hz with p99 jitter <= 1 ms: {'met' if ok else 'MISSED'} "
-                       f"(p99 {1e3 * r.jitter_p99:.3f} ms)")
+            out.append(
+                f"- 100 Hz with p99 jitter <= 1 ms: {'met' if ok else 'MISSED'} "
+                f"(p99 {1e3 * r.jitter_p99:.3f} ms)"
+            )
         if r.rate_hz == 200:
-            out.append(f"- 200 Hz sustained: {'met' if r.sustained else 'MISSED'} "
-                       f"({r.achieved_hz:.2f} Hz achieved, {r.overruns} skipped cycles, {r.stops} safety stops"
-                       + (f"; first: {r.stop_reason}" if r.stops else "") + ")")
+            out.append(
+                f"- 200 Hz sustained: {'met' if r.sustained else 'MISSED'} "
+                f"({r.achieved_hz:.2f} Hz achieved, {r.overruns} skipped cycles, "
+                f"{r.stops} safety stops" + (f"; first: {r.stop_reason}" if r.stops else "") + ")"
+            )
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="assembler bench driver", description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=30.0, help="measured time per rate (default 30)")
-    parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 200.0], help="control rates, Hz")
+    parser = argparse.ArgumentParser(
+        prog="assembler bench driver", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=30.0, help="measured time per rate (default 30)"
+    )
+    parser.add_argument(
+        "--rates", type=float, nargs="+", default=[100.0, 200.0], help="control rates, Hz"
+    )
     parser.add_argument("--out", default="bench/results/driver", help="folder for results.md")
     args = parser.parse_args(argv)
     if args.seconds <= 0:
         parser.error(f"--seconds: need a positive time, got {args.seconds}")
     argv = sys.argv[1:] if argv is None else argv
     via_cli = Path(sys.argv[0]).name == "assembler"
-    command = ("assembler bench driver " if via_cli else "python -m assembler_ros.bench.driver ") + " ".join(argv)
+    command = (
+        "assembler bench driver " if via_cli else "python -m assembler_ros.bench.driver "
+    ) + " ".join(argv)
     load_before = os.getloadavg()
     results = []
     for rate in args.rates:
@@ -188,7 +239,11 @@ def main(argv: list[str] | None = None) -> int:
         results.append(run_rate(rate, args.seconds))
     lines = _table(results) + [""] + _verdicts(results)
     print("\n".join(lines))
-    rt = "SCHED_FIFO 50 (control) / 40 (simulator)" if all(r.realtime for r in results) else "normal scheduling"
+    rt = (
+        "SCHED_FIFO 50 (control) / 40 (simulator)"
+        if all(r.realtime for r in results)
+        else "normal scheduling"
+    )
     doc = [
         "# Leg driver cycle timing: driver + simulator on python-can's virtual bus",
         "",
@@ -196,9 +251,12 @@ def main(argv: list[str] | None = None) -> int:
         "",
         machine_line(load_before, f"threads: {rt}"),
         "",
-        "The legs sweep +-10 mm back and forth all the time (load cells: FK + statics every cycle). Jitter is",
-        "|actual period - nominal| between consecutive cycle starts; CPU is a share of one core; frames/s and",
-        "the measured load count every frame on the bus at its worst-case length (55 + 10 x DLC bits).",
+        "The legs sweep +-10 mm back and forth all the time "
+        "(load cells: FK + statics every cycle). Jitter is",
+        "|actual period - nominal| between consecutive cycle starts; "
+        "CPU is a share of one core; frames/s and",
+        "the measured load count every frame on the bus at its worst-case length "
+        "(55 + 10 x DLC bits).",
         "",
         *lines,
         "",

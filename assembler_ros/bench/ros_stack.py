@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import os
 import random
@@ -52,7 +53,8 @@ STATE_LATENCY_TARGET = 2e-3  # s, JointState -> /state/plates at that rate (judg
 KEEP_UP = 0.99  # share of the JointStates that must come back as plates to count as kept up
 REFUSED_REQUESTS = 20  # plan_pose requests refused before solving (frame_id "map")
 SWEEP = 0.01  # m, each leg's back-and-forth amplitude in the end-to-end part
-MOTION_PERIOD, MOTION_SAMPLES = 4.0, 1000  # s and stacks of one cycle of the motion fed to the state node
+# s and stacks of one cycle of the motion fed to the state node
+MOTION_PERIOD, MOTION_SAMPLES = 4.0, 1000
 STARTUP_TIMEOUT = 90.0  # s for a node process to come up (imports, CasADi) on a loaded machine
 WARMUP, DRAIN = 1.0, 0.5  # s of traffic before a measured window, s after it for the last messages
 MAX_ABORTS = 10  # sweeps the driver may abort (and be re-enabled) in one end-to-end run
@@ -113,17 +115,26 @@ class Part:
         finally:
             self.launch.stop()
 
-    def wait(self, predicate: Callable[[], Any], timeout: float, what: str,
-             step: Callable[[], Any] = lambda: time.sleep(0.01)) -> Any:
+    def wait(
+        self,
+        predicate: Callable[[], Any],
+        timeout: float,
+        what: str,
+        step: Callable[[], Any] = lambda: time.sleep(0.01),
+    ) -> Any:
         """Poll ``predicate`` (``step`` between polls) until true; RuntimeError naming ``what``
         after ``timeout`` s or as soon as a node has exited."""
         deadline = time.monotonic() + timeout
         while not (value := predicate()):
             if (gone := self.launch.exited()) or time.monotonic() > deadline:
                 self.log.flush()
-                tail = "\n".join(Path(self.log.name).read_text(errors="replace").splitlines()[-30:])
-                raise RuntimeError(f"bench ros_stack: {f'{gone} exited' if gone else 'timed out'} waiting for {what}"
-                                   f":\n{tail}")
+                tail = "\n".join(
+                    Path(self.log.name).read_text(errors="replace").splitlines()[-30:]
+                )
+                raise RuntimeError(
+                    f"bench ros_stack: {f'{gone} exited' if gone else 'timed out'} "
+                    f"waiting for {what}:\n{tail}"
+                )
             step()
         return value
 
@@ -137,9 +148,21 @@ class Record:
 
     def __init__(self, part: Part, msg_type, topic: str):
         self.rows: list[tuple[float, float, float]] = []  # list.append is atomic: no lock
-        part.client.node.create_subscription(msg_type, topic, lambda msg, info: self.rows.append(
-            (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, time.time(), 1e-9 * info["received_timestamp"])),
-            STATE_QOS)
+        part.client.node.create_subscription(
+            msg_type,
+            topic,
+            self._on_message,  # type: ignore[arg-type]  # rclpy's hint omits (msg, info) callbacks
+            STATE_QOS,
+        )
+
+    def _on_message(self, msg, info) -> None:
+        self.rows.append(
+            (
+                msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                time.time(),
+                1e-9 * info["received_timestamp"],
+            )
+        )
 
     def window(self, w0: float, w1: float) -> tuple[list[float], list[float]]:
         """Latencies (receipt, rmw receive) of the messages stamped in [w0, w1]."""
@@ -161,8 +184,10 @@ def bench_plan_pose(log: IO[str], requests: int) -> dict[str, Any]:
                     raise
                 return None
 
-        first, *plans = [plan(goal) for goal in goals]  # the first builds the CasADi model: reported on its own
-        for k in range(REFUSED_REQUESTS):  # answered at once, no solve; the reason on /diagnostics first
+        # the first builds the CasADi model: reported on its own
+        first, *plans = [plan(goal) for goal in goals]
+        # answered at once, no solve; the reason on /diagnostics first
+        for k in range(REFUSED_REQUESTS):
             request = GetPlan.Request(goal=pose_stamped(goals[k % len(goals)]))
             request.goal.header.frame_id = "map"
             t0 = time.monotonic()
@@ -172,14 +197,26 @@ def bench_plan_pose(log: IO[str], requests: int) -> dict[str, Any]:
             except StackError as e:
                 refused.append(time.monotonic() - t0)
                 if "no report" in str(e):  # the time would include the client's 2 s wait for it
-                    raise RuntimeError(f"bench ros_stack: refused request without a report: {e}") from None
+                    raise RuntimeError(
+                        f"bench ros_stack: refused request without a report: {e}"
+                    ) from None
         part.check()
     served = [p for p in plans if p]
-    rtt, solve = [p.round_trip for p in served], [float(p.values.get("solve_time_s", "nan")) for p in served]
-    return {"round_trips": rtt, "solve_times": solve, "overheads": [a - b for a, b in zip(rtt, solve)],
-            "iterations": [int(p.values.get("iterations", 0)) for p in served], "refused": refused,
-            "failed": len(plans) - len(served),
-            "first": (first.round_trip, float(first.values.get("solve_time_s", "nan"))) if first else (math.nan,) * 2}
+    rtt, solve = (
+        [p.round_trip for p in served],
+        [float(p.values.get("solve_time_s", "nan")) for p in served],
+    )
+    return {
+        "round_trips": rtt,
+        "solve_times": solve,
+        "overheads": [a - b for a, b in zip(rtt, solve)],
+        "iterations": [int(p.values.get("iterations", 0)) for p in served],
+        "refused": refused,
+        "failed": len(plans) - len(served),
+        "first": (first.round_trip, float(first.values.get("solve_time_s", "nan")))
+        if first
+        else (math.nan,) * 2,
+    }
 
 
 def smooth_motion(config) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +228,9 @@ def smooth_motion(config) -> tuple[np.ndarray, np.ndarray]:
         a = 2 * np.pi * k / MOTION_SAMPLES + np.arange(config.num_sps) * np.pi / 2
         r = 0.1 * np.stack([np.sin(a), np.cos(a), 0.5 * np.sin(2 * a)], axis=1)
         p = 0.02 * np.stack([np.cos(a), np.sin(a), np.sin(a + 1.0)], axis=1)
-        plates = compose(np.array([rest @ make_transform(rotvec_to_matrix(ri), pi) for ri, pi in zip(r, p)]))
+        plates = compose(
+            np.array([rest @ make_transform(rotvec_to_matrix(ri), pi) for ri, pi in zip(r, p)])
+        )
         if violations := kinematic_violations(config, plates):
             raise RuntimeError(f"bench ros_stack: motion sample {k} is not valid: {violations[0]}")
         lengths.append(chain_leg_lengths(config, plates).ravel())
@@ -199,7 +238,9 @@ def smooth_motion(config) -> tuple[np.ndarray, np.ndarray]:
     return np.array(lengths), np.array(forces)
 
 
-def bench_state_rates(log: IO[str], spec: NodeSpec, rates: list[float], seconds: float) -> list[dict]:
+def bench_state_rates(
+    log: IO[str], spec: NodeSpec, rates: list[float], seconds: float
+) -> list[dict]:
     """The node of ``spec`` (the state node, or the relay in its place) fed JointStates at
     each rate; a lean client (no StackClient state topics): only its publisher, the
     /state/plates recorder and /diagnostics share this process."""
@@ -208,24 +249,44 @@ def bench_state_rates(log: IO[str], spec: NodeSpec, rates: list[float], seconds:
 
     def publish(t: float) -> None:
         k = int((t - t_origin) / MOTION_PERIOD * MOTION_SAMPLES) % MOTION_SAMPLES
-        msg = JointState(name=list(LEG_NAMES), position=lengths[k].tolist(), velocity=[0.0] * len(LEG_NAMES),
-                         effort=forces[k].tolist())
+        msg = JointState(
+            name=list(LEG_NAMES),
+            position=lengths[k].tolist(),
+            velocity=[0.0] * len(LEG_NAMES),
+            effort=forces[k].tolist(),
+        )
         sec, nanosec = divmod(time.time_ns(), 1_000_000_000)
-        msg.header.stamp = Time(sec=sec, nanosec=nanosec)  # the publish time: what latency is measured from
+        # the publish time: what latency is measured from
+        msg.header.stamp = Time(sec=sec, nanosec=nanosec)
         pub.publish(msg)
 
     with Part(log, [spec], state_topics=False) as part:
-        pid, fk = part.launch.processes["state"].pid, part.client.diagnostic("state: forward kinematics")
+        pid, fk = (
+            part.launch.processes["state"].pid,
+            part.client.diagnostic("state: forward kinematics"),
+        )
         pub = part.client.node.create_publisher(JointState, "/joint_states", STATE_QOS)
         plates = Record(part, PoseArray, "/state/plates")
-        part.wait(lambda: pub.get_subscription_count() > 0, STARTUP_TIMEOUT, "state node subscribed")
-        part.wait(lambda: plates.rows, 10.0, "first /state/plates", lambda: (publish(time.time()), time.sleep(0.05)))
+        part.wait(
+            lambda: pub.get_subscription_count() > 0, STARTUP_TIMEOUT, "state node subscribed"
+        )
+
+        def publish_and_pause() -> None:
+            publish(time.time())
+            time.sleep(0.05)
+
+        part.wait(lambda: plates.rows, 10.0, "first /state/plates", publish_and_pause)
         for rate in rates:
-            print(f"bench ros_stack: {spec.module} at {rate:g} Hz for {seconds:g} s ...", file=sys.stderr, flush=True)
+            print(
+                f"bench ros_stack: {spec.module} at {rate:g} Hz for {seconds:g} s ...",
+                file=sys.stderr,
+                flush=True,
+            )
             period, start = 1.0 / rate, time.time()
             w0, w1 = start + WARMUP, start + WARMUP + seconds
             published, k, cpu = 0, 0, None
-            while (target := start + k * period) <= w1:  # a fixed schedule, no bursts after a late wake
+            # a fixed schedule, no bursts after a late wake
+            while (target := start + k * period) <= w1:
                 time.sleep(max(0.0, target - time.time()))
                 t = time.time()
                 publish(t)
@@ -233,18 +294,29 @@ def bench_state_rates(log: IO[str], spec: NodeSpec, rates: list[float], seconds:
                     published += 1
                     cpu = cpu or (_cpu_seconds(pid), time.monotonic())
                 k = max(k + 1, int((time.time() - start) / period))
-            node_cpu = (_cpu_seconds(pid) - cpu[0]) / (time.monotonic() - cpu[1]) if cpu else math.nan
+            node_cpu = (
+                (_cpu_seconds(pid) - cpu[0]) / (time.monotonic() - cpu[1]) if cpu else math.nan
+            )
             time.sleep(DRAIN)
             part.check()
             latencies, rmw = plates.window(w0, w1)
             values = {kv.key: kv.value for kv in fk.msg.values} if fk.msg else {}
             delivered = len(latencies) / published if published else 0.0
-            results.append({"rate": rate, "published_hz": published / seconds, "out_hz": len(latencies) / seconds,
-                            "delivered": delivered, "latencies": latencies, "rmw": rmw, "cpu": node_cpu,
-                            "kept_up": delivered >= KEEP_UP and published >= KEEP_UP * rate * seconds,
-                            "fk_ms_mean": float(values.get("fk_ms_mean", "nan")),
-                            "node_latency_ms_mean": float(values.get("latency_ms_mean", "nan")),
-                            "fk_failures": int(values.get("fk_failures", 0))})
+            results.append(
+                {
+                    "rate": rate,
+                    "published_hz": published / seconds,
+                    "out_hz": len(latencies) / seconds,
+                    "delivered": delivered,
+                    "latencies": latencies,
+                    "rmw": rmw,
+                    "cpu": node_cpu,
+                    "kept_up": delivered >= KEEP_UP and published >= KEEP_UP * rate * seconds,
+                    "fk_ms_mean": float(values.get("fk_ms_mean", "nan")),
+                    "node_latency_ms_mean": float(values.get("latency_ms_mean", "nan")),
+                    "fk_failures": int(values.get("fk_failures", 0)),
+                }
+            )
     return results
 
 
@@ -262,33 +334,69 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
 
     def goal_status(goal_id: str) -> int:
         msg = client.driver_status.msg
-        return next((s.status for s in (msg.status_list if msg else [])
-                     if str(uuid.UUID(bytes=bytes(s.goal_info.goal_id.uuid))) == goal_id), RUNNING[0])
+        return next(
+            (
+                s.status
+                for s in (msg.status_list if msg else [])
+                if str(uuid.UUID(bytes=bytes(s.goal_info.goal_id.uuid))) == goal_id
+            ),
+            RUNNING[0],
+        )
+
+    def ended(goal_id: str) -> int | bool:
+        """The goal's status once it has left RUNNING, else False."""
+        return (s := goal_status(goal_id)) not in RUNNING and s
 
     def abort_reason(goal_id: str) -> str:
         """From the driver's /diagnostics "leg_driver: trajectory" (goal id -> "STATE: text")."""
+
         def find(msg):
-            return next((kv.value.split(": ", 1)[-1] for kv in msg.values
-                         if kv.key == goal_id and not kv.value.startswith(("ACCEPTED", "EXECUTING"))), None)
+            return next(
+                (
+                    kv.value.split(": ", 1)[-1]
+                    for kv in msg.values
+                    if kv.key == goal_id and not kv.value.startswith(("ACCEPTED", "EXECUTING"))
+                ),
+                None,
+            )
+
         try:
-            text = find(client.diagnostic("leg_driver: trajectory").wait(-math.inf, 2.0, "abort reason", find))
+            text = find(
+                client.diagnostic("leg_driver: trajectory").wait(
+                    -math.inf, 2.0, "abort reason", find
+                )
+            )
         except StackError:
             return "reason not reported"
-        return re.sub(r"sp\d_leg\d(, sp\d_leg\d)+", lambda m: f"{m.group(0).count('_leg')} legs", text)
+        return re.sub(
+            r"sp\d_leg\d(, sp\d_leg\d)+", lambda m: f"{m.group(0).count('_leg')} legs", text
+        )
 
     def move(goal: np.ndarray) -> str:
         """Send and execute a linear move from the measured lengths to ``goal``; its goal id."""
         start = np.array(client.joint_states.msg.position)
-        accepted = client.send_trajectory(linear_leg_move(LEG_NAMES, start, goal, 0.8 * velocity_max))
+        accepted = client.send_trajectory(
+            linear_leg_move(list(LEG_NAMES), start, goal, 0.8 * velocity_max)
+        )
         client.execute()
         return accepted.rsplit(" ", 1)[1]  # "accepted as goal <uuid>"
 
     with part:
         client = part.client  # the helpers above use it
-        params = yaml.safe_load(part.specs["leg_driver"].params.read_text())["leg_driver"]["ros__parameters"]
-        joint_states, plates = Record(part, JointState, "/joint_states"), Record(part, PoseArray, "/state/plates")
-        part.wait(lambda: client.driver_status.count and client.joint_states.count and client.plates.count,
-                  STARTUP_TIMEOUT, "leg driver status and /state/plates from its joint states")
+        params = yaml.safe_load(part.specs["leg_driver"].params.read_text())["leg_driver"][
+            "ros__parameters"
+        ]
+        joint_states, plates = (
+            Record(part, JointState, "/joint_states"),
+            Record(part, PoseArray, "/state/plates"),
+        )
+        part.wait(
+            lambda: (
+                client.driver_status.count and client.joint_states.count and client.plates.count
+            ),
+            STARTUP_TIMEOUT,
+            "leg driver status and /state/plates from its joint states",
+        )
         part.wait(enabled, 15.0, "actuators enabled")
         home = np.array(client.joint_states.msg.position)
         away = home + SWEEP * np.where(np.arange(len(home)) % 2, 1.0, -1.0)
@@ -300,19 +408,32 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
             if w0 is None:
                 w0 = time.time() + 0.1  # the legs are moving
                 w1 = w0 + seconds
-            state = part.wait(lambda: (s := goal_status(goal_id)) not in RUNNING and s, 10.0, "end of the move")
-            if state != GoalStatus.STATUS_SUCCEEDED:  # the driver's safety stopped it: note why, re-arm, go on
+            state = part.wait(functools.partial(ended, goal_id), 10.0, "end of the move")
+            # not succeeded: the driver's safety stopped it; note why, re-arm, go on
+            if state != GoalStatus.STATUS_SUCCEEDED:
                 aborts.append(abort_reason(goal_id))
-                print(f"bench ros_stack: sweep ended with status {state}: {aborts[-1]}; re-enabling",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"bench ros_stack: sweep ended with status {state}: {aborts[-1]}; re-enabling",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 if len(aborts) > MAX_ABORTS:
                     raise RuntimeError(f"bench ros_stack: {len(aborts)} sweeps aborted: {aborts}")
                 part.wait(enabled, 15.0, "actuators re-enabled")
         time.sleep(DRAIN)
         part.check()
+        assert w0 is not None and w1 is not None  # set by the first move
         (js, _), (pl, pl_rmw) = joint_states.window(w0, w1), plates.window(w0, w1)
-    return {"seconds": w1 - w0, "joint_states": js, "plates": pl, "plates_rmw": pl_rmw, "moves": moves,
-            "aborts": aborts, "publish_rate_hz": float(params["publish_rate_hz"]), "rate_hz": float(params["rate_hz"])}
+    return {
+        "seconds": w1 - w0,
+        "joint_states": js,
+        "plates": pl,
+        "plates_rmw": pl_rmw,
+        "moves": moves,
+        "aborts": aborts,
+        "publish_rate_hz": float(params["publish_rate_hz"]),
+        "rate_hz": float(params["rate_hz"]),
+    }
 
 
 def _stats(values: list[float], *q: float) -> list[str]:
@@ -320,152 +441,280 @@ def _stats(values: list[float], *q: float) -> list[str]:
 
 
 def _table(head: str, rows: list[list[str]]) -> list[str]:
-    return [f"| {head} |", "|" + " --- |" * (head.count("|") + 1), *("| " + " | ".join(r) + " |" for r in rows)]
+    return [
+        f"| {head} |",
+        "|" + " --- |" * (head.count("|") + 1),
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
 
 
 def _verdicts(plan: dict, rates: list[dict], floor: list[dict]) -> list[str]:
     p50 = _pct(plan["round_trips"], 50)
-    out = [f"- plan_pose round trip p50 <= {1e3 * PLAN_P50_TARGET:.0f} ms: "
-           f"{'met' if p50 <= PLAN_P50_TARGET else 'MISSED'} (p50 {_ms(p50)} ms over "
-           f"{len(plan['round_trips'])} served requests; {plan['failed']} failed)"]
-    target = f"state node >= {STATE_RATE_TARGET:g} Hz with <= {1e3 * STATE_LATENCY_TARGET:g} ms latency"
+    out = [
+        f"- plan_pose round trip p50 <= {1e3 * PLAN_P50_TARGET:.0f} ms: "
+        f"{'met' if p50 <= PLAN_P50_TARGET else 'MISSED'} (p50 {_ms(p50)} ms over "
+        f"{len(plan['round_trips'])} served requests; {plan['failed']} failed)"
+    ]
+    target = (
+        f"state node >= {STATE_RATE_TARGET:g} Hz with <= {1e3 * STATE_LATENCY_TARGET:g} ms latency"
+    )
     at = next((r for r in rates if r["rate"] == STATE_RATE_TARGET), None)
     relay = next((r for r in floor if r["rate"] == STATE_RATE_TARGET), None)
     if at is None:
         out.append(f"- {target}: not measured ({STATE_RATE_TARGET:g} Hz not among --rates)")
     else:
+
         def verdict(q: float) -> str:
             v = _pct(at["latencies"], q)
-            return f"p{q:g} {'met' if at['kept_up'] and v <= STATE_LATENCY_TARGET else 'MISSED'} ({_ms(v)} ms)"
-        floor_text = (f"; the relay (no FK) at the same rate: p50 {_ms(_pct(relay['latencies'], 50))} ms, "
-                      f"p99 {_ms(_pct(relay['latencies'], 99))} ms" if relay else "")
-        out.append(f"- {target} (with >= {100 * KEEP_UP:g}% delivered): {verdict(50)}, {verdict(99)}; "
-                   f"{at['out_hz']:.1f} Hz out, {100 * at['delivered']:.1f}% delivered{floor_text}")
-    kept, tried = [r["rate"] for r in rates if r["kept_up"]], ", ".join(f"{r['rate']:g}" for r in rates)
-    out.append(f"- highest rate the state node kept up with (>= {100 * KEEP_UP:g}% delivered): "
-               f"{f'{max(kept):g} Hz' if kept else 'none'} of {tried} Hz tried")
+            met = at["kept_up"] and v <= STATE_LATENCY_TARGET
+            return f"p{q:g} {'met' if met else 'MISSED'} ({_ms(v)} ms)"
+
+        floor_text = (
+            f"; the relay (no FK) at the same rate: p50 {_ms(_pct(relay['latencies'], 50))} ms, "
+            f"p99 {_ms(_pct(relay['latencies'], 99))} ms"
+            if relay
+            else ""
+        )
+        out.append(
+            f"- {target} (with >= {100 * KEEP_UP:g}% delivered): {verdict(50)}, {verdict(99)}; "
+            f"{at['out_hz']:.1f} Hz out, {100 * at['delivered']:.1f}% delivered{floor_text}"
+        )
+    kept, tried = (
+        [r["rate"] for r in rates if r["kept_up"]],
+        ", ".join(f"{r['rate']:g}" for r in rates),
+    )
+    out.append(
+        f"- highest rate the state node kept up with (>= {100 * KEEP_UP:g}% delivered): "
+        f"{f'{max(kept):g} Hz' if kept else 'none'} of {tried} Hz tried"
+    )
     return out
 
 
-def _document(command: str, header: str, plan: dict, rates: list[dict], floor: list[dict], e2e: dict,
-              args) -> list[str]:
-    plan_rows = _table("plan_pose | n | p50 ms | p95 ms | max ms", [
-        [label, str(len(plan[key])), *_stats(plan[key], 50, 95)] for label, key in (
-            ("round trip (client -> /planner/plan_pose -> client)", "round_trips"),
-            ("planner solve time (its /diagnostics solve_time_s)", "solve_times"),
-            ("round trip - solve time (DDS + node overhead)", "overheads"),
-            ("round trip, refused before solving (frame_id map)", "refused"))]
-        + [["first request (builds the CasADi model; not in the rows above)", "1", _ms(plan["first"][0]), "-", "-"]])
+def _document(
+    command: str, header: str, plan: dict, rates: list[dict], floor: list[dict], e2e: dict, args
+) -> list[str]:
+    plan_rows = _table(
+        "plan_pose | n | p50 ms | p95 ms | max ms",
+        [
+            [label, str(len(plan[key])), *_stats(plan[key], 50, 95)]
+            for label, key in (
+                ("round trip (client -> /planner/plan_pose -> client)", "round_trips"),
+                ("planner solve time (its /diagnostics solve_time_s)", "solve_times"),
+                ("round trip - solve time (DDS + node overhead)", "overheads"),
+                ("round trip, refused before solving (frame_id map)", "refused"),
+            )
+        ]
+        + [
+            [
+                "first request (builds the CasADi model; not in the rows above)",
+                "1",
+                _ms(plan["first"][0]),
+                "-",
+                "-",
+            ]
+        ],
+    )
     state_rows = _table(
-        "node | rate Hz | published Hz | /state/plates Hz | delivered % | latency p50 ms | latency p99 ms | "
-        "latency max ms | rmw receive p50 ms | rmw receive p99 ms | node latency mean ms | node FK mean ms | "
-        "FK failures | node CPU % | kept up",
-        [[node, f"{r['rate']:g}", f"{r['published_hz']:.1f}", f"{r['out_hz']:.1f}", f"{100 * r['delivered']:.1f}",
-          *_stats(r["latencies"], 50, 99), *_stats(r["rmw"], 50, 99)[:2],
-          *(f"{r[k]:.3f}" if np.isfinite(r[k]) else "-" for k in ("node_latency_ms_mean", "fk_ms_mean")),
-          str(r["fk_failures"]) if node == "state" else "-", f"{100 * r['cpu']:.0f}", "yes" if r["kept_up"] else "no"]
-         for node, results in (("state", rates), ("relay", floor)) for r in results])
-    e2e_rows = _table("latency (from the CAN receive time = JointState stamp) | n | rate Hz | p50 ms | p99 ms | max ms",
-                      [[label, str(len(e2e[key])), f"{len(e2e[key]) / e2e['seconds']:.1f}", *_stats(e2e[key], 50, 99)]
-                       for label, key in (("CAN receive -> /joint_states received here (driver side)", "joint_states"),
-                                          ("CAN receive -> /state/plates received here (end to end)", "plates"),
-                                          ("CAN receive -> /state/plates, rmw receive timestamp", "plates_rmw"))])
+        "node | rate Hz | published Hz | /state/plates Hz | delivered % | latency p50 ms | "
+        "latency p99 ms | latency max ms | rmw receive p50 ms | rmw receive p99 ms | "
+        "node latency mean ms | node FK mean ms | FK failures | node CPU % | kept up",
+        [
+            [
+                node,
+                f"{r['rate']:g}",
+                f"{r['published_hz']:.1f}",
+                f"{r['out_hz']:.1f}",
+                f"{100 * r['delivered']:.1f}",
+                *_stats(r["latencies"], 50, 99),
+                *_stats(r["rmw"], 50, 99)[:2],
+                *(
+                    f"{r[k]:.3f}" if np.isfinite(r[k]) else "-"
+                    for k in ("node_latency_ms_mean", "fk_ms_mean")
+                ),
+                str(r["fk_failures"]) if node == "state" else "-",
+                f"{100 * r['cpu']:.0f}",
+                "yes" if r["kept_up"] else "no",
+            ]
+            for node, results in (("state", rates), ("relay", floor))
+            for r in results
+        ],
+    )
+    e2e_rows = _table(
+        "latency (from the CAN receive time = JointState stamp) | n | rate Hz | p50 ms | p99 ms | "
+        "max ms",
+        [
+            [
+                label,
+                str(len(e2e[key])),
+                f"{len(e2e[key]) / e2e['seconds']:.1f}",
+                *_stats(e2e[key], 50, 99),
+            ]
+            for label, key in (
+                ("CAN receive -> /joint_states received here (driver side)", "joint_states"),
+                ("CAN receive -> /state/plates received here (end to end)", "plates"),
+                ("CAN receive -> /state/plates, rmw receive timestamp", "plates_rmw"),
+            )
+        ],
+    )
     aborts, js50, pl50 = e2e["aborts"], _pct(e2e["joint_states"], 50), _pct(e2e["plates"], 50)
-    aborts_text = (f"{len(aborts)} of {e2e['moves']} sweeps were aborted by the driver's safety "
-                   f"({'; '.join(sorted(set(aborts)))}), re-enabled and went on, their latencies included."
-                   if aborts else "Every sweep succeeded.")
+    aborts_text = (
+        f"{len(aborts)} of {e2e['moves']} sweeps were aborted by the driver's safety "
+        f"({'; '.join(sorted(set(aborts)))}), re-enabled and went on, their latencies included."
+        if aborts
+        else "Every sweep succeeded."
+    )
     return [
-        "# ROS 2 stack latencies: plan_pose, state node, CAN feedback to plate poses", "",
-        f"Command: `{command.strip()}`", "", header, "",
-        "Each node in its own process, started by `assembler_ros.launch` from the sim stack's specs (`python -u -m "
-        "assembler_ros.nodes.<node> --ros-args --params-file config/<node>.yaml`), only those a part needs: state "
-        "node and leg driver on a SingleThreadedExecutor, planner on a MultiThreadedExecutor of 4 threads (its "
-        "measured-pose subscription on a single-threaded node of its own). Each part's client is a fresh "
-        "`StackClient` (SingleThreadedExecutor on a background thread), which also carries the part's publisher "
-        "and recording subscriptions. Wall clock; receipt = start of the recording callback, so it includes the "
-        "client's executor; rmw receive = MessageInfo "
-        "`received_timestamp`, without it.", "",
-        "## 1. plan_pose round trip", "",
-        f"{args.requests} goals of the Uniform dataset (seed 1, reachable) after one first request, one at a time "
-        "with `StackClient.plan_pose` (goal in `base_link`; `config/planner.yaml`: one OPT start). Round trip = "
-        "`Plan.round_trip`; solve time = the planner's `solve_time_s` for the same request; the difference is DDS "
-        "plus the node's work around the solve (conversions, latched plates and markers, the /diagnostics report, "
-        "all before it answers). Refused requests (goal in frame `map`, no solve: the service overhead alone) are "
-        "timed around `StackClient.request` up to its StackError; its wait for the reason on /diagnostics adds "
-        "little, as the planner publishes that before answering.", "", *plan_rows, "",
+        "# ROS 2 stack latencies: plan_pose, state node, CAN feedback to plate poses",
+        "",
+        f"Command: `{command.strip()}`",
+        "",
+        header,
+        "",
+        "Each node in its own process, started by `assembler_ros.launch` from the sim stack's "
+        "specs (`python -u -m assembler_ros.nodes.<node> --ros-args --params-file "
+        "config/<node>.yaml`), only those a part needs: state node and leg driver on a "
+        "SingleThreadedExecutor, planner on a MultiThreadedExecutor of 4 threads (its "
+        "measured-pose subscription on a single-threaded node of its own). Each part's client "
+        "is a fresh `StackClient` (SingleThreadedExecutor on a background thread), which also "
+        "carries the part's publisher and recording subscriptions. Wall clock; receipt = start "
+        "of the recording callback, so it includes the client's executor; rmw receive = "
+        "MessageInfo `received_timestamp`, without it.",
+        "",
+        "## 1. plan_pose round trip",
+        "",
+        f"{args.requests} goals of the Uniform dataset (seed 1, reachable) after one first "
+        "request, one at a time with `StackClient.plan_pose` (goal in `base_link`; "
+        "`config/planner.yaml`: one OPT start). Round trip = `Plan.round_trip`; solve time = "
+        "the planner's `solve_time_s` for the same request; the difference is DDS plus the "
+        "node's work around the solve (conversions, latched plates and markers, the "
+        "/diagnostics report, all before it answers). Refused requests (goal in frame `map`, no "
+        "solve: the service overhead alone) are timed around `StackClient.request` up to its "
+        "StackError; its wait for the reason on /diagnostics adds little, as the planner "
+        "publishes that before answering.",
+        "",
+        *plan_rows,
+        "",
         f"Served {len(plan['round_trips'])}, failed {plan['failed']}; IPOPT iterations median "
-        f"{int(np.median(plan['iterations'])) if plan['iterations'] else 0}; the first request's solve time "
-        f"{_ms(plan['first'][1])} ms (the rest of its round trip is mostly the model build).", "",
-        "## 2. State node: forward kinematics rate and latency", "",
-        f"JointStates of the 24 legs (valid stacks moving smoothly, a {MOTION_PERIOD:g} s cycle of every SP around "
-        "its rest pose by +-2 cm and +-0.1 rad; efforts the model's leg forces, so the load-cell check runs) on a "
-        f"fixed schedule, {args.seconds:g} s per rate after {WARMUP:g} s of warm-up, stamped with the publish time, "
-        "which the state node copies into `/state/plates`: latency = receipt here - stamp (DDS both ways, the "
-        "node's executor, FK of the 4 SPs, publishing; its statics, force check and diagnostics come after the "
-        "plates). This part's client subscribes no state topics (`StackClient(state_topics=False)`): only its "
-        "publisher, the plates recorder and /diagnostics share this process. Delivered = plates received / "
-        f"JointStates published in the window; kept up = >= {100 * KEEP_UP:g}% delivered at the nominal rate. "
-        "Node latency mean: its `latency_ms_mean` (JointState rmw receive to plates published, in the node, last "
-        "100, /diagnostics); node FK mean: its `fk_ms_mean`; node CPU: the node's process, share of one core. "
-        "Row `relay`: `assembler_ros.bench.relay` in the state node's place, run right after it at each rate; it "
-        "answers each JointState with fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): "
-        "the floor of this latency on this machine.", "",
-        *state_rows, "",
-        "## 3. End to end: CAN feedback frame to published plate poses", "",
-        f"Leg driver (`simulate:=true`: its simulator process on the ipc bus; rate_hz "
-        f"{e2e['rate_hz']:g}) and state node; the legs sweep +-{1e3 * SWEEP:g} mm at 0.8 x velocity_max "
-        f"({e2e['moves']} moves in {e2e['seconds']:.1f} s, `StackClient.send_trajectory` + `execute`). "
-        f"{aborts_text} The driver stamps each JointState with the CAN receive time of its newest feedback frame "
-        "(epoch; on the ipc bus, when the simulator sends it), the state node copies it: latency = receipt of "
-        "`/state/plates` here - stamp. It includes the control cycle that takes the frame in, the wait for the "
-        f"driver's publishing timer (publish_rate_hz {e2e['publish_rate_hz']:g}: 0 to "
-        f"{1e3 / e2e['publish_rate_hz']:g} ms), DDS to the state node, its executor, FK, statics and publishing, "
-        "DDS to this process and its executor. The driver-side row (p50 "
-        f"{_ms(js50)} ms) is the part up to `/joint_states`; the rest of the "
-        f"end-to-end p50 of {_ms(pl50)} ms ({_ms(pl50 - js50)} ms) is the state node and "
-        "the second hop. No target.", "",
-        *e2e_rows, "", "## Targets", "", *_verdicts(plan, rates, floor),
+        f"{int(np.median(plan['iterations'])) if plan['iterations'] else 0}; the first request's "
+        f"solve time {_ms(plan['first'][1])} ms "
+        "(the rest of its round trip is mostly the model build).",
+        "",
+        "## 2. State node: forward kinematics rate and latency",
+        "",
+        f"JointStates of the 24 legs (valid stacks moving smoothly, a {MOTION_PERIOD:g} s cycle "
+        "of every SP around its rest pose by +-2 cm and +-0.1 rad; efforts the model's leg "
+        f"forces, so the load-cell check runs) on a fixed schedule, {args.seconds:g} s per rate "
+        f"after {WARMUP:g} s of warm-up, stamped with the publish time, which the state node "
+        "copies into `/state/plates`: latency = receipt here - stamp (DDS both ways, the node's "
+        "executor, FK of the 4 SPs, publishing; its statics, force check and diagnostics come "
+        "after the plates). This part's client subscribes no state topics "
+        "(`StackClient(state_topics=False)`): only its publisher, the plates recorder and "
+        "/diagnostics share this process. Delivered = plates received / JointStates published "
+        f"in the window; kept up = >= {100 * KEEP_UP:g}% delivered at the nominal rate. Node "
+        "latency mean: its `latency_ms_mean` (JointState rmw receive to plates published, in "
+        "the node, last 100, /diagnostics); node FK mean: its `fk_ms_mean`; node CPU: the "
+        "node's process, share of one core. Row `relay`: `assembler_ros.bench.relay` in the "
+        "state node's place, run right after it at each rate; it answers each JointState with "
+        "fixed plates (the same rclpy/DDS path and PoseArray conversion, no FK): the floor of "
+        "this latency on this machine.",
+        "",
+        *state_rows,
+        "",
+        "## 3. End to end: CAN feedback frame to published plate poses",
+        "",
+        "Leg driver (`simulate:=true`: its simulator process on the ipc bus; rate_hz "
+        f"{e2e['rate_hz']:g}) and state node; the legs sweep +-{1e3 * SWEEP:g} mm at 0.8 x "
+        f"velocity_max ({e2e['moves']} moves in {e2e['seconds']:.1f} s, "
+        f"`StackClient.send_trajectory` + `execute`). {aborts_text} The driver stamps each "
+        "JointState with the CAN receive time of its newest feedback frame (epoch; on the ipc "
+        "bus, when the simulator sends it), the state node copies it: latency = receipt of "
+        "`/state/plates` here - stamp. It includes the control cycle that takes the frame in, "
+        "the wait for the driver's publishing timer (publish_rate_hz "
+        f"{e2e['publish_rate_hz']:g}: 0 to {1e3 / e2e['publish_rate_hz']:g} ms), DDS to the "
+        "state node, its executor, FK, statics and publishing, DDS to this process and its "
+        f"executor. The driver-side row (p50 {_ms(js50)} ms) is the part up to `/joint_states`; "
+        f"the rest of the end-to-end p50 of {_ms(pl50)} ms ({_ms(pl50 - js50)} ms) is the state "
+        "node and the second hop. No target.",
+        "",
+        *e2e_rows,
+        "",
+        "## Targets",
+        "",
+        *_verdicts(plan, rates, floor),
     ]
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m assembler_ros.bench.ros_stack",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m assembler_ros.bench.ros_stack", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--requests", type=int, default=50, help="plan_pose requests (default 50)")
-    parser.add_argument("--seconds", type=float, default=10.0,
-                        help="measured time per state-node rate and of the end-to-end run (default 10)")
-    parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 200.0, 500.0],
-                        help="JointState rates fed to the state node, Hz (default 100 200 500)")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"folder for results.md (default {DEFAULT_OUT})")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=10.0,
+        help="measured time per state-node rate and of the end-to-end run (default 10)",
+    )
+    parser.add_argument(
+        "--rates",
+        type=float,
+        nargs="+",
+        default=[100.0, 200.0, 500.0],
+        help="JointState rates fed to the state node, Hz (default 100 200 500)",
+    )
+    parser.add_argument(
+        "--out", default=DEFAULT_OUT, help=f"folder for results.md (default {DEFAULT_OUT})"
+    )
     args = parser.parse_args(argv)
-    for bad, text in ((args.requests < 1, f"--requests: need at least 1, got {args.requests}"),
-                      (args.seconds <= 0, f"--seconds: need a positive time, got {args.seconds}"),
-                      (any(r <= 0 for r in args.rates), f"--rates: need positive rates, got {args.rates}")):
+    for bad, text in (
+        (args.requests < 1, f"--requests: need at least 1, got {args.requests}"),
+        (args.seconds <= 0, f"--seconds: need a positive time, got {args.seconds}"),
+        (any(r <= 0 for r in args.rates), f"--rates: need positive rates, got {args.rates}"),
+    ):
         if bad:
             parser.error(text)
-    command = "python -m assembler_ros.bench.ros_stack " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = "python -m assembler_ros.bench.ros_stack " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
     domain_id, saved = random.randint(1, 100), os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(domain_id)  # for the client and, inherited, every node process
+    # for the client and, inherited, every node process
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     load_before, wall0 = os.getloadavg(), time.monotonic()
     try:
-        with tempfile.TemporaryDirectory(prefix="bench-ros-stack-") as tmp, open(Path(tmp) / "nodes.log", "w") as log:
+        with (
+            tempfile.TemporaryDirectory(prefix="bench-ros-stack-") as tmp,
+            open(Path(tmp) / "nodes.log", "w") as log,
+        ):
             print(f"bench ros_stack: plan_pose x {args.requests} ...", file=sys.stderr, flush=True)
             plan = bench_plan_pose(log, args.requests)
             (state,) = sim_specs("state")
             rates, floor = [], []
-            for rate in args.rates:  # the relay right after the state node: the same machine conditions
+            # the relay right after the state node: the same machine conditions
+            for rate in args.rates:
                 rates += bench_state_rates(log, state, [rate], args.seconds)
                 floor += bench_state_rates(log, relay_spec(), [rate], args.seconds)
             e2e = bench_end_to_end(log, args.seconds)
     finally:
         os.environ.pop("ROS_DOMAIN_ID")
         os.environ.update({} if saved is None else {"ROS_DOMAIN_ID": saved})
-    netns = "private network namespace (loopback only)" if os.environ.get("ASSEMBLER_NETNS") == "1" else "host network"
-    header = machine_line(load_before, f"ROS 2 Jazzy (rclpy), RMW {get_rmw_implementation_identifier()}, "
-                          f"ROS_DOMAIN_ID {domain_id}, {netns}; {time.monotonic() - wall0:.0f} s wall")
+    netns = (
+        "private network namespace (loopback only)"
+        if os.environ.get("ASSEMBLER_NETNS") == "1"
+        else "host network"
+    )
+    header = machine_line(
+        load_before,
+        f"ROS 2 Jazzy (rclpy), RMW {get_rmw_implementation_identifier()}, "
+        f"ROS_DOMAIN_ID {domain_id}, {netns}; {time.monotonic() - wall0:.0f} s wall",
+    )
     doc = _document(command, header, plan, rates, floor, e2e, args)
-    tables = [line for line in doc[doc.index("## 1. plan_pose round trip"):] if not line or line[0] in "#|-"]
-    print(re.sub(r"\n{3,}", "\n\n", "\n".join(tables)))  # the tables and targets, without the prose
+    tables = [
+        line
+        for line in doc[doc.index("## 1. plan_pose round trip") :]
+        if not line or line[0] in "#|-"
+    ]
+    # the tables and targets, without the prose
+    print(re.sub(r"\n{3,}", "\n\n", "\n".join(tables)))
     write_results(args.out, doc, "ros_stack")
     return 0
 

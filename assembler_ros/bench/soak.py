@@ -69,10 +69,13 @@ from assembler_ros.sim.process import IPC_INTERFACE, SimProcess
 from assembler_ros.sim.simulator import Simulator, rest_lengths
 
 DEFAULT_OUT = "bench/results/soak"
-LEG_SPREAD = 0.03  # m: driver mode's stacks' legs lie within this of the rest lengths (<= 3 s apart)
-GOAL_SPREAD = 0.01  # m: the same for the stack's goals (their force-optimal poses lie some 2-10 s apart)
+# m: driver mode's stacks' legs lie within this of the rest lengths (<= 3 s apart)
+LEG_SPREAD = 0.03
+# m: the same for the stack's goals (their force-optimal poses lie some 2-10 s apart)
+GOAL_SPREAD = 0.01
 DRAW_TRIES = 1000  # leg draws for one valid stack
-FORCE_MARGIN = 0.8  # of force_max: a goal stack's largest leg force (the load cells' limit is force_max)
+# of force_max: a goal stack's largest leg force (the load cells' limit is force_max)
+FORCE_MARGIN = 0.8
 PATH_SAMPLES = 8  # stacks checked along a straight leg-space move (driver mode)
 PLAN_TRIES = 5  # goals tried for one motion before it counts as a planning failure
 FINAL_ERROR_TARGET = 1e-5  # m (0.01 mm)
@@ -84,12 +87,16 @@ READY = 90.0  # s for the stack to come up on a loaded machine
 ENABLE_TRIES = 3  # enables tried before a motion; a refusal counts as a stop already seen
 BUSY_LIVE = 20000  # objects the busy thread keeps alive: gc passes walk them, as a real heap's
 CAUSES = ("staleness", "path tolerance", "guard", "other")
-STALENESS = re.compile(r"ms old \(limit \d+ ms\)|^no (feedback|load-cell data|actuator status) received")
-NUMPY_LOOP = ("import os, numpy as np\n"  # one core busy until the bench ends (or dies)
-              "parent, a = os.getppid(), np.random.default_rng(0).random((200, 200))\n"
-              "while os.getppid() == parent:\n"
-              "    a = a @ a\n"
-              "    a /= np.abs(a).max()\n")
+STALENESS = re.compile(
+    r"ms old \(limit \d+ ms\)|^no (feedback|load-cell data|actuator status) received"
+)
+NUMPY_LOOP = (
+    "import os, numpy as np\n"  # one core busy until the bench ends (or dies)
+    "parent, a = os.getppid(), np.random.default_rng(0).random((200, 200))\n"
+    "while os.getppid() == parent:\n"
+    "    a = a @ a\n"
+    "    a /= np.abs(a).max()\n"
+)
 
 
 def cause(text: str) -> str:
@@ -117,20 +124,31 @@ class Goals:
         the straight leg-space move from there is such a stack at PATH_SAMPLES points too."""
         for _ in range(DRAW_TRIES):
             legs = self.rest + self.rng.uniform(-self.spread, self.spread, NUM_LEGS)
-            along = [] if start is None else [start + s * (legs - start) for s in np.linspace(0, 1, PATH_SAMPLES)]
+            along = (
+                []
+                if start is None
+                else [start + s * (legs - start) for s in np.linspace(0, 1, PATH_SAMPLES)]
+            )
             plates = [self._plates(L) for L in [*along, legs]]
-            if all(p is not None for p in plates):
-                return legs, transform_to_taa(plates[-1][-1])
-        raise RuntimeError(f"bench soak: no valid stack in {DRAW_TRIES} draws within {self.spread} m of rest")
+            end = plates[-1]
+            if end is not None and all(p is not None for p in plates):
+                return legs, transform_to_taa(end[-1])
+        raise RuntimeError(
+            f"bench soak: no valid stack in {DRAW_TRIES} draws within {self.spread} m of rest"
+        )
 
     def _plates(self, legs: np.ndarray) -> np.ndarray | None:
-        """The (N + 1, 4, 4) stack of (24,) leg lengths if it is valid and within the force margin."""
+        """The (N + 1, 4, 4) stack of (24,) leg lengths if it is valid and within the force
+        margin."""
         c = self.config
         fk = chain_forward_kinematics(c.sps, legs.reshape(c.num_sps, -1))
         if not all(r.ok for r in fk):
             return None
         plates = compose(np.array([r.T_bottom_top for r in fk]))
-        if kinematic_violations(c, plates) or np.max(np.abs(leg_forces(c, plates))) > FORCE_MARGIN * c.force_max:
+        if (
+            kinematic_violations(c, plates)
+            or np.max(np.abs(leg_forces(c, plates))) > FORCE_MARGIN * c.force_max
+        ):
             return None
         return plates
 
@@ -147,7 +165,10 @@ class Trace:
         self.latched = latched
 
     def lengths(self, lengths: np.ndarray) -> None:
-        self.margin = min(self.margin, float(np.min(np.minimum(lengths - self.bounds[0], self.bounds[1] - lengths))))
+        self.margin = min(
+            self.margin,
+            float(np.min(np.minimum(lengths - self.bounds[0], self.bounds[1] - lengths))),
+        )
 
     def velocities(self, velocities: np.ndarray) -> None:
         self.speed = max(self.speed, float(np.max(np.abs(velocities))))
@@ -159,8 +180,15 @@ class Trace:
         self.latched = text
 
     def row(self, status: str, final_error: float, velocity_max: float, **extra) -> dict[str, Any]:
-        return {**extra, "status": status, "stops": self.stops, "final_error_mm": _mm(final_error),
-                "max_speed_mps": self.speed, "velocity_max_mps": velocity_max, "stroke_margin_mm": _mm(self.margin)}
+        return {
+            **extra,
+            "status": status,
+            "stops": self.stops,
+            "final_error_mm": _mm(final_error),
+            "max_speed_mps": self.speed,
+            "velocity_max_mps": velocity_max,
+            "stroke_margin_mm": _mm(self.margin),
+        }
 
 
 def cpu_steal() -> float:
@@ -174,17 +202,22 @@ def _mm(m: float) -> float | None:
 
 # == summary (pure: rows in, numbers and lines out) ====================================
 
+
 def totals(rows: list[dict]) -> dict[str, Any]:
     """Counts and extremes of motion rows (one group: a run, or one variant)."""
     errors = [r["final_error_mm"] for r in rows if r["final_error_mm"] is not None]
     margins = [r["stroke_margin_mm"] for r in rows if r["stroke_margin_mm"] is not None]
-    return {"motions": len(rows), "succeeded": sum(r["status"] == "SUCCEEDED" for r in rows),
-            "aborted": sum(r["status"] == "ABORTED" for r in rows),
-            "stops": {c: sum(s["cause"] == c for r in rows for s in r["stops"]) for c in CAUSES},
-            "final_error_mm_max": max(errors, default=None), "unmeasured": len(rows) - len(errors),
-            "max_speed_mps": max((r["max_speed_mps"] for r in rows), default=0.0),
-            "velocity_max_mps": rows[0]["velocity_max_mps"] if rows else None,
-            "stroke_margin_mm_min": min(margins, default=None)}
+    return {
+        "motions": len(rows),
+        "succeeded": sum(r["status"] == "SUCCEEDED" for r in rows),
+        "aborted": sum(r["status"] == "ABORTED" for r in rows),
+        "stops": {c: sum(s["cause"] == c for r in rows for s in r["stops"]) for c in CAUSES},
+        "final_error_mm_max": max(errors, default=None),
+        "unmeasured": len(rows) - len(errors),
+        "max_speed_mps": max((r["max_speed_mps"] for r in rows), default=0.0),
+        "velocity_max_mps": rows[0]["velocity_max_mps"] if rows else None,
+        "stroke_margin_mm_min": min(margins, default=None),
+    }
 
 
 def verdicts(t: dict[str, Any]) -> list[str]:
@@ -193,12 +226,18 @@ def verdicts(t: dict[str, Any]) -> list[str]:
     error, target = t["final_error_mm_max"], 1e3 * FINAL_ERROR_TARGET
     errors_ok = error is not None and error < target and t["unmeasured"] == 0
     speed_ok = t["velocity_max_mps"] is not None and t["max_speed_mps"] <= t["velocity_max_mps"]
-    return [f"- no spurious stop in {t['motions']} motions: {'met' if stops == 0 else 'MISSED'} ({stops} stops: "
-            + ", ".join(f"{c} {n}" for c, n in t["stops"].items()) + f"; {t['aborted']} aborted)",
-            f"- every final error below {target:g} mm: {'met' if errors_ok else 'MISSED'} (max "
-            f"{_fmt(error, 4)} mm" + (f"; {t['unmeasured']} motions not measured" if t["unmeasured"] else "") + ")",
-            f"- commanded speed within velocity_max: {'met' if speed_ok else 'MISSED'} (max "
-            f"{t['max_speed_mps']:.5f} m/s of {t['velocity_max_mps']} m/s)"]
+    return [
+        f"- no spurious stop in {t['motions']} motions: {'met' if stops == 0 else 'MISSED'} "
+        f"({stops} stops: "
+        + ", ".join(f"{c} {n}" for c, n in t["stops"].items())
+        + f"; {t['aborted']} aborted)",
+        f"- every final error below {target:g} mm: {'met' if errors_ok else 'MISSED'} (max "
+        f"{_fmt(error, 4)} mm"
+        + (f"; {t['unmeasured']} motions not measured" if t["unmeasured"] else "")
+        + ")",
+        f"- commanded speed within velocity_max: {'met' if speed_ok else 'MISSED'} (max "
+        f"{t['max_speed_mps']:.5f} m/s of {t['velocity_max_mps']} m/s)",
+    ]
 
 
 def _fmt(value: float | None, digits: int) -> str:
@@ -206,14 +245,23 @@ def _fmt(value: float | None, digits: int) -> str:
 
 
 def motion_table(rows: list[dict]) -> list[str]:
-    out = ["| motion | variant | status | stops | final error mm | max speed m/s | stroke margin mm | feedback age "
-           "p50 / p99 / max ms |", "|" + " --- |" * 8]
+    out = [
+        "| motion | variant | status | stops | final error mm | max speed m/s | "
+        "stroke margin mm | feedback age "
+        "p50 / p99 / max ms |",
+        "|" + " --- |" * 8,
+    ]
     for r in rows:
         ages = r.get("ages_ms")
-        out.append(f"| {r['motion']} | {r.get('variant', 'stack')} | {r['status']} | "
-                   + ("; ".join(f"{s['cause']}: {s['text']}" for s in r["stops"]) or "0") + f" | "
-                   f"{_fmt(r['final_error_mm'], 4)} | {r['max_speed_mps']:.5f} | {_fmt(r['stroke_margin_mm'], 2)} | "
-                   + (f"{ages['p50']:.1f} / {ages['p99']:.1f} / {ages['max']:.1f}" if ages else "-") + " |")
+        out.append(
+            f"| {r['motion']} | {r.get('variant', 'stack')} | {r['status']} | "
+            + ("; ".join(f"{s['cause']}: {s['text']}" for s in r["stops"]) or "0")
+            + f" | "
+            f"{_fmt(r['final_error_mm'], 4)} | {r['max_speed_mps']:.5f} | "
+            f"{_fmt(r['stroke_margin_mm'], 2)} | "
+            + (f"{ages['p50']:.1f} / {ages['p99']:.1f} / {ages['max']:.1f}" if ages else "-")
+            + " |"
+        )
     return out
 
 
@@ -221,25 +269,39 @@ def age_stats(ages: np.ndarray) -> dict[str, float]:
     """p50 / p99 / max ms and count of ages (s)."""
     if not ages.size:
         return {"n": 0, "p50": math.nan, "p99": math.nan, "max": math.nan}
-    return {"n": int(ages.size), "p50": 1e3 * float(np.percentile(ages, 50)),
-            "p99": 1e3 * float(np.percentile(ages, 99)), "max": 1e3 * float(ages.max())}
+    return {
+        "n": int(ages.size),
+        "p50": 1e3 * float(np.percentile(ages, 50)),
+        "p99": 1e3 * float(np.percentile(ages, 99)),
+        "max": 1e3 * float(ages.max()),
+    }
 
 
 def totals_table(groups: dict[str, list[dict]], ages: dict[str, np.ndarray]) -> list[str]:
-    out = ["| variant | motions | succeeded | aborted | " + " | ".join(f"stops: {c}" for c in CAUSES)
-           + " | max final error mm | max speed m/s | min stroke margin mm | feedback age p50 / p99 / max ms "
-             "(cycles) |", "|" + " --- |" * (8 + len(CAUSES))]
+    out = [
+        "| variant | motions | succeeded | aborted | "
+        + " | ".join(f"stops: {c}" for c in CAUSES)
+        + " | max final error mm | max speed m/s | min stroke margin mm | "
+        "feedback age p50 / p99 / max ms "
+        "(cycles) |",
+        "|" + " --- |" * (8 + len(CAUSES)),
+    ]
     for name, rows in groups.items():
         t = totals(rows)
         a = age_stats(ages[name]) if name in ages else None
-        out.append(f"| {name} | {t['motions']} | {t['succeeded']} | {t['aborted']} | "
-                   + " | ".join(str(t["stops"][c]) for c in CAUSES) + f" | {_fmt(t['final_error_mm_max'], 4)} | "
-                   f"{t['max_speed_mps']:.5f} | {_fmt(t['stroke_margin_mm_min'], 2)} | "
-                   + (f"{a['p50']:.2f} / {a['p99']:.2f} / {a['max']:.2f} ({a['n']})" if a else "-") + " |")
+        out.append(
+            f"| {name} | {t['motions']} | {t['succeeded']} | {t['aborted']} | "
+            + " | ".join(str(t["stops"][c]) for c in CAUSES)
+            + f" | {_fmt(t['final_error_mm_max'], 4)} | "
+            f"{t['max_speed_mps']:.5f} | {_fmt(t['stroke_margin_mm_min'], 2)} | "
+            + (f"{a['p50']:.2f} / {a['p99']:.2f} / {a['max']:.2f} ({a['n']})" if a else "-")
+            + " |"
+        )
     return out
 
 
 # == stack workload ====================================================================
+
 
 class StackRecorder:
     """Feeds the current motion's Trace from /joint_states, /leg_driver/setpoints and the
@@ -250,25 +312,34 @@ class StackRecorder:
         self.lengths: dict[str, float] = {}
         n = client.node
         n.create_subscription(JointState, "/joint_states", self._on_joints, STATE_QOS)
-        n.create_subscription(JointState, "/leg_driver/setpoints",
-                              lambda msg: self.trace.velocities(np.array(msg.velocity)), STATE_QOS)
+        n.create_subscription(JointState, "/leg_driver/setpoints", self._on_setpoints, STATE_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATE_QOS)
 
     def _on_joints(self, msg) -> None:
         self.lengths = dict(zip(msg.name, msg.position))
         self.trace.lengths(np.array(msg.position))
 
+    def _on_setpoints(self, msg) -> None:
+        self.trace.velocities(np.array(msg.velocity))
+
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
             if status.name == "leg_driver: safety":
-                self.trace.latch(next((kv.value for kv in status.values if kv.key == "latched"), ""))
+                self.trace.latch(
+                    next((kv.value for kv in status.values if kv.key == "latched"), "")
+                )
 
 
 def _goal_state(client: StackClient, goal_id: str) -> int:
     msg = client.driver_status.msg
-    return next((s.status for s in (msg.status_list if msg else [])
-                 if str(uuid.UUID(bytes=bytes(s.goal_info.goal_id.uuid))) == goal_id),
-                GoalState.ACCEPTED)
+    return next(
+        (
+            s.status
+            for s in (msg.status_list if msg else [])
+            if str(uuid.UUID(bytes=bytes(s.goal_info.goal_id.uuid))) == goal_id
+        ),
+        GoalState.ACCEPTED,
+    )
 
 
 def _wait(predicate: Callable[[], Any], timeout: float) -> Any:
@@ -288,8 +359,9 @@ def _enable(enable: Callable[[], str]) -> None:
     raise RuntimeError(f"bench soak: enable refused {ENABLE_TRIES} times: {refused}")
 
 
-def stack_motion(client: StackClient, rec: StackRecorder, goals: Goals, config: AssemblerConfig,
-                 k: int) -> dict[str, Any]:
+def stack_motion(
+    client: StackClient, rec: StackRecorder, goals: Goals, config: AssemblerConfig, k: int
+) -> dict[str, Any]:
     """One planned motion on the stack; its row."""
     rec.trace = trace = Trace(config, rec.trace.latched)
     t0 = time.monotonic()
@@ -311,14 +383,23 @@ def stack_motion(client: StackClient, rec: StackRecorder, goals: Goals, config: 
         except StackError as e:
             failures.append(str(e))
     else:
-        return trace.row("PLAN FAILED", math.nan, config.velocity_max, motion=k, plan_failures=failures,
-                         seconds=time.monotonic() - t0)
+        return trace.row(
+            "PLAN FAILED",
+            math.nan,
+            config.velocity_max,
+            motion=k,
+            plan_failures=failures,
+            seconds=time.monotonic() - t0,
+        )
     t = trajectory.points[-1].time_from_start
     duration = t.sec + 1e-9 * t.nanosec
     try:
-        goal_id = client.send_trajectory(trajectory).rsplit(" ", 1)[1]  # "accepted as goal <uuid>"
+        # the reply reads "accepted as goal <uuid>"
+        goal_id = client.send_trajectory(trajectory).rsplit(" ", 1)[1]
         client.execute()
-        state = _wait(lambda: (s := _goal_state(client, goal_id)) in TERMINAL and s, 1.1 * duration + 10.0)
+        state = _wait(
+            lambda: (s := _goal_state(client, goal_id)) in TERMINAL and s, 1.1 * duration + 10.0
+        )
         status = GoalState(state).name if state else "TIMED OUT"
     except StackError as e:
         status = f"NOT RUN: {e}"
@@ -326,17 +407,33 @@ def stack_motion(client: StackClient, rec: StackRecorder, goals: Goals, config: 
     measured = rec.lengths
     final = dict(zip(trajectory.joint_names, trajectory.points[-1].positions))
     error = max(abs(measured[n] - final[n]) for n in final) if status == "SUCCEEDED" else math.nan
-    return trace.row(status, error, config.velocity_max, motion=k, goal=np.round(goal, 6).tolist(),
-                     plan=plan.message, waypoints=len(trajectory.points), planned_s=duration,
-                     plan_failures=failures, seconds=time.monotonic() - t0)
+    return trace.row(
+        status,
+        error,
+        config.velocity_max,
+        motion=k,
+        goal=np.round(goal, 6).tolist(),
+        plan=plan.message,
+        waypoints=len(trajectory.points),
+        planned_s=duration,
+        plan_failures=failures,
+        seconds=time.monotonic() - t0,
+    )
 
 
 def run_stack(args, config: AssemblerConfig, sink: Callable[[dict], None]) -> list[dict]:
-    specs = [dataclasses.replace(s, overrides=s.overrides + (("method", args.method),)) if s.name == "planner" else s
-             for s in launch.stack("sim", launch.packaged_config_dir(), channel=f"soak-{uuid.uuid4().hex[:8]}")]
+    specs = [
+        dataclasses.replace(s, overrides=s.overrides + (("method", args.method),))
+        if s.name == "planner"
+        else s
+        for s in launch.stack(
+            "sim", launch.packaged_config_dir(), channel=f"soak-{uuid.uuid4().hex[:8]}"
+        )
+    ]
     goals, rows = Goals(config, args.seed, GOAL_SPREAD), []
     saved = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))  # the client's and, inherited, the nodes'
+    # the client's and, inherited, the nodes'
+    os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
     with open(Path(args.out) / "nodes.log", "w") as log:
         stack = launch.Launch(specs, out=log)
         client = None
@@ -361,17 +458,20 @@ def run_stack(args, config: AssemblerConfig, sink: Callable[[dict], None]) -> li
 
 # == driver workload ===================================================================
 
+
 class AgeDriver(LegDriver):
     """A LegDriver that records, every cycle, the age (s) of the oldest leg's latest feedback
     or load-cell frame, which its safety monitor is about to judge (STALE_CYCLES periods)."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.ages: list[float] = []  # list.append is atomic: the bench thread reads slices
 
     def _cycle(self, now: float) -> None:
         m = self._meas
-        self.ages.append(max(float(np.max(m.ages("feedback", now))), float(np.max(m.ages("load_cell", now)))))
+        self.ages.append(
+            max(float(np.max(m.ages("feedback", now))), float(np.max(m.ages("load_cell", now))))
+        )
         super()._cycle(now)
 
 
@@ -383,15 +483,20 @@ class DriverRig:
         interface = IPC_INTERFACE if variant == "process" else "virtual"
         settings = driver_config({"interface": interface, "channel": channel}, config)
         bus = can.Bus(interface=interface, channel=channel)
-        self.sim = SimProcess(channel, config) if variant == "process" else Simulator.open("virtual", channel, config)
+        self.sim = (
+            SimProcess(channel, config)
+            if variant == "process"
+            else Simulator.open("virtual", channel, config)
+        )
         # the driver's start collects and freezes the heap, holding the GIL: before an
         # in-process simulator runs (as the leg_driver node did)
-        self.driver = AgeDriver(settings, bus, owns_bus=True).start()
-        if variant == "inprocess":
+        self.driver = AgeDriver(settings, bus, owns_bus=True)
+        self.driver.start()
+        if isinstance(self.sim, Simulator):
             self.sim.start()
 
     def enable(self) -> str:
-        """"" once enabled, else why not."""
+        """ "" once enabled, else why not."""
         if not _wait(lambda: np.all(np.isfinite(self.driver.snapshot().forces)), 5.0):
             return "no complete feedback within 5 s"
         result = self.driver.enable(True)
@@ -403,17 +508,21 @@ class DriverRig:
         self.sim.close()
 
 
-def driver_motion(rig: DriverRig, goal: np.ndarray, trace: Trace,
-                 config: AssemblerConfig) -> tuple[dict, np.ndarray]:
+def driver_motion(
+    rig: DriverRig, goal: np.ndarray, trace: Trace, config: AssemblerConfig
+) -> tuple[dict, np.ndarray]:
     """One linear leg move to ``goal`` (24,) m and HOLD s at rest, fed to ``trace``; its row and
     the ages (s) judged meanwhile."""
     d = rig.driver
-    trace.latch(d.snapshot().latch.text if d.snapshot().latch else "")  # a stop after the last motion's last poll
+    latch = d.snapshot().latch  # a stop after the last motion's last poll
+    trace.latch(latch.text if latch else "")
     _enable(rig.enable)
     first, steal = len(d.ages), cpu_steal()
     start = d.snapshot().positions
     duration = float(np.max(np.abs(goal - start))) / (SPEED_FRACTION * config.velocity_max)
-    result = d.submit(LEG_NAMES, [TrajectoryPoint(0.0, start.tolist()), TrajectoryPoint(duration, goal.tolist())])
+    result = d.submit(
+        LEG_NAMES, [TrajectoryPoint(0.0, start.tolist()), TrajectoryPoint(duration, goal.tolist())]
+    )
     if result.ok:
         result = d.execute()
     end = time.monotonic() + (1.1 * duration + 10.0 if result.ok else 0.0)
@@ -425,14 +534,23 @@ def driver_motion(rig: DriverRig, goal: np.ndarray, trace: Trace,
         trace.latch(snap.latch.text if snap.latch else "")
         if snap.setpoint_velocities is not None:
             trace.velocities(snap.setpoint_velocities)
-        if hold_until == math.inf and snap.goals[-1].state not in (GoalState.ACCEPTED, GoalState.EXECUTING):
+        if hold_until == math.inf and snap.goals[-1].state not in (
+            GoalState.ACCEPTED,
+            GoalState.EXECUTING,
+        ):
             status, hold_until = snap.goals[-1].state.name, time.monotonic() + HOLD
         time.sleep(POLL)
     snap = d.snapshot()
     error = float(np.max(np.abs(snap.positions - goal))) if status == "SUCCEEDED" else math.nan
     ages = np.array(d.ages[first:])
-    return trace.row(status, error, config.velocity_max, planned_s=duration, ages_ms=age_stats(ages),
-                     steal_s=cpu_steal() - steal), ages
+    return trace.row(
+        status,
+        error,
+        config.velocity_max,
+        planned_s=duration,
+        ages_ms=age_stats(ages),
+        steal_s=cpu_steal() - steal,
+    ), ages
 
 
 class BusyThread(threading.Thread):
@@ -458,8 +576,11 @@ class Load:
     def __enter__(self) -> "Load":
         self.thread = BusyThread() if "thread" in self.kinds else None
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        self.process = (subprocess.Popen([sys.executable, "-c", NUMPY_LOOP], env=env)
-                        if "numpy" in self.kinds else None)
+        self.process = (
+            subprocess.Popen([sys.executable, "-c", NUMPY_LOOP], env=env)
+            if "numpy" in self.kinds
+            else None
+        )
         if self.thread is not None:
             self.thread.start()
         return self
@@ -473,24 +594,37 @@ class Load:
             self.process.wait()
 
 
-def run_driver(args, config: AssemblerConfig, sink: Callable[[dict], None]) -> tuple[list[dict], dict]:
-    """Every variant of ``args.sim`` on the same motions, alternating by round; rows and ages (s) per variant."""
-    rows, ages = [], {v: [] for v in args.sim}
+def run_driver(
+    args, config: AssemblerConfig, sink: Callable[[dict], None]
+) -> tuple[list[dict], dict]:
+    """Every variant of ``args.sim`` on the same motions, alternating by round; rows and ages
+    (s) per variant."""
+    rows: list[dict] = []
+    ages: dict[str, list[np.ndarray]] = {v: [] for v in args.sim}
     blocks = np.array_split(np.arange(args.n), args.rounds)
     with Load(args.load):
         for r, block in enumerate(blocks):
-            goals, legs = Goals(config, [args.seed, r], LEG_SPREAD), [rest_lengths(config)]  # from rest
-            for _ in block:  # drawn before the motions: no planning in the driver's process meanwhile
+            goals, legs = Goals(config, [args.seed, r], LEG_SPREAD), [rest_lengths(config)]
+            # drawn before the motions: no planning in the driver's process meanwhile
+            for _ in block:
                 legs.append(goals.draw(legs[-1])[0])
-            for variant in (args.sim if r % 2 == 0 else args.sim[::-1]):  # ABBA: neither always first
+            # ABBA: neither variant always first
+            for variant in args.sim if r % 2 == 0 else args.sim[::-1]:
                 rig, latched = DriverRig(variant, config), ""
                 try:
                     for k, goal in zip(block, legs[1:]):
                         trace = Trace(config, latched)
                         row, judged = driver_motion(rig, goal, trace, config)
                         latched = trace.latched
-                        rows.append({"motion": int(k), "variant": variant, "round": r,
-                                     "realtime": rig.driver.snapshot().counters.get("realtime", 0), **row})
+                        rows.append(
+                            {
+                                "motion": int(k),
+                                "variant": variant,
+                                "round": r,
+                                "realtime": rig.driver.snapshot().counters.get("realtime", 0),
+                                **row,
+                            }
+                        )
                         ages[variant].append(judged)
                         sink(rows[-1])
                 finally:
@@ -500,29 +634,53 @@ def run_driver(args, config: AssemblerConfig, sink: Callable[[dict], None]) -> t
 
 # == command line =======================================================================
 
-def document(args, command: str, header: str, rows: list[dict], ages: dict[str, np.ndarray]) -> list[str]:
+
+def document(
+    args, command: str, header: str, rows: list[dict], ages: dict[str, np.ndarray]
+) -> list[str]:
     groups = collections.defaultdict(list)
     for r in rows:
         groups[r.get("variant", "stack")].append(r)
     if args.driver_only:
-        what = (f"Driver only (no ROS): a LegDriver (100 Hz, SCHED_FIFO 50 if allowed) in this process with the "
-                f"simulator in this process (`inprocess`, python-can's virtual bus) or its own (`process`, the ipc "
-                f"bus), {args.n} motions per variant in {args.rounds} rounds of fresh driver and simulator, "
-                f"alternating ABBA, the same motions for both (linear leg moves at {SPEED_FRACTION} x velocity_max "
-                f"between random valid stacks within {1e3 * LEG_SPREAD:g} mm of the rest lengths per leg, seed "
-                f"{args.seed}, {HOLD:g} s of hold after each). Load: {', '.join(args.load) or 'none'} (thread: a "
-                f"busy Python thread in the driver's process keeping {BUSY_LIVE} objects alive; numpy: a 200 x 200 "
-                "matmul loop in another process). Feedback age: what the monitor judges every cycle, the oldest "
-                "leg's latest feedback or load-cell frame (limit 30 ms).")
+        what = (
+            "Driver only (no ROS): a LegDriver (100 Hz, SCHED_FIFO 50 if allowed) in this "
+            "process with the simulator in this process (`inprocess`, python-can's virtual bus) "
+            f"or its own (`process`, the ipc bus), {args.n} motions per variant in {args.rounds} "
+            "rounds of fresh driver and simulator, alternating ABBA, the same motions for both "
+            f"(linear leg moves at {SPEED_FRACTION} x velocity_max between random valid stacks "
+            f"within {1e3 * LEG_SPREAD:g} mm of the rest lengths per leg, seed {args.seed}, "
+            f"{HOLD:g} s of hold after each). Load: {', '.join(args.load) or 'none'} (thread: a "
+            f"busy Python thread in the driver's process keeping {BUSY_LIVE} objects alive; "
+            "numpy: a 200 x 200 matmul loop in another process). Feedback age: what the monitor "
+            "judges every cycle, the oldest leg's latest feedback or load-cell frame "
+            "(limit 30 ms)."
+        )
     else:
-        what = (f"The simulated stack (`launch.stack(\"sim\")`: leg_driver with its simulator process, state, "
-                f"planner with method `{args.method}`; own ROS domain and channel), {args.n} motions: each the "
-                f"planner's trajectory from the measured pose to the force-optimal pose of a random goal (end "
-                f"effector of a random valid stack within {1e3 * GOAL_SPREAD:g} mm of the rest lengths per leg, seed "
-                f"{args.seed}), after an enable. Speeds: `/leg_driver/setpoints` velocities; lengths: "
-                f"`/joint_states`; stops: the driver's latch on `/diagnostics`.")
-    lines = ["# Soak: random motions of the simulated robot, every stop counted", "", f"Command: `{command}`", "",
-             header, "", what, "", "## Totals", "", *totals_table(groups, ages), "", "## Targets", ""]
+        what = (
+            'The simulated stack (`launch.stack("sim")`: leg_driver with its simulator process, '
+            f"state, planner with method `{args.method}`; own ROS domain and channel), {args.n} "
+            "motions: each the planner's trajectory from the measured pose to the force-optimal "
+            "pose of a random goal (end effector of a random valid stack within "
+            f"{1e3 * GOAL_SPREAD:g} mm of the rest lengths per leg, seed {args.seed}), after an "
+            "enable. Speeds: `/leg_driver/setpoints` velocities; lengths: `/joint_states`; "
+            "stops: the driver's latch on `/diagnostics`."
+        )
+    lines = [
+        "# Soak: random motions of the simulated robot, every stop counted",
+        "",
+        f"Command: `{command}`",
+        "",
+        header,
+        "",
+        what,
+        "",
+        "## Totals",
+        "",
+        *totals_table(groups, ages),
+        "",
+        "## Targets",
+        "",
+    ]
     for name, group in groups.items():
         lines += ([f"{name}:"] if len(groups) > 1 else []) + verdicts(totals(group))
     return lines + ["", "## Motions", "", *motion_table(rows), ""]
@@ -530,17 +688,40 @@ def document(args, command: str, header: str, rows: list[dict], ages: dict[str, 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="assembler bench soak", description=__doc__.splitlines()[0])
-    p.add_argument("-n", type=int, default=50, help="motions (per variant with --driver-only; default 50)")
+    p.add_argument(
+        "-n", type=int, default=50, help="motions (per variant with --driver-only; default 50)"
+    )
     p.add_argument("--seed", type=int, default=1, help="goal seed (default 1)")
-    p.add_argument("--method", choices=values(Method), default=Method.AUTO.value, help="the planner's (stack)")
-    p.add_argument("--driver-only", action="store_true", help="no ROS: LegDriver + simulator in this process, "
-                   "the simulator as --sim")
-    p.add_argument("--sim", nargs="+", choices=("inprocess", "process"), default=["inprocess", "process"],
-                   help="simulator variants, --driver-only (default both)")
-    p.add_argument("--rounds", type=int, default=5, help="blocks the variants alternate in (default 5)")
-    p.add_argument("--load", nargs="*", choices=("thread", "numpy"), default=[],
-                   help="CPU load alongside: thread (--driver-only) and/or numpy")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"folder for motions.jsonl and summary.md ({DEFAULT_OUT})")
+    p.add_argument(
+        "--method", choices=values(Method), default=Method.AUTO.value, help="the planner's (stack)"
+    )
+    p.add_argument(
+        "--driver-only",
+        action="store_true",
+        help="no ROS: LegDriver + simulator in this process, the simulator as --sim",
+    )
+    p.add_argument(
+        "--sim",
+        nargs="+",
+        choices=("inprocess", "process"),
+        default=["inprocess", "process"],
+        help="simulator variants, --driver-only (default both)",
+    )
+    p.add_argument(
+        "--rounds", type=int, default=5, help="blocks the variants alternate in (default 5)"
+    )
+    p.add_argument(
+        "--load",
+        nargs="*",
+        choices=("thread", "numpy"),
+        default=[],
+        help="CPU load alongside: thread (--driver-only) and/or numpy",
+    )
+    p.add_argument(
+        "--out",
+        default=DEFAULT_OUT,
+        help=f"folder for motions.jsonl and summary.md ({DEFAULT_OUT})",
+    )
     return p
 
 
@@ -548,12 +729,19 @@ def main(argv: list[str] | None = None) -> int:
     p = parser()
     argv = sys.argv[1:] if argv is None else argv
     args = p.parse_args(argv)
-    for bad, text in ((args.n < 1, f"-n: need at least 1 motion, got {args.n}"),
-                      (args.driver_only and not 1 <= args.rounds <= args.n,
-                       f"--rounds: need 1 .. n = {args.n}, got {args.rounds}"),
-                      (not args.driver_only and "thread" in args.load,
-                       "--load thread needs --driver-only (the stack's driver runs in the leg_driver process)"),
-                      (len(set(args.sim)) != len(args.sim), f"--sim: each variant once, got {args.sim}")):
+    for bad, text in (
+        (args.n < 1, f"-n: need at least 1 motion, got {args.n}"),
+        (
+            args.driver_only and not 1 <= args.rounds <= args.n,
+            f"--rounds: need 1 .. n = {args.n}, got {args.rounds}",
+        ),
+        (
+            not args.driver_only and "thread" in args.load,
+            "--load thread needs --driver-only "
+            "(the stack's driver runs in the leg_driver process)",
+        ),
+        (len(set(args.sim)) != len(args.sim), f"--sim: each variant once, got {args.sim}"),
+    ):
         if bad:
             p.error(text)
     out = Path(args.out)
@@ -561,11 +749,16 @@ def main(argv: list[str] | None = None) -> int:
     command = "assembler bench soak " + " ".join(argv)
     config, load_before, wall0 = load_config(), os.getloadavg(), time.monotonic()
     with open(out / "motions.jsonl", "w") as jsonl:
+
         def sink(row: dict) -> None:
             jsonl.write(json.dumps(row) + "\n")
             jsonl.flush()
-            print(f"bench soak: motion {row['motion']} {row.get('variant', '')} {row['status']}, "
-                  f"{len(row['stops'])} stops", file=sys.stderr, flush=True)
+            print(
+                f"bench soak: motion {row['motion']} {row.get('variant', '')} {row['status']}, "
+                f"{len(row['stops'])} stops",
+                file=sys.stderr,
+                flush=True,
+            )
 
         if args.driver_only:
             rows, ages = run_driver(args, config, sink)
@@ -574,7 +767,13 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - wall0
     doc = document(args, command, machine_line(load_before, f"{wall:.0f} s wall"), rows, ages)
     (out / "summary.md").write_text("\n".join(doc))
-    print("\n".join(line for line in doc if line.startswith(("|", "-", "#", "stack", "inprocess", "process"))))
+    print(
+        "\n".join(
+            line
+            for line in doc
+            if line.startswith(("|", "-", "#", "stack", "inprocess", "process"))
+        )
+    )
     print(f"bench soak: wrote {out / 'motions.jsonl'} and {out / 'summary.md'}", file=sys.stderr)
     return 0
 

@@ -43,7 +43,10 @@ class FrameLoad:
 
 @dataclasses.dataclass(frozen=True)
 class BusLoad:
-    """Planned load of a control rate. ``load`` is bits_per_s / bitrate; ``ok`` is load <= max_load."""
+    """Planned load of a control rate.
+
+    ``load`` is bits_per_s / bitrate; ``ok`` is load <= max_load.
+    """
 
     rate_hz: float
     bitrate: int
@@ -56,16 +59,19 @@ class BusLoad:
 
     @property
     def max_rate_hz(self) -> float:
-        """The highest control rate that stays within max_load (the per-cycle frames scale with it)."""
+        """The highest control rate within max_load (the per-cycle frames scale with it)."""
         per_cycle = sum(f.bits_per_s for f in self.frames if f.per_cycle) / self.rate_hz
         fixed = sum(f.bits_per_s for f in self.frames if not f.per_cycle)
         return (self.max_load * self.bitrate - fixed) / per_cycle
 
     def describe(self) -> str:
         verdict = "within" if self.ok else "EXCEEDS"
-        return (f"bus load {100 * self.load:.1f}% of {self.bitrate / 1e6:g} Mbit/s at {self.rate_hz:g} Hz "
-                f"({self.frames_per_s:.0f} frames/s, {self.bits_per_s / 1e3:.1f} kbit/s worst case), "
-                f"{verdict} the {100 * self.max_load:.0f}% limit (max rate {self.max_rate_hz:.0f} Hz)")
+        return (
+            f"bus load {100 * self.load:.1f}% of {self.bitrate / 1e6:g} Mbit/s "
+            f"at {self.rate_hz:g} Hz "
+            f"({self.frames_per_s:.0f} frames/s, {self.bits_per_s / 1e3:.1f} kbit/s worst case), "
+            f"{verdict} the {100 * self.max_load:.0f}% limit (max rate {self.max_rate_hz:.0f} Hz)"
+        )
 
 
 def frame_rate(message, rate_hz: float) -> float:
@@ -74,20 +80,41 @@ def frame_rate(message, rate_hz: float) -> float:
         return rate_hz
     if message.send_type in ("Cyclic", "OnEvent") and message.cycle_time:
         return 1000.0 / message.cycle_time
-    raise ProtocolError(f"{message.name}: send type {message.send_type!r} with cycle time "
-                        f"{message.cycle_time!r} ms has no rate (need ControlCycle, or Cyclic/OnEvent with a time)")
+    raise ProtocolError(
+        f"{message.name}: send type {message.send_type!r} with cycle time "
+        f"{message.cycle_time!r} ms has no rate (need ControlCycle, or Cyclic/OnEvent with a time)"
+    )
 
 
-def bus_load(protocol: Protocol, rate_hz: float, bitrate: int = DEFAULT_BITRATE,
-             max_load: float = DEFAULT_MAX_LOAD) -> BusLoad:
+def bus_load(
+    protocol: Protocol,
+    rate_hz: float,
+    bitrate: int = DEFAULT_BITRATE,
+    max_load: float = DEFAULT_MAX_LOAD,
+) -> BusLoad:
     """Worst-case load of every frame of the protocol at control rate ``rate_hz``."""
     if not rate_hz > 0 or not bitrate > 0:
         raise ValueError(f"need rate_hz > 0 and bitrate > 0, got {rate_hz} and {bitrate}")
     frames = tuple(
-        FrameLoad(m.name, m.frame_id, m.length, r, r * frame_bits(m.length), m.send_type == "ControlCycle")
+        FrameLoad(
+            m.name,
+            m.frame_id,
+            m.length,
+            r,
+            r * frame_bits(m.length),
+            m.send_type == "ControlCycle",
+        )
         for m in protocol.messages
         for r in [frame_rate(m, rate_hz)]
     )
     bits = sum(f.bits_per_s for f in frames)
-    return BusLoad(rate_hz, bitrate, max_load, frames, sum(f.rate_hz for f in frames), bits,
-                   bits / bitrate, bits / bitrate <= max_load)
+    return BusLoad(
+        rate_hz,
+        bitrate,
+        max_load,
+        frames,
+        sum(f.rate_hz for f in frames),
+        bits,
+        bits / bitrate,
+        bits / bitrate <= max_load,
+    )

@@ -17,6 +17,7 @@ import dataclasses
 import enum
 import os
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -165,15 +166,25 @@ CRTL_TX_PASSIVE = 0x20
 CRTL_ACTIVE = 0x40
 
 _CLASS_NAMES = (
-    (ERR_TX_TIMEOUT, "tx timeout"), (ERR_LOSTARB, "lost arbitration"), (ERR_CRTL, "controller"),
-    (ERR_PROT, "protocol violation"), (ERR_TRX, "transceiver"), (ERR_ACK, "no ack"),
-    (ERR_BUSOFF, "bus-off"), (ERR_BUSERROR, "bus error"), (ERR_RESTARTED, "controller restarted"),
+    (ERR_TX_TIMEOUT, "tx timeout"),
+    (ERR_LOSTARB, "lost arbitration"),
+    (ERR_CRTL, "controller"),
+    (ERR_PROT, "protocol violation"),
+    (ERR_TRX, "transceiver"),
+    (ERR_ACK, "no ack"),
+    (ERR_BUSOFF, "bus-off"),
+    (ERR_BUSERROR, "bus error"),
+    (ERR_RESTARTED, "controller restarted"),
     (ERR_CNT, "error counters"),
 )
 _CRTL_NAMES = (
-    (CRTL_RX_OVERFLOW, "rx overflow"), (CRTL_TX_OVERFLOW, "tx overflow"), (CRTL_RX_WARNING, "rx warning"),
-    (CRTL_TX_WARNING, "tx warning"), (CRTL_RX_PASSIVE, "rx error-passive"),
-    (CRTL_TX_PASSIVE, "tx error-passive"), (CRTL_ACTIVE, "back to error-active"),
+    (CRTL_RX_OVERFLOW, "rx overflow"),
+    (CRTL_TX_OVERFLOW, "tx overflow"),
+    (CRTL_RX_WARNING, "rx warning"),
+    (CRTL_TX_WARNING, "tx warning"),
+    (CRTL_RX_PASSIVE, "rx error-passive"),
+    (CRTL_TX_PASSIVE, "tx error-passive"),
+    (CRTL_ACTIVE, "back to error-active"),
 )
 #: Controller conditions that lose frames or isolate the node: the driver stops on them.
 _FATAL_CRTL = CRTL_RX_OVERFLOW | CRTL_TX_OVERFLOW | CRTL_RX_PASSIVE | CRTL_TX_PASSIVE
@@ -200,10 +211,14 @@ class ErrorFrame:
 def decode_error_frame(msg: can.Message) -> ErrorFrame:
     """An error frame's classes and controller status; ProtocolError if it is malformed."""
     if len(msg.data) != 8:
-        raise ProtocolError(f"error frame with {len(msg.data)} data bytes, expected 8 (CAN_ERR_DLC)")
+        raise ProtocolError(
+            f"error frame with {len(msg.data)} data bytes, expected 8 (CAN_ERR_DLC)"
+        )
     cls = msg.arbitration_id & 0x1FFFFFFF
     if cls & ~ERR_MASK:
-        raise ProtocolError(f"error frame id 0x{cls:x} has bits outside the error classes 0x{ERR_MASK:x}")
+        raise ProtocolError(
+            f"error frame id 0x{cls:x} has bits outside the error classes 0x{ERR_MASK:x}"
+        )
     crtl = msg.data[1] if cls & ERR_CRTL else 0
     parts = [name for bit, name in _CLASS_NAMES if cls & bit]
     if crtl:
@@ -217,10 +232,20 @@ def error_frame(error_class: int, controller: int = 0) -> can.Message:
     """An error frame as a SocketCAN controller reports it (for the simulator and tests)."""
     data = bytearray(8)
     data[1] = controller
-    return can.Message(arbitration_id=error_class, is_error_frame=True, is_extended_id=True, data=bytes(data))
+    return can.Message(
+        arbitration_id=error_class, is_error_frame=True, is_extended_id=True, data=bytes(data)
+    )
 
 
-Frame = CommandFrame | HeartbeatFrame | SetpointFrame | FeedbackFrame | LoadCellFrame | StatusFrame | ErrorFrame
+Frame = (
+    CommandFrame
+    | HeartbeatFrame
+    | SetpointFrame
+    | FeedbackFrame
+    | LoadCellFrame
+    | StatusFrame
+    | ErrorFrame
+)
 
 
 # --- the protocol ------------------------------------------------------------------
@@ -251,10 +276,16 @@ class Protocol:
         self._signals: dict[str, list[str]] = {}
         for kind, (prefix, pattern, count) in _GROUP_KINDS.items():
             self._signals[kind] = [pattern.format(n=n) for n in range(GROUP_LEGS)]
-            self._groups[kind] = [self._message(f"{prefix}{g}", self._signals[kind], kind, g) for g in range(count)]
-        self._signals["status"] = [f"{s}{n}" for n in range(STATUS_LEGS) for s in ("State", "Fault")]
-        self._groups["status"] = [self._message(f"ActuatorStatus{g}", self._signals["status"], "status", g)
-                                  for g in range(STATUS_GROUPS)]
+            self._groups[kind] = [
+                self._message(f"{prefix}{g}", self._signals[kind], kind, g) for g in range(count)
+            ]
+        self._signals["status"] = [
+            f"{s}{n}" for n in range(STATUS_LEGS) for s in ("State", "Fault")
+        ]
+        self._groups["status"] = [
+            self._message(f"ActuatorStatus{g}", self._signals["status"], "status", g)
+            for g in range(STATUS_GROUPS)
+        ]
         self._command = self._message("HostCommand", ["Command"], "command", 0)
         self._heartbeat = self._message("HostHeartbeat", ["Counter"], "heartbeat", 0)
         for name, enum_type in (("State", ActuatorState), ("Fault", Fault)):
@@ -263,29 +294,46 @@ class Protocol:
                     self._check_choices(m, f"{name}{n}", enum_type)
         self._check_choices(self._command, "Command", Command)
 
-    def _message(self, name: str, signals: list[str], kind: str, group: int) -> cantools.database.can.Message:
+    def _message(
+        self, name: str, signals: list[str], kind: str, group: int
+    ) -> cantools.database.can.Message:
         try:
             m = self.db.get_message_by_name(name)
         except KeyError:
             raise ProtocolError(f"{self.source}: message {name} is missing") from None
         have = sorted(s.name for s in m.signals)
         if have != sorted(signals):
-            raise ProtocolError(f"{self.source}: {name} has signals {have}, expected {sorted(signals)}")
+            raise ProtocolError(
+                f"{self.source}: {name} has signals {have}, expected {sorted(signals)}"
+            )
         if m.is_extended_frame or m.is_fd or m.length > 8:
-            raise ProtocolError(f"{self.source}: {name} must be a classic CAN frame with an 11-bit id")
+            raise ProtocolError(
+                f"{self.source}: {name} must be a classic CAN frame with an 11-bit id"
+            )
         self._by_id[m.frame_id] = (kind, group, m)
         return m
 
     def _check_choices(self, m, signal: str, enum_type: type[enum.IntEnum]) -> None:
         choices = {int(k): str(v) for k, v in (m.get_signal_by_name(signal).choices or {}).items()}
         if choices != {e.value: e.name for e in enum_type}:
-            raise ProtocolError(f"{self.source}: {m.name}.{signal} values {choices} do not match {enum_type.__name__}")
+            raise ProtocolError(
+                f"{self.source}: {m.name}.{signal} values {choices} "
+                f"do not match {enum_type.__name__}"
+            )
 
     # -- description (bus load, limits, docs) --
 
     def _range(self, kind: str) -> tuple[float, float]:
-        signals = [m.get_signal_by_name(s) for m in self._groups[kind] for s in self._signals[kind]]
-        return max(s.minimum for s in signals), min(s.maximum for s in signals)
+        lows: list[float] = []
+        highs: list[float] = []
+        for m in self._groups[kind]:
+            for name in self._signals[kind]:
+                s = m.get_signal_by_name(name)
+                if s.minimum is None or s.maximum is None:
+                    raise ProtocolError(f"{self.source}: {m.name}.{name} has no [min|max] range")
+                lows.append(s.minimum)
+                highs.append(s.maximum)
+        return max(lows), min(highs)
 
     @property
     def length_range(self) -> tuple[float, float]:
@@ -300,6 +348,14 @@ class Protocol:
         return min(-lo, hi) / MN_PER_N
 
     @property
+    def status_period(self) -> float:
+        """s, the cycle time of the ActuatorStatus frames."""
+        cycle_time = self.db.get_message_by_name("ActuatorStatus0").cycle_time
+        if cycle_time is None:
+            raise ProtocolError(f"{self.source}: ActuatorStatus0 has no cycle time")
+        return cycle_time / 1000.0
+
+    @property
     def messages(self) -> list[cantools.database.can.Message]:
         """Every frame of the protocol, by id."""
         return sorted((m for _, _, m in self._by_id.values()), key=lambda m: m.frame_id)
@@ -310,7 +366,9 @@ class Protocol:
         try:
             data = m.encode(values, scaling=False, strict=True)
         except (cantools.database.EncodeError, ValueError, KeyError) as e:
-            raise ProtocolError(f"{m.name} (legs {leg_name(legs[0])}..{leg_name(legs[-1])}): {e}") from None
+            raise ProtocolError(
+                f"{m.name} (legs {leg_name(legs[0])}..{leg_name(legs[-1])}): {e}"
+            ) from None
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
 
     def _encode_groups(self, kind: str, raw: np.ndarray) -> list[can.Message]:
@@ -320,7 +378,9 @@ class Protocol:
         out = []
         for g, m in enumerate(self._groups[kind]):
             legs = range(g * GROUP_LEGS, (g + 1) * GROUP_LEGS)
-            out.append(self._encode(m, {s: int(raw[k]) for s, k in zip(self._signals[kind], legs)}, legs))
+            out.append(
+                self._encode(m, {s: int(raw[k]) for s, k in zip(self._signals[kind], legs)}, legs)
+            )
         return out
 
     def setpoints(self, lengths: np.ndarray) -> list[can.Message]:
@@ -338,7 +398,9 @@ class Protocol:
     def status(self, states, faults) -> list[can.Message]:
         """24 ActuatorState and 24 Fault -> the 3 ActuatorStatus frames."""
         if len(states) != NUM_LEGS or len(faults) != NUM_LEGS:
-            raise ProtocolError(f"status: expected {NUM_LEGS} states and faults, got {len(states)}, {len(faults)}")
+            raise ProtocolError(
+                f"status: expected {NUM_LEGS} states and faults, got {len(states)}, {len(faults)}"
+            )
         out = []
         for g, m in enumerate(self._groups["status"]):
             legs = range(g * STATUS_LEGS, (g + 1) * STATUS_LEGS)
@@ -375,9 +437,12 @@ class Protocol:
             raise ProtocolError(f"{where}: unknown id") from None
         data = bytes(msg.data)
         if len(data) != m.length or msg.dlc != m.length:
-            raise ProtocolError(f"{m.name} (0x{m.frame_id:x}): {len(data)} data bytes (dlc {msg.dlc}), "
-                                f"expected {m.length}")
-        raw = m.decode(data, decode_choices=False, scaling=False)  # cannot fail at the right length
+            raise ProtocolError(
+                f"{m.name} (0x{m.frame_id:x}): {len(data)} data bytes (dlc {msg.dlc}), "
+                f"expected {m.length}"
+            )
+        # cannot fail at the right length; without choices or scaling the values are numbers
+        raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
         t = float(msg.timestamp)
         if kind in _GROUP_KINDS:
             values = np.array([raw[s] for s in self._signals[kind]], dtype=float)
@@ -386,7 +451,9 @@ class Protocol:
             cls = SetpointFrame if kind == "setpoint" else FeedbackFrame
             return cls(group, um_to_meters(values), t)
         if kind == "status":
-            states = tuple(self._enum(ActuatorState, m, f"State{n}", raw) for n in range(STATUS_LEGS))
+            states = tuple(
+                self._enum(ActuatorState, m, f"State{n}", raw) for n in range(STATUS_LEGS)
+            )
             faults = tuple(self._enum(Fault, m, f"Fault{n}", raw) for n in range(STATUS_LEGS))
             return StatusFrame(group, states, faults, t)
         if kind == "command":
@@ -398,8 +465,10 @@ class Protocol:
         try:
             return enum_type(int(raw[signal]))
         except ValueError:
-            raise ProtocolError(f"{m.name}.{signal}: undefined value {raw[signal]} "
-                                f"(defined: {', '.join(f'{e.value} {e.name}' for e in enum_type)})") from None
+            raise ProtocolError(
+                f"{m.name}.{signal}: undefined value {raw[signal]} "
+                f"(defined: {', '.join(f'{e.value} {e.name}' for e in enum_type)})"
+            ) from None
 
 
 def load_protocol(path: str | os.PathLike | None = None) -> Protocol:
@@ -411,4 +480,5 @@ def load_protocol(path: str | os.PathLike | None = None) -> Protocol:
         raise ProtocolError(f"{path}: cannot read ({e.strerror})") from None
     except cantools.database.Error as e:
         raise ProtocolError(f"{path}: not a valid DBC ({str(e).splitlines()[0]})") from None
+    assert isinstance(db, cantools.database.can.Database)  # database_format="dbc"
     return Protocol(db, str(path))

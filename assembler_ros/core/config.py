@@ -68,7 +68,14 @@ class SPGeometry:
         return self.joints_top @ R.T + p - self.joints_bottom
 
 
-_ARRAY_FIELDS = ("joints_bottom", "joints_top", "rest_pose", "plate_masses", "payload_point", "gravity")
+_ARRAY_FIELDS = (
+    "joints_bottom",
+    "joints_top",
+    "rest_pose",
+    "plate_masses",
+    "payload_point",
+    "gravity",
+)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)  # eq=False: arrays have no truth value
@@ -101,7 +108,9 @@ class AssemblerConfig:
             try:
                 object.__setattr__(self, name, _frozen(getattr(self, name)))
             except (TypeError, ValueError):
-                raise ConfigError(f"{_key(name)}: expected numbers, got {getattr(self, name)!r}") from None
+                raise ConfigError(
+                    f"{_key(name)}: expected numbers, got {getattr(self, name)!r}"
+                ) from None
         _validate(self)
 
     def replace(self, **changes: Any) -> "AssemblerConfig":
@@ -120,15 +129,17 @@ class AssemblerConfig:
         out = []
         for i in range(self.num_sps):
             Rz = rot_z(self.odd_sp_rotation) if i % 2 else np.eye(3)
-            out.append(SPGeometry(
-                joints_bottom=_frozen(self.joints_bottom @ Rz.T),
-                joints_top=_frozen(self.joints_top @ Rz.T),
-                T_bottom_top_rest=rest,
-                length_min=self.length_min,
-                length_max=self.length_max,
-                angle_max=self.angle_max,
-                rotation_max=self.rotation_max,
-            ))
+            out.append(
+                SPGeometry(
+                    joints_bottom=_frozen(self.joints_bottom @ Rz.T),
+                    joints_top=_frozen(self.joints_top @ Rz.T),
+                    T_bottom_top_rest=rest,
+                    length_min=self.length_min,
+                    length_max=self.length_max,
+                    angle_max=self.angle_max,
+                    rotation_max=self.rotation_max,
+                )
+            )
         return tuple(out)
 
     def rest_plates(self) -> np.ndarray:
@@ -138,6 +149,7 @@ class AssemblerConfig:
 
 
 # --- loading ---------------------------------------------------------------
+
 
 class _Key(NamedTuple):
     """What a parameter-file key fills: an AssemblerConfig field, from a scalar (``length``
@@ -237,16 +249,30 @@ def _validate(c: AssemblerConfig) -> None:
     """Physical checks; each error names the file key."""
     if not is_integer(c.num_sps):
         raise ConfigError(f"assembler.num_sps: expected an integer, got {c.num_sps!r}")
-    scalars = ("odd_sp_rotation", "length_min", "length_max", "angle_max", "rotation_max", "motor_mass",
-               "motor_cog", "shaft_mass", "shaft_cog", "force_max", "velocity_max", "acceleration_max",
-               "payload_mass")
+    scalars = (
+        "odd_sp_rotation",
+        "length_min",
+        "length_max",
+        "angle_max",
+        "rotation_max",
+        "motor_mass",
+        "motor_cog",
+        "shaft_mass",
+        "shaft_cog",
+        "force_max",
+        "velocity_max",
+        "acceleration_max",
+        "payload_mass",
+    )
     for name in scalars:
         v = getattr(c, name)
         if not is_finite_number(v):
             raise ConfigError(f"{_key(name)}: expected a finite number, got {v!r}")
     for name in _ARRAY_FIELDS:
         if finite_array(getattr(c, name)) is None:
-            raise ConfigError(f"{_key(name)}: NaN or infinite value in {getattr(c, name).tolist()}")
+            raise ConfigError(
+                f"{_key(name)}: NaN or infinite value in {getattr(c, name).tolist()}"
+            )
     if c.num_sps < 1:
         raise ConfigError(f"assembler.num_sps: must be at least 1, got {c.num_sps}")
     for name in ("joints_bottom", "joints_top"):
@@ -280,8 +306,11 @@ def _validate(c: AssemblerConfig) -> None:
             raise ConfigError(f"assembler.{key}: must be finite and >= 0, got {v}")
     if c.motor_cog + c.shaft_cog > c.length_max:
         raise ConfigError("assembler.leg.motor_cog: motor_cog + shaft_cog exceeds length_max")
-    for key, v in (("leg.force_max", c.force_max), ("leg.velocity_max", c.velocity_max),
-                   ("leg.acceleration_max", c.acceleration_max)):
+    for key, v in (
+        ("leg.force_max", c.force_max),
+        ("leg.velocity_max", c.velocity_max),
+        ("leg.acceleration_max", c.acceleration_max),
+    ):
         if not v > 0:
             raise ConfigError(f"assembler.{key}: must be > 0, got {v}")
     if np.any(c.plate_masses < 0):
@@ -313,7 +342,9 @@ def load_config(path: str | os.PathLike | None = None) -> AssemblerConfig:
     try:
         params = doc["/**"]["ros__parameters"]
     except (TypeError, KeyError):
-        raise ConfigError(f"{path}: expected a ROS parameter file with '/**: ros__parameters:'") from None
+        raise ConfigError(
+            f"{path}: expected a ROS parameter file with '/**: ros__parameters:'"
+        ) from None
     if not isinstance(params, dict) or not isinstance(params.get("assembler"), dict):
         raise ConfigError(f"{path}: missing the 'assembler' parameter tree under ros__parameters")
     try:

@@ -53,7 +53,9 @@ class DatasetSummary:
     seconds: float
 
     def describe(self) -> str:
-        reasons = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected.items(), key=lambda kv: -kv[1]))
+        reasons = ", ".join(
+            f"{k} {v}" for k, v in sorted(self.rejected.items(), key=lambda kv: -kv[1])
+        )
         return (
             f"{self.kind.value}: {self.stacks} stacks (seed {self.seed}) in {self.seconds:.1f} s; "
             f"{self.sp_poses} SP poses from {self.sp_candidates} candidates, "
@@ -62,14 +64,19 @@ class DatasetSummary:
         )
 
 
-def _sp_rejection(config: AssemblerConfig, lengths: np.ndarray, extreme: bool) -> tuple[np.ndarray | None, str | None]:
+def _sp_rejection(
+    config: AssemblerConfig, lengths: np.ndarray, extreme: bool
+) -> tuple[np.ndarray | None, str | None]:
     sp = config.sp(0)
     result = forward_kinematics(sp, lengths)
     if not result.ok:
         return None, "fk_failed"
     T = result.T_bottom_top
     rest = sp.T_bottom_top_rest
-    if np.max(np.abs(T[:3, 3] - rest[:3, 3])) < HOME_TOL and rotation_angle(rest[:3, :3].T @ T[:3, :3]) < HOME_TOL:
+    if (
+        np.max(np.abs(T[:3, 3] - rest[:3, 3])) < HOME_TOL
+        and rotation_angle(rest[:3, :3].T @ T[:3, :3]) < HOME_TOL
+    ):
         return None, "home"
     for name, margins in sp_margins(sp, T).items():
         if np.any(margins < -VALIDITY_TOL):
@@ -80,15 +87,21 @@ def _sp_rejection(config: AssemblerConfig, lengths: np.ndarray, extreme: bool) -
 
 
 def sp_pose_pool(
-    config: AssemblerConfig, size: int, extreme: bool, rng: np.random.Generator,
-    rejected: collections.Counter, progress=None,
+    config: AssemblerConfig,
+    size: int,
+    extreme: bool,
+    rng: np.random.Generator,
+    rejected: collections.Counter,
+    progress=None,
 ) -> tuple[np.ndarray, int]:
     """(size, 4, 4) valid SP poses and the number of candidates tried."""
     pool: list[np.ndarray] = []
     tried = 0
     while len(pool) < size:
         tried += 1
-        T, reason = _sp_rejection(config, rng.uniform(config.length_min, config.length_max, 6), extreme)
+        T, reason = _sp_rejection(
+            config, rng.uniform(config.length_min, config.length_max, 6), extreme
+        )
         if T is None:
             rejected[reason] += 1
         else:
@@ -99,7 +112,11 @@ def sp_pose_pool(
 
 
 def generate(
-    config: AssemblerConfig, kind: Kind | str, n: int, seed: int, progress_factory=None,
+    config: AssemblerConfig,
+    kind: Kind | str,
+    n: int,
+    seed: int,
+    progress_factory=None,
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], DatasetSummary]:
     """Generate ``n`` stacks deterministically for ``seed``.
 
@@ -133,7 +150,9 @@ def generate(
         if violations:
             rejected[f"stack_invalid:{violations[0].constraint}"] += 1
             if candidates > 1000 * n:
-                raise RuntimeError(f"{kind.value}: no valid stack in {candidates} draws; check the config")
+                raise RuntimeError(
+                    f"{kind.value}: no valid stack in {candidates} draws; check the config"
+                )
             continue
         stacks.append((transform_to_taa(plates[-1]), plates))
         if stack_bar is not None:
@@ -142,12 +161,15 @@ def generate(
             break
     if stack_bar is not None:
         stack_bar.close()
-    summary = DatasetSummary(kind, n, seed, tried, len(pool), candidates, dict(rejected),
-                             time.perf_counter() - start)
+    summary = DatasetSummary(
+        kind, n, seed, tried, len(pool), candidates, dict(rejected), time.perf_counter() - start
+    )
     return stacks, summary
 
 
-def _stack_candidates(config: AssemblerConfig, kind: Kind, pool: np.ndarray, rng: np.random.Generator) -> Iterator[np.ndarray]:
+def _stack_candidates(
+    config: AssemblerConfig, kind: Kind, pool: np.ndarray, rng: np.random.Generator
+) -> Iterator[np.ndarray]:
     n_sp = config.num_sps
     while True:
         if kind is Kind.REPEATED:

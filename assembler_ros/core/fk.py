@@ -2,8 +2,8 @@
 
 Newton-Raphson (batched over the SPs of a chain) warm-started from a given pose (the
 previous solution when tracking a moving robot), with a damped least-squares fallback
-(scipy's Levenberg-Marquardt) from the same start. The result always carries a status: a failure is reported, never
-replaced by the rest ("home") pose.
+(scipy's Levenberg-Marquardt) from the same start. The result always carries a status: a
+failure is reported, never replaced by the rest ("home") pose.
 """
 
 from __future__ import annotations
@@ -67,8 +67,9 @@ def _length_jacobians(arms: np.ndarray, legs: np.ndarray, lengths: np.ndarray) -
     return np.concatenate([u, cross(arms, u)], axis=-1)
 
 
-def _newton(sps: Sequence[SPGeometry], target: np.ndarray, T: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _newton(
+    sps: Sequence[SPGeometry], target: np.ndarray, T: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Newton-Raphson on K SPs at once, each stopped where it converges (or its Jacobian
     is singular), so each ends exactly as it would alone.
 
@@ -84,7 +85,9 @@ def _newton(sps: Sequence[SPGeometry], target: np.ndarray, T: np.ndarray
     done = np.zeros(len(sps), dtype=bool)
     for k in range(MAX_NEWTON_STEPS + 1):
         arms = joints_top @ R.transpose(0, 2, 1)
-        legs = arms + p[:, None, :] - joints_bottom  # as kinematics.leg_lengths: the same residual to the bit
+        legs = (
+            arms + p[:, None, :] - joints_bottom
+        )  # as kinematics.leg_lengths: the same residual to the bit
         lengths = np.linalg.norm(legs, axis=2)
         err = target - lengths
         residual = np.abs(err).max(axis=1)
@@ -96,7 +99,9 @@ def _newton(sps: Sequence[SPGeometry], target: np.ndarray, T: np.ndarray
         J = _length_jacobians(arms[a], legs[a], lengths[a])
         try:
             step = np.linalg.solve(J, err[a][..., None])[..., 0]
-        except np.linalg.LinAlgError:  # find which: each of those stops where it is, as it would alone
+        except (
+            np.linalg.LinAlgError
+        ):  # find which: each of those stops where it is, as it would alone
             step, solved = np.zeros((len(a), 6)), np.ones(len(a), dtype=bool)
             for j in range(len(a)):
                 try:
@@ -107,8 +112,13 @@ def _newton(sps: Sequence[SPGeometry], target: np.ndarray, T: np.ndarray
             a, step = a[solved], step[solved]
         v, w = step[:, :3], step[:, 3:]
         v_norm, w_norm = (np.sqrt(np.einsum("ki,ki->k", x, x)) for x in (v, w))
-        scale = np.minimum(1.0, np.minimum(MAX_STEP_POSITION / np.maximum(v_norm, 1e-300),
-                                           MAX_STEP_ROTATION / np.maximum(w_norm, 1e-300)))
+        scale = np.minimum(
+            1.0,
+            np.minimum(
+                MAX_STEP_POSITION / np.maximum(v_norm, 1e-300),
+                MAX_STEP_ROTATION / np.maximum(w_norm, 1e-300),
+            ),
+        )
         R[a] = rotvec_to_matrix(scale[:, None] * w) @ R[a]
         p[a] += scale[:, None] * v
     out = np.zeros((len(sps), 4, 4))
@@ -131,7 +141,9 @@ def forward_kinematics(
     lengths = np.asarray(lengths, dtype=float)
     if lengths.shape != (6,):
         raise ValueError(f"FK needs 6 finite positive leg lengths, got {lengths}")
-    return chain_forward_kinematics([sp], lengths[None], None if T_start is None else np.asarray(T_start)[None])[0]
+    return chain_forward_kinematics(
+        [sp], lengths[None], None if T_start is None else np.asarray(T_start)[None]
+    )[0]
 
 
 def chain_forward_kinematics(
@@ -149,19 +161,30 @@ def chain_forward_kinematics(
     """
     lengths = np.asarray(lengths, dtype=float)
     if finite_array(lengths, (len(sps), 6)) is None or np.any(lengths <= 0):
-        raise ValueError(f"FK needs 6 finite positive leg lengths per SP ({len(sps)} SPs), got {lengths}")
-    start = (np.array([sp.T_bottom_top_rest for sp in sps]) if T_start is None
-             else np.asarray(T_start, dtype=float))
+        raise ValueError(
+            f"FK needs 6 finite positive leg lengths per SP ({len(sps)} SPs), got {lengths}"
+        )
+    start = (
+        np.array([sp.T_bottom_top_rest for sp in sps])
+        if T_start is None
+        else np.asarray(T_start, dtype=float)
+    )
     if start.shape != (len(sps), 4, 4):
-        raise ValueError(f"FK needs one (4, 4) warm start per SP ({len(sps)} SPs), got shape {start.shape}")
+        raise ValueError(
+            f"FK needs one (4, 4) warm start per SP ({len(sps)} SPs), got shape {start.shape}"
+        )
     T, its, residual = _newton(sps, lengths, start)
-    return tuple(FKResult(T[i], FKStatus.CONVERGED, int(its[i]), float(residual[i])) if residual[i] < FK_TOL
-                 else _least_squares(sps[i], lengths[i], start[i], (T[i], int(its[i]), float(residual[i])))
-                 for i in range(len(sps)))
+    return tuple(
+        FKResult(T[i], FKStatus.CONVERGED, int(its[i]), float(residual[i]))
+        if residual[i] < FK_TOL
+        else _least_squares(sps[i], lengths[i], start[i], (T[i], int(its[i]), float(residual[i])))
+        for i in range(len(sps))
+    )
 
 
-def _least_squares(sp: SPGeometry, lengths: np.ndarray, start: np.ndarray,
-                   newton: tuple[np.ndarray, int, float]) -> FKResult:
+def _least_squares(
+    sp: SPGeometry, lengths: np.ndarray, start: np.ndarray, newton: tuple[np.ndarray, int, float]
+) -> FKResult:
     """The fallback where Newton from ``start`` did not converge: damped least squares
     (Levenberg-Marquardt) from the same start, polished by Newton to FK_TOL."""
     T, its, residual = newton
@@ -172,8 +195,8 @@ def _least_squares(sp: SPGeometry, lengths: np.ndarray, start: np.ndarray,
     x0 = np.concatenate([start[:3, 3], matrix_to_rotvec(start[:3, :3])])
     sol = least_squares(fun, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=300)
     T_ls = make_transform(rotvec_to_matrix(sol.x[3:]), sol.x[:3])
-    polished, its2, residual2 = _newton([sp], lengths[None], T_ls[None])  # polish to FK_TOL
-    T2, residual2 = polished[0], float(residual2[0])
+    polished, its2, residuals2 = _newton([sp], lengths[None], T_ls[None])  # polish to FK_TOL
+    T2, residual2 = polished[0], float(residuals2[0])
     total = its + int(sol.nfev) + int(its2[0])
     if residual2 < FK_TOL:
         return FKResult(T2, FKStatus.CONVERGED_FALLBACK, total, residual2)

@@ -49,15 +49,23 @@ class N1Model:
         _, L = symbolic.sp_legs(sp, bottom, top)
         length = ca.sqrt(ca.sum2(L * L))
         g = ca.vertcat(*cons.values())
-        nlp = {"x": x, "p": ca.vertcat(ca.vec(anchor), target), "f": ca.sumsqr(length - target), "g": g}
+        nlp = {
+            "x": x,
+            "p": ca.vertcat(ca.vec(anchor), target),
+            "f": ca.sumsqr(length - target),
+            "g": g,
+        }
         self.solver = symbolic.ipopt("fk_n1", nlp, 200, tol=FK_TOL)
         self.ng = int(g.numel())
 
     def solve(self, sp: SPGeometry, lengths: np.ndarray, T_start: np.ndarray) -> N1Result:
         anchor = T_start[:3, :3]
-        sol = self.solver(x0=np.concatenate([T_start[:3, 3], np.zeros(3)]),
-                          p=np.concatenate([anchor.ravel(order="F"), lengths]),
-                          lbg=np.zeros(self.ng), ubg=np.full(self.ng, np.inf))
+        sol = self.solver(
+            x0=np.concatenate([T_start[:3, 3], np.zeros(3)]),
+            p=np.concatenate([anchor.ravel(order="F"), lengths]),
+            lbg=np.zeros(self.ng),
+            ubg=np.full(self.ng, np.inf),
+        )
         x = np.asarray(sol["x"]).ravel()
         T = make_transform(anchor @ cayley(x[3:]), x[:3])
         ok = self.solver.stats()["success"] and bool(np.all(np.isfinite(x)))

@@ -26,7 +26,9 @@ class OptOptions:
     """Solver settings (defaults from the paper, 3.4.4)."""
 
     enforce_force_max: bool = False  # M18: t <= f_max as a constraint
-    cosine_margin: float = 0.0  # kept clear of the leg-angle and plate-rotation bounds (trajectories use a little)
+    cosine_margin: float = (
+        0.0  # kept clear of the leg-angle and plate-rotation bounds (trajectories use a little)
+    )
     max_iterations: int = 2500
     refine_every: int = 500  # k
     max_retries: int = 5
@@ -57,7 +59,9 @@ def initial_forces(config: AssemblerConfig, plates: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(f), f, 0.0)
 
 
-def force_bounds(config: AssemblerConfig, nx: int, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
+def force_bounds(
+    config: AssemblerConfig, nx: int, options: OptOptions
+) -> tuple[np.ndarray, np.ndarray]:
     """(lbx, ubx) of a formulation whose last variable is the epigraph t (scaled): t >= 0,
     and t <= f_max under M18."""
     lbx, ubx = np.full(nx, -np.inf), np.full(nx, np.inf)
@@ -78,16 +82,22 @@ class Model(Protocol):
 
     def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]: ...
 
-    def start(self, plates: np.ndarray, T_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, Callable]:
+    def start(
+        self, plates: np.ndarray, T_goal: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, Callable]:
         """(x0, parameters, x -> plates) for a run from ``plates``."""
         ...
 
     def forces(self, x: np.ndarray) -> np.ndarray: ...
 
 
-def step_solver(model: Model, T_goal: np.ndarray, options: OptOptions) -> Callable[[np.ndarray, int], Step]:
+def step_solver(
+    model: Model, T_goal: np.ndarray, options: OptOptions
+) -> Callable[[np.ndarray, int], Step]:
     """solve_once(plates, max_iter) for :func:`refine`: one IPOPT run of ``model``."""
-    model.solver(min(options.refine_every, options.max_iterations))  # build before the clock starts
+    model.solver(
+        min(options.refine_every, options.max_iterations)
+    )  # build before the clock starts
     lbx, ubx = model.bounds(options)
     lbg = model.lbg(options)
 
@@ -105,7 +115,9 @@ def step_solver(model: Model, T_goal: np.ndarray, options: OptOptions) -> Callab
     return solve_once
 
 
-def refine(solve_once: Callable[[np.ndarray, int], Step], plates: np.ndarray, options: OptOptions) -> tuple[Step, int, bool]:
+def refine(
+    solve_once: Callable[[np.ndarray, int], Step], plates: np.ndarray, options: OptOptions
+) -> tuple[Step, int, bool]:
     """The iterative-refinement scheme of 3.4.4 around one formulation.
 
     Args:
@@ -114,7 +126,13 @@ def refine(solve_once: Callable[[np.ndarray, int], Step], plates: np.ndarray, op
     Returns:
         (last usable step, iterations used, converged).
     """
-    remaining, k, retries, infeasible_streak, used = options.max_iterations, options.refine_every, 0, 0, 0
+    remaining, k, retries, infeasible_streak, used = (
+        options.max_iterations,
+        options.refine_every,
+        0,
+        0,
+        0,
+    )
     last = Step(plates, None, "Not_Started", 0)
     while remaining > 0:
         step = solve_once(last.plates, min(k, remaining))

@@ -35,4 +35,6 @@ def joint_index(name: str, num_sps: int) -> int:
     try:
         return _indices(num_sps)[name]
     except KeyError:
-        raise KeyError(f"unknown joint {name!r}: expected sp<0..{num_sps - 1}>_leg<0..{LEGS_PER_SP - 1}>") from None
+        raise KeyError(
+            f"unknown joint {name!r}: expected sp<0..{num_sps - 1}>_leg<0..{LEGS_PER_SP - 1}>"
+        ) from None

@@ -43,7 +43,9 @@ def initial_stacks(config: AssemblerConfig, request: PoseRequest) -> list[tuple[
     chosen = same_sp_init(config, request.goal)
     other = [t for t in same_sp_tries(config, request.goal) if t.reflected != chosen.reflected]
     candidates = [("same", chosen.T_base_plate)]
-    candidates += [("same_reflected" if t.reflected else "same_first", t.T_base_plate) for t in other]
+    candidates += [
+        ("same_reflected" if t.reflected else "same_first", t.T_base_plate) for t in other
+    ]
     sik = ("sik", sik_init(config, request.goal).T_base_plate)
     ordered = [sik] + candidates if request.init == "sik" else candidates + [sik]
     rng = np.random.default_rng(request.seed)
@@ -60,8 +62,10 @@ def perturb(plates: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     for i in range(len(rel)):
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
-        d = make_transform(rotvec_to_matrix(axis * rng.uniform(0, RANDOM_ROTATION)),
-                           rng.uniform(-RANDOM_TRANSLATION, RANDOM_TRANSLATION, 3))
+        d = make_transform(
+            rotvec_to_matrix(axis * rng.uniform(0, RANDOM_ROTATION)),
+            rng.uniform(-RANDOM_TRANSLATION, RANDOM_TRANSLATION, 3),
+        )
         rel[i] = rel[i] @ d
     return compose(rel)
 
@@ -74,14 +78,21 @@ def best_of(results: list[OptResult]) -> OptResult:
 
 def solve(config: AssemblerConfig, request: PoseRequest) -> OptResult:
     """All of a request's starts, one after another; the best wins. Time is the total."""
-    return _combined([optimise(config, request.goal, plates, request.options, name, request.formulation)
-                      for name, plates in initial_stacks(config, request)])
+    return _combined(
+        [
+            optimise(config, request.goal, plates, request.options, name, request.formulation)
+            for name, plates in initial_stacks(config, request)
+        ]
+    )
 
 
 def _combined(results: list[OptResult]) -> OptResult:
     """The best result, carrying the iterations and solve time of every start."""
-    return dataclasses.replace(best_of(results), iterations=sum(r.iterations for r in results),
-                               solve_time=sum(r.solve_time for r in results))
+    return dataclasses.replace(
+        best_of(results),
+        iterations=sum(r.iterations for r in results),
+        solve_time=sum(r.solve_time for r in results),
+    )
 
 
 # --- worker processes --------------------------------------------------------
@@ -97,14 +108,20 @@ def _init_worker(config: AssemblerConfig) -> None:
 def _start_in_worker(args: tuple[PoseRequest, str, np.ndarray]) -> OptResult:
     request, name, plates = args
     assert _WORKER_CONFIG is not None, "the pool's initializer sets the config"
-    return optimise(_WORKER_CONFIG, request.goal, plates, request.options, name, request.formulation)
+    return optimise(
+        _WORKER_CONFIG, request.goal, plates, request.options, name, request.formulation
+    )
 
 
-def solve_parallel_starts(config: AssemblerConfig, request: PoseRequest, workers: int) -> OptResult:
+def solve_parallel_starts(
+    config: AssemblerConfig, request: PoseRequest, workers: int
+) -> OptResult:
     """One goal, its starts spread over worker processes (the multi-start of 3.4.4's remark)."""
     stacks = initial_stacks(config, request)
     if workers <= 1 or len(stacks) == 1:
         return solve(config, request)
-    with cf.ProcessPoolExecutor(min(workers, len(stacks)), initializer=_init_worker, initargs=(config,)) as pool:
+    with cf.ProcessPoolExecutor(
+        min(workers, len(stacks)), initializer=_init_worker, initargs=(config,)
+    ) as pool:
         results = list(pool.map(_start_in_worker, [(request, n, p) for n, p in stacks]))
     return _combined(results)

@@ -29,10 +29,10 @@ import enum
 import functools
 import time
 
-from assembler_ros.core._casadi import ca
 import numpy as np
 
 from assembler_ros.core import symbolic
+from assembler_ros.core._casadi import ca
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
@@ -106,7 +106,11 @@ def reach_bound(config: AssemblerConfig) -> float:
     p = b_j + L_j - R a_j for every leg j, so |p| <= min_j (|b_j| + |a_j|) + L_max.
     """
     return max(
-        float(np.min(np.linalg.norm(sp.joints_bottom, axis=1) + np.linalg.norm(sp.joints_top, axis=1)))
+        float(
+            np.min(
+                np.linalg.norm(sp.joints_bottom, axis=1) + np.linalg.norm(sp.joints_top, axis=1)
+            )
+        )
         + sp.length_max
         for sp in config.sps
     )
@@ -129,20 +133,24 @@ class ReducedModel:
         payload_point = ca.SX.sym("payload_point", 3)
         plates: list[symbolic.Pose] = [(ca.SX.eye(3), ca.SX.zeros(3, 1))]
         for k in range(self.n_interior):
-            p, g = w[6 * k:6 * k + 3], w[6 * k + 3:6 * k + 6]
+            p, g = w[6 * k : 6 * k + 3], w[6 * k + 3 : 6 * k + 6]
             plates.append((anchors[k] @ symbolic.cayley(g), p))
         plates.append((goal_R, goal_p))
         self.rows = symbolic.validity_rows(config, plates)
-        balance = symbolic.equilibrium_rows(config, plates, tau, FORCE_SCALE, payload_mass, payload_point)
+        balance = symbolic.equilibrium_rows(
+            config, plates, tau, FORCE_SCALE, payload_mass, payload_point
+        )
         g = ca.vertcat(self.rows.g, balance, t - tau, t + tau)
         x = ca.vertcat(w, tau, t)
-        params = ca.vertcat(ca.vec(goal_R), goal_p, *[ca.vec(a) for a in anchors], payload_mass, payload_point)
+        params = ca.vertcat(
+            ca.vec(goal_R), goal_p, *[ca.vec(a) for a in anchors], payload_mass, payload_point
+        )
         self.nlp = {"x": x, "p": params, "f": t, "g": g}
         self._tail_lb = np.zeros(18 * n)  # equilibrium (= 0), then t -+ tau >= 0
         self.ubg = np.concatenate([self.rows.ub, np.zeros(6 * n), np.full(12 * n, np.inf)])
         self.nx = int(x.numel())
 
-    @functools.lru_cache(maxsize=8)
+    @functools.lru_cache(maxsize=8)  # noqa: B019  # kept with the model, which lives on purpose
     def solver(self, max_iter: int) -> ca.Function:
         return symbolic.ipopt("opt_reduced", self.nlp, max_iter)
 
@@ -162,7 +170,7 @@ class ReducedModel:
     def unpack(self, x: np.ndarray, anchors: list[np.ndarray], T_goal: np.ndarray) -> np.ndarray:
         plates = [np.eye(4)]
         for k, R_anchor in enumerate(anchors):
-            p, g = x[6 * k:6 * k + 3], x[6 * k + 3:6 * k + 6]
+            p, g = x[6 * k : 6 * k + 3], x[6 * k + 3 : 6 * k + 6]
             plates.append(make_transform(R_anchor @ cayley(g), p))
         plates.append(T_goal)
         return np.array(plates)
@@ -175,12 +183,19 @@ class ReducedModel:
     def forces(self, x: np.ndarray) -> np.ndarray:
         """(N, 6) N, the solver's leg-force variables."""
         n = self.config.num_sps
-        return x[6 * self.n_interior:6 * self.n_interior + 6 * n].reshape(n, 6) * FORCE_SCALE
+        return x[6 * self.n_interior : 6 * self.n_interior + 6 * n].reshape(n, 6) * FORCE_SCALE
 
     def params(self, T_goal: np.ndarray, anchors: list[np.ndarray]) -> np.ndarray:
         c = self.config
-        return np.concatenate([T_goal[:3, :3].ravel(order="F"), T_goal[:3, 3],
-                               *[a.ravel(order="F") for a in anchors], [c.payload_mass], c.payload_point])
+        return np.concatenate(
+            [
+                T_goal[:3, :3].ravel(order="F"),
+                T_goal[:3, 3],
+                *[a.ravel(order="F") for a in anchors],
+                [c.payload_mass],
+                c.payload_point,
+            ]
+        )
 
     def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
         return force_bounds(self.config, self.nx, options)
@@ -209,7 +224,9 @@ def optimise(
     """
     goal_taa = np.asarray(goal_taa, dtype=float)
     if finite_array(goal_taa, (6,)) is None:
-        raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal_taa.tolist()}")
+        raise ValueError(
+            f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal_taa.tolist()}"
+        )
     T_goal = taa_to_transform(goal_taa)
     if formulation == Formulation.REDUCED:
         solve_once = step_solver(reduced_model(config), T_goal, options)
@@ -223,17 +240,43 @@ def optimise(
     reach = config.num_sps * reach_bound(config)
     if np.linalg.norm(goal_taa[:3]) > reach:
         report = evaluate(config, plates, T_goal)
-        return OptResult(OptStatus.INFEASIBLE, report, 0, time.perf_counter() - t0, start, "not_solved",
-                         (f"reach: |goal position| {np.linalg.norm(goal_taa[:3]):.3f} m > {reach:.3f} m",))
+        return OptResult(
+            OptStatus.INFEASIBLE,
+            report,
+            0,
+            time.perf_counter() - t0,
+            start,
+            "not_solved",
+            (f"reach: |goal position| {np.linalg.norm(goal_taa[:3]):.3f} m > {reach:.3f} m",),
+        )
     step, iterations, converged = refine(solve_once, plates, options)
     report = evaluate(config, step.plates, T_goal)
     elapsed = time.perf_counter() - t0
-    gap = float("nan") if step.forces is None else float(np.max(np.abs(step.forces - report.leg_forces)))
+    gap = (
+        float("nan")
+        if step.forces is None
+        else float(np.max(np.abs(step.forces - report.leg_forces)))
+    )
     if report.valid:
         ok = report.max_force <= config.force_max
-        return OptResult(OptStatus.OPTIMAL if ok else OptStatus.OVER_FORCE_MAX, report, iterations, elapsed,
-                         start, step.status, force_gap=gap)
-    counted = {"leg_force"} if options.enforce_force_max else set()  # M18 makes forces a constraint
-    binding = tuple(sorted({v.constraint for v in report.violations if v.constraint != "leg_force" or counted}))
-    final = OptStatus.INFEASIBLE if step.status in INFEASIBLE or converged else OptStatus.SOLVER_FAILURE
+        return OptResult(
+            OptStatus.OPTIMAL if ok else OptStatus.OVER_FORCE_MAX,
+            report,
+            iterations,
+            elapsed,
+            start,
+            step.status,
+            force_gap=gap,
+        )
+    counted = (
+        {"leg_force"} if options.enforce_force_max else set()
+    )  # M18 makes forces a constraint
+    binding = tuple(
+        sorted({v.constraint for v in report.violations if v.constraint != "leg_force" or counted})
+    )
+    final = (
+        OptStatus.INFEASIBLE
+        if step.status in INFEASIBLE or converged
+        else OptStatus.SOLVER_FAILURE
+    )
     return OptResult(final, report, iterations, elapsed, start, step.status, binding, gap)

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import functools
 
-from assembler_ros.core import symbolic
-from assembler_ros.core._casadi import ca
 import numpy as np
 
+from assembler_ros.core import symbolic
+from assembler_ros.core._casadi import ca
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.formulation import FORCE_SCALE, OptOptions, force_bounds, initial_forces
 from assembler_ros.core.transforms import make_transform
@@ -64,7 +64,11 @@ class LiteralModel:
         self.config = config
         n, grav = config.num_sps, config.gravity
         v = _Vars()
-        goal_c1, goal_c2, goal_p = ca.SX.sym("goal_c1", 3), ca.SX.sym("goal_c2", 3), ca.SX.sym("goal_p", 3)
+        goal_c1, goal_c2, goal_p = (
+            ca.SX.sym("goal_c1", 3),
+            ca.SX.sym("goal_c2", 3),
+            ca.SX.sym("goal_p", 3),
+        )
         payload_mass, payload_point = ca.SX.sym("payload_mass"), ca.SX.sym("payload_point", 3)
         params = ca.vertcat(goal_c1, goal_c2, goal_p, payload_mass, payload_point)
 
@@ -77,7 +81,11 @@ class LiteralModel:
         drivers = ca.vertcat(*C1, *C2, *P)
         for i in range(n + 1):
             v.eq(C3[i] - ca.cross(C1[i], C2[i]))  # M3
-            v.eq(ca.vertcat(ca.dot(C1[i], C1[i]) - 1, ca.dot(C2[i], C2[i]) - 1, ca.dot(C1[i], C2[i])))  # M4
+            v.eq(
+                ca.vertcat(
+                    ca.dot(C1[i], C1[i]) - 1, ca.dot(C2[i], C2[i]) - 1, ca.dot(C1[i], C2[i])
+                )
+            )  # M4
         v.eq(ca.vertcat(P[0], C1[0] - ca.DM([1, 0, 0]), C2[0] - ca.DM([0, 1, 0])))  # M6
         v.eq(ca.vertcat(P[n] - goal_p, C1[n] - goal_c1, C2[n] - goal_c2))  # M13
 
@@ -111,13 +119,21 @@ class LiteralModel:
             for j in range(6):
                 v.eq(Llen[j] * (cogLB[:, j] - pG_LB[:, j]) - config.motor_cog * LG[:, j])  # M9
                 v.eq(Llen[j] * (pG_LT[:, j] - cogLT[:, j]) - config.shaft_cog * LG[:, j])
-                v.eq(Llen[j] * J[:, j] - ca.vertcat(ca.cross(pG_LB[:, j], LG[:, j]), LG[:, j]))  # M15
+                v.eq(
+                    Llen[j] * J[:, j] - ca.vertcat(ca.cross(pG_LB[:, j], LG[:, j]), LG[:, j])
+                )  # M15
             v.ineq(Llen, sp.length_min, sp.length_max)  # M10
             cos_max = float(np.cos(sp.angle_max))
-            v.ineq(ca.sum1(LBP * ca.DM(rest)).T - Llen * rest_norm * cos_max, 0.0, np.inf)  # M11 (eq. 9)
-            v.ineq(ca.sum1(LBP * (RBP @ ca.DM(rest))).T - Llen * rest_norm * cos_max, 0.0, np.inf)  # M12
+            v.ineq(
+                ca.sum1(LBP * ca.DM(rest)).T - Llen * rest_norm * cos_max, 0.0, np.inf
+            )  # M11 (eq. 9)
+            v.ineq(
+                ca.sum1(LBP * (RBP @ ca.DM(rest))).T - Llen * rest_norm * cos_max, 0.0, np.inf
+            )  # M12
             v.ineq(pBP_LT[2, :] - B[2, :], 0.0, np.inf)  # (23)
-            v.ineq(ca.vertcat(RBP[0, 0], RBP[1, 1], RBP[2, 2]), float(np.cos(sp.rotation_max)), np.inf)  # (24)
+            v.ineq(
+                ca.vertcat(RBP[0, 0], RBP[1, 1], RBP[2, 2]), float(np.cos(sp.rotation_max)), np.inf
+            )  # (24)
             shafts_all.append(cogLT)
             motors_all.append(cogLB)
             taus.append((J, v.add(f"tau_{i}", 6)))
@@ -132,9 +148,24 @@ class LiteralModel:
             d_LG = d_LT - d_LB
             d_len = ca.sqrt(ca.sum1(d_LG * d_LG)).T
             d_u = d_LG / (ca.DM.ones(3, 1) @ d_len.T)
-            d_J = ca.vertcat(*[ca.horzcat(*[ca.cross(d_LB[:, j], d_u[:, j]) for j in range(6)]), d_u])
-            init_parts.append((d_pBP, d_RBP, d_pBP_LT, d_LB, d_LT, d_LG, d_pBP_LT - B, d_len,
-                               d_LB + config.motor_cog * d_u, d_LT - config.shaft_cog * d_u, d_J))
+            d_J = ca.vertcat(
+                *[ca.horzcat(*[ca.cross(d_LB[:, j], d_u[:, j]) for j in range(6)]), d_u]
+            )
+            init_parts.append(
+                (
+                    d_pBP,
+                    d_RBP,
+                    d_pBP_LT,
+                    d_LB,
+                    d_LT,
+                    d_LG,
+                    d_pBP_LT - B,
+                    d_len,
+                    d_LB + config.motor_cog * d_u,
+                    d_LT - config.shaft_cog * d_u,
+                    d_J,
+                )
+            )
 
         # Carried wrenches (eqs. 17-18 as in NOTES.md), scaled; Jt tau = -W.
         W = [v.add(f"W_{i}", 6) for i in range(n)]
@@ -143,7 +174,9 @@ class LiteralModel:
             load = _gravity(float(config.plate_masses[i + 1]), P[i + 1], grav)
             load += sum(_gravity(config.shaft_mass, shafts_all[i][:, j], grav) for j in range(6))
             if i + 1 < n:
-                load += sum(_gravity(config.motor_mass, motors_all[i + 1][:, j], grav) for j in range(6))
+                load += sum(
+                    _gravity(config.motor_mass, motors_all[i + 1][:, j], grav) for j in range(6)
+                )
             above = W_ee if i == n - 1 else W[i + 1] * FORCE_SCALE
             v.eq((W[i] * FORCE_SCALE - above - load) / FORCE_SCALE)
         tmax = v.add("tau_max", 1)
@@ -167,11 +200,15 @@ class LiteralModel:
         plates = [*C1, *C2, *[ca.cross(a, b) for a, b in zip(C1, C2)], *P]
         body = []
         for i, part in enumerate(init_parts):
-            body += [ca.vec(e) for e in part] + [tau[6 * i:6 * i + 6]]
-        W = [-(part[-1] @ tau[6 * i:6 * i + 6]) for i, part in enumerate(init_parts)]  # equilibrium
-        return ca.Function("literal_init", [drivers, tau], [ca.vertcat(*plates, *body, *W, ca.mmax(ca.fabs(tau)))])
+            body += [ca.vec(e) for e in part] + [tau[6 * i : 6 * i + 6]]
+        W = [
+            -(part[-1] @ tau[6 * i : 6 * i + 6]) for i, part in enumerate(init_parts)
+        ]  # equilibrium
+        return ca.Function(
+            "literal_init", [drivers, tau], [ca.vertcat(*plates, *body, *W, ca.mmax(ca.fabs(tau)))]
+        )
 
-    @functools.lru_cache(maxsize=8)
+    @functools.lru_cache(maxsize=8)  # noqa: B019  # kept with the model, which lives on purpose
     def solver(self, max_iter: int) -> ca.Function:
         return symbolic.ipopt("opt_literal", self.nlp, max_iter)
 
@@ -181,13 +218,15 @@ class LiteralModel:
 
     def initial_x(self, plates: np.ndarray, forces: np.ndarray) -> np.ndarray:
         R = plates[:, :3, :3]
-        drivers = np.concatenate([R[:, :, 0].ravel(), R[:, :, 1].ravel(), plates[:, :3, 3].ravel()])
+        drivers = np.concatenate(
+            [R[:, :, 0].ravel(), R[:, :, 1].ravel(), plates[:, :3, 3].ravel()]
+        )
         return np.asarray(self._init_fun(drivers, forces.ravel() / FORCE_SCALE)).ravel()
 
     def plates_of(self, x: np.ndarray) -> np.ndarray:
         """Plate poses from a solution: rotations projected onto SO(3) (polar), positions."""
         m = self.n_plates
-        c1, c2, c3, p = (x[3 * m * k:3 * m * (k + 1)].reshape(m, 3) for k in range(4))
+        c1, c2, c3, p = (x[3 * m * k : 3 * m * (k + 1)].reshape(m, 3) for k in range(4))
         out = []
         for i in range(m):
             U, _, Vt = np.linalg.svd(np.column_stack([c1[i], c2[i], c3[i]]))
@@ -200,7 +239,9 @@ class LiteralModel:
 
     def params(self, T_goal: np.ndarray) -> np.ndarray:
         c = self.config
-        return np.concatenate([T_goal[:3, 0], T_goal[:3, 1], T_goal[:3, 3], [c.payload_mass], c.payload_point])
+        return np.concatenate(
+            [T_goal[:3, 0], T_goal[:3, 1], T_goal[:3, 3], [c.payload_mass], c.payload_point]
+        )
 
     def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
         return force_bounds(self.config, int(self.x.numel()), options)
@@ -210,7 +251,11 @@ class LiteralModel:
         base and end effector reset (the re-initialisation of 3.4.4)."""
         start = plates.copy()
         start[0], start[-1] = np.eye(4), T_goal
-        return self.initial_x(start, initial_forces(self.config, start)), self.params(T_goal), self.plates_of
+        return (
+            self.initial_x(start, initial_forces(self.config, start)),
+            self.params(T_goal),
+            self.plates_of,
+        )
 
 
 @functools.lru_cache(maxsize=4)

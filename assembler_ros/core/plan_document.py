@@ -36,15 +36,22 @@ def joint_trajectory(result: PlanResult) -> JointTrajectoryArrays:
         raise ValueError(f"no trajectory to send: {result.status.value} ({result.reason})")
     k = len(result.path.reports)
     positions = result.path.leg_lengths.reshape(k, -1)
-    return JointTrajectoryArrays(joint_names(positions.shape[1] // 6), result.timing.times, positions,
-                                 result.timing.velocities, result.path.leg_forces.reshape(k, -1))
+    return JointTrajectoryArrays(
+        joint_names(positions.shape[1] // 6),
+        result.timing.times,
+        positions,
+        result.timing.velocities,
+        result.path.leg_forces.reshape(k, -1),
+    )
 
 
 def _metrics(m) -> dict[str, Any] | None:
     return None if m is None else {f.name: getattr(m, f.name) for f in dataclasses.fields(m)}
 
 
-def to_trajectory_document(result: PlanResult, start: np.ndarray | None, goal: np.ndarray) -> dict[str, Any]:
+def to_trajectory_document(
+    result: PlanResult, start: np.ndarray | None, goal: np.ndarray
+) -> dict[str, Any]:
     """The trajectory document of a plan (waypoints as pose documents, times, metrics)."""
     doc: dict[str, Any] = {
         "start": None if start is None else np.asarray(start, dtype=float).tolist(),
@@ -64,5 +71,7 @@ def to_trajectory_document(result: PlanResult, start: np.ndarray | None, goal: n
     }
     if result.timing is not None:
         jt = joint_trajectory(result)
-        doc.update(joint_names=jt.joint_names, times=jt.times.tolist(), velocities=jt.velocities.tolist())
+        doc.update(
+            joint_names=jt.joint_names, times=jt.times.tolist(), velocities=jt.velocities.tolist()
+        )
     return doc

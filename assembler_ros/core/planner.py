@@ -30,9 +30,9 @@ from assembler_ros.core.opt import OptOptions, OptResult
 from assembler_ros.core.timing import Timing, time_parameterise
 from assembler_ros.core.trajectory import (
     WAYPOINT_SPACING,
+    Interpolation,
     Path,
     PathMetrics,
-    Interpolation,
     interpolate_legs,
     interpolate_sp_poses,
     path_metrics,
@@ -83,7 +83,9 @@ class PlanSettings:
 
 def _endpoint(config: AssemblerConfig, goal: np.ndarray, settings: PlanSettings) -> OptResult:
     """OPT at a path end, with the trust region's angle margin so paths can leave it."""
-    return solve(config, PoseRequest(goal, options=OptOptions(cosine_margin=settings.trust.cosine_margin)))
+    return solve(
+        config, PoseRequest(goal, options=OptOptions(cosine_margin=settings.trust.cosine_margin))
+    )
 
 
 def plan(
@@ -109,37 +111,71 @@ def plan(
     start = np.asarray(start, dtype=float)
     if start.shape == (6,):
         start_opt = _endpoint(config, start, settings)
-        start_report, start_status = start_opt.report, f"{start_opt.status.value}: {', '.join(start_opt.binding)}"
+        start_report, start_status = (
+            start_opt.report,
+            f"{start_opt.status.value}: {', '.join(start_opt.binding)}",
+        )
     elif start.shape == (config.num_sps + 1, 4, 4):
         start_report, start_status = evaluate(config, start), "given"
     else:
-        raise ValueError(f"start must be a TAA goal (6,) or {config.num_sps + 1} plate poses, got {start.shape}")
+        raise ValueError(
+            f"start must be a TAA goal (6,) or {config.num_sps + 1} plate poses, got {start.shape}"
+        )
     if finite_array(goal, (6,)) is None:
-        raise ValueError(f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal.tolist()}")
+        raise ValueError(
+            f"goal must be 6 finite numbers (x y z m, rx ry rz rad), got {goal.tolist()}"
+        )
 
     def failed(status: PlanStatus, reason: str, method: str) -> PlanResult:
         return PlanResult(status, reason, method, None, None, None, None, time.perf_counter() - t0)
 
     if not start_report.valid:
-        names = sorted({v.constraint for v in start_report.violations if v.constraint != "leg_force"})
-        return failed(PlanStatus.START_INFEASIBLE, f"start pose not valid ({start_status}): {', '.join(names)}",
-                      settings.method)
+        names = sorted(
+            {v.constraint for v in start_report.violations if v.constraint != "leg_force"}
+        )
+        return failed(
+            PlanStatus.START_INFEASIBLE,
+            f"start pose not valid ({start_status}): {', '.join(names)}",
+            settings.method,
+        )
     T_goal_ee = taa_to_transform(goal)
     if goal_plates is None:
         goal_opt = _endpoint(config, goal, settings)
-        goal_report, goal_status = goal_opt.report, f"{goal_opt.status.value}: {', '.join(goal_opt.binding)}"
+        goal_report, goal_status = (
+            goal_opt.report,
+            f"{goal_opt.status.value}: {', '.join(goal_opt.binding)}",
+        )
     else:
-        goal_report, goal_status = evaluate(config, np.asarray(goal_plates, dtype=float), T_goal_ee), "given"
+        goal_report, goal_status = (
+            evaluate(config, np.asarray(goal_plates, dtype=float), T_goal_ee),
+            "given",
+        )
     if not goal_report.valid:
-        broken = ", ".join(sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"}))
-        return failed(PlanStatus.GOAL_INFEASIBLE, f"goal pose not valid ({goal_status}): {broken}", settings.method)
+        broken = ", ".join(
+            sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"})
+        )
+        return failed(
+            PlanStatus.GOAL_INFEASIBLE,
+            f"goal pose not valid ({goal_status}): {broken}",
+            settings.method,
+        )
     T_start, T_goal = start_report.T_base_plate, goal_report.T_base_plate
-    methods = [Method.NAIVE, Method.TRUST] if settings.method == Method.AUTO else [Method(settings.method)]
+    methods = (
+        [Method.NAIVE, Method.TRUST]
+        if settings.method == Method.AUTO
+        else [Method(settings.method)]
+    )
     for method in methods:
         label = f"auto:{method.value}" if settings.method == Method.AUTO else method.value
         result = _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0)
         m = result.planned_metrics
-        if result.status is PlanStatus.OK and m is not None and m.valid and m.force_valid and m.behaved:
+        if (
+            result.status is PlanStatus.OK
+            and m is not None
+            and m.valid
+            and m.force_valid
+            and m.behaved
+        ):
             break
     return result
 
@@ -153,18 +189,33 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
         tr = trust_region_path(config, T_start, T_goal, settings.trust)
         iterations = tr.iterations
         if not tr.converged:
-            return PlanResult(PlanStatus.NO_CONVERGENCE, tr.reason, label, None, None, None, None,
-                              time.perf_counter() - t0, iterations)
+            return PlanResult(
+                PlanStatus.NO_CONVERGENCE,
+                tr.reason,
+                label,
+                None,
+                None,
+                None,
+                None,
+                time.perf_counter() - t0,
+                iterations,
+            )
         # iterates no interpolation joins validly get a half step between them
         planned_poses, interpolators = tr.poses, (interpolate_legs, interpolate_sp_poses)
         f_ends = max(evaluate(config, T_start).max_force, evaluate(config, T_goal).max_force)
         join = functools.partial(bridge, config, f_ends=f_ends, settings=settings.trust)
-    path, fallbacks, broken, poses = path_through(config, planned_poses, T_goal_ee, settings.spacing,
-                                                  interpolators, join)
+    path, fallbacks, broken, poses = path_through(
+        config, planned_poses, T_goal_ee, settings.spacing, interpolators, join
+    )
     bridges = len(poses) - len(planned_poses)
     metrics = path_metrics(config, path)
-    planned = metrics if method is Method.NAIVE else path_metrics(
-        config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)))
+    planned = (
+        metrics
+        if method is Method.NAIVE
+        else path_metrics(
+            config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],))
+        )
+    )
     if broken is not None or not path.valid:
         k = path.first_invalid()
         if k is not None:
@@ -172,11 +223,35 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
         else:  # every waypoint valid: a join broke
             assert broken is not None
             where = f"between poses {broken - 1} and {broken}"
-        names = sorted({v.constraint for v in path.reports[k].violations}) if k is not None else ["no FK solution"]
-        return PlanResult(PlanStatus.INVALID_WAYPOINT, f"{where}: {', '.join(names)}", label, path, None, metrics,
-                          planned, time.perf_counter() - t0, iterations)
+        names = (
+            sorted({v.constraint for v in path.reports[k].violations})
+            if k is not None
+            else ["no FK solution"]
+        )
+        return PlanResult(
+            PlanStatus.INVALID_WAYPOINT,
+            f"{where}: {', '.join(names)}",
+            label,
+            path,
+            None,
+            metrics,
+            planned,
+            time.perf_counter() - t0,
+            iterations,
+        )
     lengths = path.leg_lengths.reshape(len(path.reports), -1)
     timing = time_parameterise(lengths, config.velocity_max, config.acceleration_max)
-    reason = f"{len(path.reports)} waypoints, {fallbacks} placed by N1" + (f", {bridges} bridging steps" if bridges else "")
-    return PlanResult(PlanStatus.OK, reason, label, path, timing, metrics, planned, time.perf_counter() - t0,
-                      iterations)
+    reason = f"{len(path.reports)} waypoints, {fallbacks} placed by N1" + (
+        f", {bridges} bridging steps" if bridges else ""
+    )
+    return PlanResult(
+        PlanStatus.OK,
+        reason,
+        label,
+        path,
+        timing,
+        metrics,
+        planned,
+        time.perf_counter() - t0,
+        iterations,
+    )

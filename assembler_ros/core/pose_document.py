@@ -2,12 +2,14 @@
 
 Schema (msg_docs/pose_document.md)::
 
-    {"plates": [{"position": [x, y, z], "rotation_vector": [rx, ry, rz]}, ...],  # N + 1, base first
-     "leg_lengths": [[6 floats] x N], "leg_forces": [[6 floats] x N],            # m; N, compression > 0
+    {"plates": [{"position": [x, y, z], "rotation_vector": [rx, ry, rz]}, ...],
+     "leg_lengths": [[6 floats] x N], "leg_forces": [[6 floats] x N],
      "max_force": float, "valid": bool, "force_valid": bool,
      "violations": [{"sp": i, "leg": j or null, "constraint": "name", "margin": float}, ...]}
 
-Indices are 0-based. A number the core could not compute (singular statics) is null.
+``plates`` are N + 1, base first; ``leg_lengths`` in m, ``leg_forces`` in N with
+compression > 0. Indices are 0-based. A number the core could not compute (singular
+statics) is null.
 """
 
 from __future__ import annotations
@@ -34,7 +36,9 @@ def to_document(report: PoseReport) -> dict[str, Any]:
     """The pose document of a report (plain JSON types, no NaN)."""
     taa = plates_to_taa(report.T_base_plate)
     return {
-        "plates": [{"position": row[:3].tolist(), "rotation_vector": row[3:].tolist()} for row in taa],
+        "plates": [
+            {"position": row[:3].tolist(), "rotation_vector": row[3:].tolist()} for row in taa
+        ],
         "leg_lengths": report.leg_lengths.tolist(),
         "leg_forces": [[_num(f) for f in row] for row in report.leg_forces],
         "max_force": _num(report.max_force),
@@ -66,16 +70,23 @@ def plates_from_document(doc: Any, num_sps: int) -> np.ndarray:
     if not isinstance(plates, list) or len(plates) != num_sps + 1:
         got = len(plates) if isinstance(plates, list) else type(plates).__name__
         raise DocumentError(
-            f"pose document: expected {num_sps + 1} plates (base first) for {num_sps} SPs, got {got}"
+            f"pose document: expected {num_sps + 1} plates (base first) "
+            f"for {num_sps} SPs, got {got}"
         )
     rows = []
     for i, plate in enumerate(plates):
         if not isinstance(plate, dict):
-            raise DocumentError(f"plates[{i}]: expected an object with position and rotation_vector")
-        rows.append(np.concatenate([
-            _vector(plate.get("position"), 3, f"plates[{i}].position"),
-            _vector(plate.get("rotation_vector"), 3, f"plates[{i}].rotation_vector"),
-        ]))
+            raise DocumentError(
+                f"plates[{i}]: expected an object with position and rotation_vector"
+            )
+        rows.append(
+            np.concatenate(
+                [
+                    _vector(plate.get("position"), 3, f"plates[{i}].position"),
+                    _vector(plate.get("rotation_vector"), 3, f"plates[{i}].rotation_vector"),
+                ]
+            )
+        )
     return plates_from_taa(np.array(rows))
 
 

@@ -72,8 +72,13 @@ def same_sp_tries(config: AssemblerConfig, goal_taa: np.ndarray) -> list[SameSPR
     out = []
     for reflected, rot in rotations:
         T = shared_pose(n, goal_taa[:3], rot)
-        out.append(SameSPResult(compose(np.repeat(T[None], n, axis=0)), reflected,
-                                _tilt_cosine(T) > math.cos(MAX_TILT)))
+        out.append(
+            SameSPResult(
+                compose(np.repeat(T[None], n, axis=0)),
+                reflected,
+                _tilt_cosine(T) > math.cos(MAX_TILT),
+            )
+        )
     return out
 
 

@@ -75,7 +75,9 @@ def recursive_rotations(n: int, R_goal: np.ndarray) -> np.ndarray:
     return R
 
 
-def translation_scale_interval(sp: SPGeometry, T_bottom_top: np.ndarray) -> tuple[float, float] | None:
+def translation_scale_interval(
+    sp: SPGeometry, T_bottom_top: np.ndarray
+) -> tuple[float, float] | None:
     """Scales s keeping |R a_j + s p - b_j| in [L_min, L_max] for every leg, as the
     interval around the feasible s nearest 1, or None when no s works.
 
@@ -105,10 +107,14 @@ def translation_scale_interval(sp: SPGeometry, T_bottom_top: np.ndarray) -> tupl
     # Feasible set: [lo, hi] minus the union of the open forbidden intervals.
     pieces = [(lo, hi)]
     for f1, f2 in forbidden:
-        pieces = [q for (x, y) in pieces for q in ((x, min(y, f1)), (max(x, f2), y)) if q[0] <= q[1]]
+        pieces = [
+            q for (x, y) in pieces for q in ((x, min(y, f1)), (max(x, f2), y)) if q[0] <= q[1]
+        ]
     if not pieces:
         return None
-    return min(pieces, key=lambda q: 0.0 if q[0] <= 1.0 <= q[1] else min(abs(q[0] - 1), abs(q[1] - 1)))
+    return min(
+        pieces, key=lambda q: 0.0 if q[0] <= 1.0 <= q[1] else min(abs(q[0] - 1), abs(q[1] - 1))
+    )
 
 
 def rescale_into_bounds(sp: SPGeometry, T_bottom_top: np.ndarray) -> np.ndarray | None:
@@ -120,7 +126,9 @@ def rescale_into_bounds(sp: SPGeometry, T_bottom_top: np.ndarray) -> np.ndarray 
     return make_transform(T_bottom_top[:3, :3], s * T_bottom_top[:3, 3])
 
 
-def sik_chain(config: AssemblerConfig, num_sps: int, T_base_start: np.ndarray, T_base_goal: np.ndarray) -> np.ndarray:
+def sik_chain(
+    config: AssemblerConfig, num_sps: int, T_base_start: np.ndarray, T_base_goal: np.ndarray
+) -> np.ndarray:
     """(num_sps + 1, 4, 4): the spline stack from a start plate to the goal, base frame.
 
     The spline and the rotation averaging are computed in the start plate's frame, so the
@@ -157,5 +165,5 @@ def sik_init(config: AssemblerConfig, goal_taa: np.ndarray) -> SIKResult:
         rescaled.append(i)
         plates[i + 1] = plates[i] @ fixed
         if i + 1 < n:
-            plates[i + 1:] = sik_chain(config, n - i - 1, plates[i + 1], T_goal)
+            plates[i + 1 :] = sik_chain(config, n - i - 1, plates[i + 1], T_goal)
     return SIKResult(plates, tuple(rescaled), tuple(unfixable))

@@ -48,7 +48,8 @@ def sp_wrenches(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray
     """Load carried by each SP's legs (NOTES.md statics):
 
         W_{N-1} = W_EE + G_{m_N}(p_N) + sum_j G_{m_LT}(shaft_{N-1,j})
-        W_i = W_{i+1} + G_{m_{i+1}}(p_{i+1}) + sum_j [G_{m_LB}(motor_{i+1,j}) + G_{m_LT}(shaft_{i,j})]
+        W_i = W_{i+1} + G_{m_{i+1}}(p_{i+1})
+              + sum_j [G_{m_LB}(motor_{i+1,j}) + G_{m_LT}(shaft_{i,j})]
 
     with W_EE the payload's gravity wrench at its application point, motor CoGs at
     b + d_LB u and shaft CoGs at t - d_LT u (eq. 16).
@@ -68,7 +69,8 @@ def sp_wrenches(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray
     W = np.empty((n, 6))
     payload_at = apply(T_base_plate[n], config.payload_point)
     acc = gravity_wrench(config.payload_mass, payload_at, g)
-    # Six equal masses at c_j weigh as one of 6 m at their centroid: sum_j c_j x m g = (sum_j c_j) x m g.
+    # Six equal masses at c_j weigh as one of 6 m at their centroid:
+    # sum_j c_j x m g = (sum_j c_j) x m g.
     shaft_sets = 6 * config.shaft_mass, shafts.mean(axis=1)
     motor_sets = 6 * config.motor_mass, motors.mean(axis=1)
     for i in range(n - 1, -1, -1):

@@ -92,20 +92,28 @@ def sp_loads_and_jacobians(
 
     def motors_of(i):
         b = legs[i][0]
-        return sum(gravity_wrench(config.motor_mass, (b[j, :] + config.motor_cog * units[i][j, :]).T, g)
-                   for j in range(6))
+        return sum(
+            gravity_wrench(config.motor_mass, (b[j, :] + config.motor_cog * units[i][j, :]).T, g)
+            for j in range(6)
+        )
 
     def shafts_of(i):
         b, L = legs[i]
         t = b + L
-        return sum(gravity_wrench(config.shaft_mass, (t[j, :] - config.shaft_cog * units[i][j, :]).T, g)
-                   for j in range(6))
+        return sum(
+            gravity_wrench(config.shaft_mass, (t[j, :] - config.shaft_cog * units[i][j, :]).T, g)
+            for j in range(6)
+        )
 
     R_ee, p_ee = plates[n]
     acc = gravity_wrench(payload_mass, R_ee @ payload_point + p_ee, g)
     W: list[ca.SX] = [None] * n  # type: ignore[list-item]
     for i in range(n - 1, -1, -1):
-        acc = acc + gravity_wrench(float(config.plate_masses[i + 1]), plates[i + 1][1], g) + shafts_of(i)
+        acc = (
+            acc
+            + gravity_wrench(float(config.plate_masses[i + 1]), plates[i + 1][1], g)
+            + shafts_of(i)
+        )
         if i + 1 < n:
             acc = acc + motors_of(i + 1)
         W[i] = acc
@@ -158,13 +166,23 @@ def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
     return Rows(ca.vertcat(*g), np.concatenate(lb), np.concatenate(ub), np.concatenate(cosine))
 
 
-def equilibrium_rows(config: AssemblerConfig, plates: list[Pose], tau: ca.SX, force_scale: float,
-                     payload_mass, payload_point) -> ca.SX:
+def equilibrium_rows(
+    config: AssemblerConfig,
+    plates: list[Pose],
+    tau: ca.SX,
+    force_scale: float,
+    payload_mass,
+    payload_point,
+) -> ca.SX:
     """(6N,) rows that are zero in equilibrium: (Jt_i tau_i + W_i) / force_scale per SP,
     with tau the leg forces divided by force_scale."""
     W, Jt = sp_loads_and_jacobians(config, plates, payload_mass, payload_point)
-    return ca.vertcat(*[(Jt[i] @ tau[6 * i:6 * i + 6] * force_scale + W[i]) / force_scale
-                        for i in range(config.num_sps)])
+    return ca.vertcat(
+        *[
+            (Jt[i] @ tau[6 * i : 6 * i + 6] * force_scale + W[i]) / force_scale
+            for i in range(config.num_sps)
+        ]
+    )
 
 
 IPOPT_TOL = 1e-8  # scaled KKT tolerance
@@ -172,9 +190,22 @@ IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations i
 CONSTRAINT_TOL = 1e-10  # m / cosine / scaled N: keeps solver forces within 1e-6 N of numpy
 
 
-def ipopt(name: str, nlp: dict, max_iter: int, tol: float = IPOPT_TOL, constraint_tol: float = CONSTRAINT_TOL,
-          mu_init: float = IPOPT_MU_INIT) -> ca.Function:
+def ipopt(
+    name: str,
+    nlp: dict,
+    max_iter: int,
+    tol: float = IPOPT_TOL,
+    constraint_tol: float = CONSTRAINT_TOL,
+    mu_init: float = IPOPT_MU_INIT,
+) -> ca.Function:
     """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``)."""
-    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-            "ipopt.tol": tol, "ipopt.constr_viol_tol": constraint_tol, "ipopt.mu_init": mu_init}
+    opts: dict[str, bool | int | float | str] = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": max_iter,
+        "ipopt.tol": tol,
+        "ipopt.constr_viol_tol": constraint_tol,
+        "ipopt.mu_init": mu_init,
+    }
     return ca.nlpsol(name, "ipopt", nlp, opts)

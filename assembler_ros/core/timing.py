@@ -41,7 +41,7 @@ class Timing:
 
 
 def hermite(times: np.ndarray, positions: np.ndarray) -> CubicHermiteSpline:
-    """The trajectory: cubic Hermite through (K, M) positions with PCHIP slopes, zero at the ends."""
+    """The trajectory: cubic Hermite through (K, M) positions, PCHIP slopes, zero at the ends."""
     if len(times) < 2:
         raise ValueError("a spline needs at least two waypoints")
     slopes = PchipInterpolator(times, positions, axis=0).derivative()(times)
@@ -78,7 +78,9 @@ def _trapezoid_durations(step: np.ndarray, v_max: float, a_max: float) -> np.nda
     loop then only corrects what the spline's corners add.
     """
     s = np.concatenate([[0.0], np.cumsum(step)])
-    speed = np.minimum.reduce([np.full(s.shape, v_max), np.sqrt(2 * a_max * s), np.sqrt(2 * a_max * (s[-1] - s))])
+    speed = np.minimum.reduce(
+        [np.full(s.shape, v_max), np.sqrt(2 * a_max * s), np.sqrt(2 * a_max * (s[-1] - s))]
+    )
     mean = 0.5 * (speed[1:] + speed[:-1])
     with np.errstate(divide="ignore", invalid="ignore"):
         dt = np.where(mean > 0, step / mean, 0.0)

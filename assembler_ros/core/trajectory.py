@@ -83,8 +83,15 @@ def path_metrics(config: AssemblerConfig, path: Path) -> PathMetrics:
     mid = float(peaks[1:-1].max()) if len(peaks) > 2 else 0.0
     behaved = mid <= ends + BEHAVED_TOL
     force_valid = bool(np.all(peaks <= config.force_max)) or (behaved and ends > config.force_max)
-    return PathMetrics(float(peaks.max()), ends, mid, behaved, force_valid and path.valid,
-                       motion_energy(path), path.valid)
+    return PathMetrics(
+        float(peaks.max()),
+        ends,
+        mid,
+        behaved,
+        force_valid and path.valid,
+        motion_energy(path),
+        path.valid,
+    )
 
 
 def motion_energy(path: Path) -> float:
@@ -116,8 +123,12 @@ class Interpolation:
     failed_at: int | None
 
 
-def interpolate_legs(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarray,
-                     spacing: float = WAYPOINT_SPACING) -> Interpolation:
+def interpolate_legs(
+    config: AssemblerConfig,
+    T_from: np.ndarray,
+    T_to: np.ndarray,
+    spacing: float = WAYPOINT_SPACING,
+) -> Interpolation:
     """Waypoints from one stack to another by linear leg-length interpolation and FK.
 
     Args:
@@ -144,8 +155,12 @@ def interpolate_legs(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarr
     return Interpolation(out, fallbacks, None)
 
 
-def interpolate_sp_poses(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarray,
-                         spacing: float = WAYPOINT_SPACING) -> Interpolation:
+def interpolate_sp_poses(
+    config: AssemblerConfig,
+    T_from: np.ndarray,
+    T_to: np.ndarray,
+    spacing: float = WAYPOINT_SPACING,
+) -> Interpolation:
     """Waypoints from one stack to another moving every SP's relative pose along its
     geodesic (translation linear, rotation slerp), as a trust-region step moves the
     plates; leg lengths follow by IK, so no FK is needed. Same spacing rule as
@@ -157,8 +172,10 @@ def interpolate_sp_poses(config: AssemblerConfig, T_from: np.ndarray, T_to: np.n
     out = []
     for s in range(1, steps):
         u = s / steps
-        rel = [make_transform(a[:3, :3] @ rotvec_to_matrix(u * w), (1 - u) * a[:3, 3] + u * b[:3, 3])
-               for a, b, w in zip(rel_a, rel_b, logs)]
+        rel = [
+            make_transform(a[:3, :3] @ rotvec_to_matrix(u * w), (1 - u) * a[:3, 3] + u * b[:3, 3])
+            for a, b, w in zip(rel_a, rel_b, logs)
+        ]
         out.append(compose(np.array(rel)))
     out.append(np.array(T_to, dtype=float))
     return Interpolation(out, 0, None)
@@ -167,9 +184,15 @@ def interpolate_sp_poses(config: AssemblerConfig, T_from: np.ndarray, T_to: np.n
 Bridge = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
 
 
-def path_through(config: AssemblerConfig, poses: list[np.ndarray], T_goal: np.ndarray | None = None,
-                 spacing: float = WAYPOINT_SPACING, interpolators=(interpolate_legs,), bridge: Bridge | None = None,
-                 bridge_depth: int = BRIDGE_DEPTH) -> tuple[Path, int, int | None, list[np.ndarray]]:
+def path_through(
+    config: AssemblerConfig,
+    poses: list[np.ndarray],
+    T_goal: np.ndarray | None = None,
+    spacing: float = WAYPOINT_SPACING,
+    interpolators=(interpolate_legs,),
+    bridge: Bridge | None = None,
+    bridge_depth: int = BRIDGE_DEPTH,
+) -> tuple[Path, int, int | None, list[np.ndarray]]:
     """The dense path through a list of stacks, each consecutive pair interpolated.
 
     Args:
@@ -191,7 +214,9 @@ def path_through(config: AssemblerConfig, poses: list[np.ndarray], T_goal: np.nd
     fallbacks = 0
     for k in range(1, len(poses)):
         goal = T_goal if k == len(poses) - 1 else None
-        seg = _join(config, reports[-1], poses[k], goal, spacing, interpolators, bridge, bridge_depth)
+        seg = _join(
+            config, reports[-1], poses[k], goal, spacing, interpolators, bridge, bridge_depth
+        )
         reports += seg.reports
         joined += seg.poses
         fallbacks += seg.fallbacks
@@ -213,22 +238,36 @@ class _Joined:
     valid: bool
 
     def __add__(self, other: "_Joined") -> "_Joined":
-        return _Joined(self.reports + other.reports, self.poses + other.poses, self.fallbacks + other.fallbacks,
-                       self.reached and other.reached, self.valid and other.valid)
+        return _Joined(
+            self.reports + other.reports,
+            self.poses + other.poses,
+            self.fallbacks + other.fallbacks,
+            self.reached and other.reached,
+            self.valid and other.valid,
+        )
 
 
-def _join(config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolators, bridge, depth) -> _Joined:
+def _join(
+    config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolators, bridge, depth
+) -> _Joined:
     """Join ``start`` to ``T_to``: the first interpolator valid throughout, else a bridge
     and both halves joined again (``depth`` levels), else the first interpolator's try."""
     first: _Joined | None = None
     for interpolate in interpolators:
         seg = interpolate(config, start.T_base_plate, T_to, spacing)
-        seg_reports = [evaluate(config, p) for p in seg.plates[:-1]] + [evaluate(config, seg.plates[-1], goal)]
+        seg_reports = [evaluate(config, p) for p in seg.plates[:-1]] + [
+            evaluate(config, seg.plates[-1], goal)
+        ]
         reached = seg.failed_at is None
         if not reached:
             seg_reports = seg_reports[:-1]  # the copied endpoint was never reached
-        joined = _Joined(seg_reports, [seg.plates[-1]] if reached else [], seg.fallbacks, reached,
-                         reached and all(r.valid for r in seg_reports))
+        joined = _Joined(
+            seg_reports,
+            [seg.plates[-1]] if reached else [],
+            seg.fallbacks,
+            reached,
+            reached and all(r.valid for r in seg_reports),
+        )
         if joined.valid:
             return joined
         first = first or joined
@@ -237,7 +276,9 @@ def _join(config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolat
         if mid is not None and evaluate(config, mid).valid:
             head = _join(config, start, mid, None, spacing, interpolators, bridge, depth - 1)
             if head.valid:
-                both = head + _join(config, head.reports[-1], T_to, goal, spacing, interpolators, bridge, depth - 1)
+                both = head + _join(
+                    config, head.reports[-1], T_to, goal, spacing, interpolators, bridge, depth - 1
+                )
                 if both.valid:
                     return both
     assert first is not None, "no interpolator given"

@@ -53,7 +53,10 @@ def frobenius_of_angle(angle: float) -> float:
 
 
 def angle_of_frobenius(distance: float) -> float:
-    """The rotation angle (rad) whose ||R - I||_F is ``distance``: the inverse of frobenius_of_angle."""
+    """The rotation angle (rad) whose ||R - I||_F is ``distance``.
+
+    The inverse of frobenius_of_angle.
+    """
     return 2.0 * math.asin(min(1.0, distance / (2.0 * math.sqrt(2.0))))
 
 
@@ -101,15 +104,21 @@ class StepModel:
         p_init = [ca.SX.sym(f"p_init{k}", 3) for k in range(1, n + 1)]
         R_goal = [ca.SX.sym(f"R_goal{i}", 3, 3) for i in range(n)]  # SP-frame goal rotations
         p_goal = [ca.SX.sym(f"p_goal{i}", 3) for i in range(n)]
-        lam_force, lam_avg, f_ends = ca.SX.sym("lam_force"), ca.SX.sym("lam_avg"), ca.SX.sym("f_ends")
+        lam_force, lam_avg, f_ends = (
+            ca.SX.sym("lam_force"),
+            ca.SX.sym("lam_avg"),
+            ca.SX.sym("f_ends"),
+        )
         eps_pos, eps_rot_f = ca.SX.sym("eps_pos"), ca.SX.sym("eps_rot_f")
         payload_mass, payload_point = ca.SX.sym("payload_mass"), ca.SX.sym("payload_point", 3)
 
         plates: list[symbolic.Pose] = [(ca.SX.eye(3), ca.SX.zeros(3, 1))]
         for k in range(n):
-            plates.append((R_init[k] @ symbolic.cayley(w[6 * k + 3:6 * k + 6]), w[6 * k:6 * k + 3]))
+            plates.append(
+                (R_init[k] @ symbolic.cayley(w[6 * k + 3 : 6 * k + 6]), w[6 * k : 6 * k + 3])
+            )
         rows = symbolic.validity_rows(config, plates)
-        e_pos = e_rot = 0
+        e_pos, e_rot = ca.SX(0), ca.SX(0)
         for i in range(n):  # (T4), in each SP's frame
             (Rb, pb), (Rt, pt) = plates[i], plates[i + 1]
             e_pos += ca.sumsqr(Rb.T @ (pt - pb) - p_goal[i])
@@ -117,40 +126,98 @@ class StepModel:
         limits = []  # (T1): motion limits of plates 1..N, each <= 0
         for k in range(n):
             R, p = plates[k + 1]
-            limits += [ca.sumsqr(R - R_init[k]) - eps_rot_f**2, ca.sumsqr(p - p_init[k]) - eps_pos**2]
-        balance = symbolic.equilibrium_rows(config, plates, tau, FORCE_SCALE, payload_mass, payload_point)  # (T2)
-        epigraphs = ca.vertcat(t - tau, t + tau, tau_abs - tau, tau_abs + tau,
-                               t_viol - t + ca.fmax(config.force_max, f_ends) / FORCE_SCALE,
-                               t_ends - t + f_ends / FORCE_SCALE)
-        force_terms = FORCE_SCALE * (t_ends + lam_avg / (6 * n) * ca.sum1(tau_abs) + VIOLATION_WEIGHT * t_viol)
-        objective = lam_force * force_terms + (1 - lam_force) * (e_pos + ROTATION_WEIGHT * e_rot)  # (T5)
+            limits += [
+                ca.sumsqr(R - R_init[k]) - eps_rot_f**2,
+                ca.sumsqr(p - p_init[k]) - eps_pos**2,
+            ]
+        balance = symbolic.equilibrium_rows(
+            config, plates, tau, FORCE_SCALE, payload_mass, payload_point
+        )  # (T2)
+        epigraphs = ca.vertcat(
+            t - tau,
+            t + tau,
+            tau_abs - tau,
+            tau_abs + tau,
+            t_viol - t + ca.fmax(config.force_max, f_ends) / FORCE_SCALE,
+            t_ends - t + f_ends / FORCE_SCALE,
+        )
+        force_terms = FORCE_SCALE * (
+            t_ends + lam_avg / (6 * n) * ca.sum1(tau_abs) + VIOLATION_WEIGHT * t_viol
+        )
+        objective = lam_force * force_terms + (1 - lam_force) * (
+            e_pos + ROTATION_WEIGHT * e_rot
+        )  # (T5)
         x = ca.vertcat(w, tau, tau_abs, t, t_viol, t_ends)
-        params = ca.vertcat(*[ca.vec(a) for a in R_init], *p_init, *[ca.vec(a) for a in R_goal], *p_goal,
-                            lam_force, lam_avg, f_ends, eps_pos, eps_rot_f, payload_mass, payload_point)
+        params = ca.vertcat(
+            *[ca.vec(a) for a in R_init],
+            *p_init,
+            *[ca.vec(a) for a in R_goal],
+            *p_goal,
+            lam_force,
+            lam_avg,
+            f_ends,
+            eps_pos,
+            eps_rot_f,
+            payload_mass,
+            payload_point,
+        )
         g = ca.vertcat(rows.g, *limits, balance, epigraphs)
-        self.solver = symbolic.ipopt("trust_step", {"x": x, "p": params, "f": objective, "g": g}, 500)
+        self.solver = symbolic.ipopt(
+            "trust_step", {"x": x, "p": params, "f": objective, "g": g}, 500
+        )
         self.rows = rows
-        self._tail = (np.concatenate([np.full(2 * n, -np.inf), np.zeros(6 * n), np.zeros(int(epigraphs.numel()))]),
-                      np.concatenate([np.zeros(2 * n), np.zeros(6 * n), np.full(int(epigraphs.numel()), np.inf)]))
+        self._tail = (
+            np.concatenate(
+                [np.full(2 * n, -np.inf), np.zeros(6 * n), np.zeros(int(epigraphs.numel()))]
+            ),
+            np.concatenate(
+                [np.zeros(2 * n), np.zeros(6 * n), np.full(int(epigraphs.numel()), np.inf)]
+            ),
+        )
         self.nx = int(x.numel())
         self.lbx = np.full(self.nx, -np.inf)
         self.lbx[-3:] = 0.0  # t, t_viol, t_ends >= 0
 
-    def step(self, init: np.ndarray, goal_rel: np.ndarray, lam_force: float, lam_avg: float, f_ends: float,
-             settings: TrustRegionSettings) -> tuple[np.ndarray, float, bool]:
+    def step(
+        self,
+        init: np.ndarray,
+        goal_rel: np.ndarray,
+        lam_force: float,
+        lam_avg: float,
+        f_ends: float,
+        settings: TrustRegionSettings,
+    ) -> tuple[np.ndarray, float, bool]:
         """One step from ``init`` (N + 1, 4, 4). Returns (plates, tau_max N, success)."""
         c, n = self.config, self.config.num_sps
         try:
             f0 = leg_forces(c, init).ravel() / FORCE_SCALE
         except np.linalg.LinAlgError:
             f0 = np.zeros(6 * n)
-        x0 = np.concatenate([np.concatenate([np.r_[init[k][:3, 3], np.zeros(3)] for k in range(1, n + 1)]),
-                             f0, np.abs(f0), [np.abs(f0).max(), 0.0, 0.0]])
-        p = np.concatenate([*[init[k][:3, :3].ravel(order="F") for k in range(1, n + 1)],
-                            *[init[k][:3, 3] for k in range(1, n + 1)],
-                            *[g[:3, :3].ravel(order="F") for g in goal_rel], *[g[:3, 3] for g in goal_rel],
-                            [lam_force, lam_avg, f_ends, settings.eps_pos, frobenius_of_angle(settings.eps_rot),
-                             c.payload_mass], c.payload_point])
+        x0 = np.concatenate(
+            [
+                np.concatenate([np.r_[init[k][:3, 3], np.zeros(3)] for k in range(1, n + 1)]),
+                f0,
+                np.abs(f0),
+                [np.abs(f0).max(), 0.0, 0.0],
+            ]
+        )
+        p = np.concatenate(
+            [
+                *[init[k][:3, :3].ravel(order="F") for k in range(1, n + 1)],
+                *[init[k][:3, 3] for k in range(1, n + 1)],
+                *[g[:3, :3].ravel(order="F") for g in goal_rel],
+                *[g[:3, 3] for g in goal_rel],
+                [
+                    lam_force,
+                    lam_avg,
+                    f_ends,
+                    settings.eps_pos,
+                    frobenius_of_angle(settings.eps_rot),
+                    c.payload_mass,
+                ],
+                c.payload_point,
+            ]
+        )
         lbg = np.concatenate([self.rows.lower(settings.cosine_margin), self._tail[0]])
         ubg = np.concatenate([self.rows.ub, self._tail[1]])
         sol = self.solver(x0=x0, p=p, lbx=self.lbx, lbg=lbg, ubg=ubg)
@@ -158,7 +225,11 @@ class StepModel:
         ok = bool(self.solver.stats()["success"]) and bool(np.all(np.isfinite(x)))
         plates = [np.eye(4)]
         for k in range(n):
-            plates.append(make_transform(init[k + 1][:3, :3] @ cayley(x[6 * k + 3:6 * k + 6]), x[6 * k:6 * k + 3]))
+            plates.append(
+                make_transform(
+                    init[k + 1][:3, :3] @ cayley(x[6 * k + 3 : 6 * k + 6]), x[6 * k : 6 * k + 3]
+                )
+            )
         return np.array(plates), float(x[-3]) * FORCE_SCALE, ok
 
 
@@ -167,8 +238,11 @@ def step_model(config: AssemblerConfig) -> StepModel:
     return StepModel(config)
 
 
-def sp_frame_distance(plates: np.ndarray, goal_rel: list[np.ndarray]) -> tuple[float, float]:
-    """(T4): E_pos = sum_i |p_i^BP - p_i^BP,goal|^2 (m^2), E_rot = sum_i ||R_i^BP - R_i^BP,goal||_F^2."""
+def sp_frame_distance(plates: np.ndarray, goal_rel: np.ndarray) -> tuple[float, float]:
+    """(T4): (E_pos, E_rot) of ``plates`` from the SP-frame goal poses ``goal_rel``.
+
+    E_pos = sum_i |p_i^BP - p_i^BP,goal|^2 (m^2), E_rot = sum_i ||R_i^BP - R_i^BP,goal||_F^2.
+    """
     rel = decompose(plates)
     e_pos = sum(float(np.sum((r[:3, 3] - g[:3, 3]) ** 2)) for r, g in zip(rel, goal_rel))
     e_rot = sum(float(np.sum((r[:3, :3] - g[:3, :3]) ** 2)) for r, g in zip(rel, goal_rel))
@@ -182,8 +256,13 @@ def _max_force(config: AssemblerConfig, plates: np.ndarray) -> float:
         return float("inf")
 
 
-def algorithm1(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray, lam_force: float,
-               settings: TrustRegionSettings) -> tuple[list[np.ndarray], bool, int, str]:
+def algorithm1(
+    config: AssemblerConfig,
+    T_start: np.ndarray,
+    T_goal: np.ndarray,
+    lam_force: float,
+    settings: TrustRegionSettings,
+) -> tuple[list[np.ndarray], bool, int, str]:
     """Algorithm 1 from one lambda_force. Returns (poses, converged, steps solved, reason)."""
     model = step_model(config)
     goal_rel = decompose(T_goal)
@@ -222,23 +301,37 @@ def algorithm1(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray,
     return poses, False, solved, f"{why} after {len(poses) - 1} steps"
 
 
-def bridge(config: AssemblerConfig, T_from: np.ndarray, T_to: np.ndarray, f_ends: float,
-           settings: TrustRegionSettings = TrustRegionSettings()) -> np.ndarray | None:
+def bridge(
+    config: AssemblerConfig,
+    T_from: np.ndarray,
+    T_to: np.ndarray,
+    f_ends: float,
+    settings: TrustRegionSettings = TrustRegionSettings(),
+) -> np.ndarray | None:
     """A valid stack about half way from ``T_from`` to ``T_to`` (both (N + 1, 4, 4)), for
     two iterates that no interpolation joins validly (the valid set is not convex): one
     step problem (T1)-(T5) from ``T_from`` toward ``T_to`` with the trust region shrunk to
     half their distance, the same validity rows and force terms as every iterate.
     ``f_ends``: N, the path's endpoint force. None when the step fails."""
     dp, dr = plate_distance(T_from, T_to)
-    half = dataclasses.replace(settings, eps_pos=max(dp / 2, BRIDGE_MIN_STEP),
-                               eps_rot=max(angle_of_frobenius(dr / 2), BRIDGE_MIN_STEP))
+    half = dataclasses.replace(
+        settings,
+        eps_pos=max(dp / 2, BRIDGE_MIN_STEP),
+        eps_rot=max(angle_of_frobenius(dr / 2), BRIDGE_MIN_STEP),
+    )
     goal_rel = decompose(T_to)
-    plates, _, ok = step_model(config).step(T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half)
+    plates, _, ok = step_model(config).step(
+        T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half
+    )
     return plates if ok else None
 
 
-def trust_region_path(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.ndarray,
-                      settings: TrustRegionSettings = TrustRegionSettings()) -> TrustRegionPath:
+def trust_region_path(
+    config: AssemblerConfig,
+    T_start: np.ndarray,
+    T_goal: np.ndarray,
+    settings: TrustRegionSettings = TrustRegionSettings(),
+) -> TrustRegionPath:
     """Algorithm 1 with the backtracking restarts and the reversed try of 4.2.4."""
     lam = settings.lambda_force
     total = 0
@@ -249,7 +342,9 @@ def trust_region_path(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.n
             break
         lam /= 4
     if not converged:
-        return TrustRegionPath(poses, False, total, f"{reason}; {settings.restarts} restarts", float("nan"))
+        return TrustRegionPath(
+            poses, False, total, f"{reason}; {settings.restarts} restarts", float("nan")
+        )
     mid = max((_max_force(config, p) for p in poses[1:-1]), default=0.0)
     ends = max(_max_force(config, T_start), _max_force(config, T_goal))
     if settings.try_reverse and mid > ends:
@@ -257,5 +352,7 @@ def trust_region_path(config: AssemblerConfig, T_start: np.ndarray, T_goal: np.n
         total += solved
         back_mid = max((_max_force(config, p) for p in back[1:-1]), default=0.0)
         if ok and back_mid < mid:
-            return TrustRegionPath(back[::-1], True, total, f"{reason}; reversed run kept", back_mid)
+            return TrustRegionPath(
+                back[::-1], True, total, f"{reason}; reversed run kept", back_mid
+            )
     return TrustRegionPath(poses, True, total, reason, mid)

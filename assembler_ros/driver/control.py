@@ -54,14 +54,31 @@ from assembler_ros.driver.config import STALE_CYCLES, DriverConfig, packaged_pro
 from assembler_ros.driver.goals import Goal, GoalHistory, GoalState
 from assembler_ros.driver.measurements import Measurements
 from assembler_ros.driver.request_queue import PENDING, RequestQueue, Result
-from assembler_ros.driver.safety import TRACKING, TRANSITIONS, Action, Condition, Execution, Level, Mode, monitor
+from assembler_ros.driver.safety import (
+    TRACKING,
+    TRANSITIONS,
+    Action,
+    Condition,
+    Execution,
+    Level,
+    Mode,
+    monitor,
+)
 from assembler_ros.driver.setpoints import brake, setpoint_violation
 from assembler_ros.driver.timing import CycleTimer, TimingStats
-from assembler_ros.driver.trajectory import Plan, Trajectory, TrajectoryError, TrajectoryPoint, validate
+from assembler_ros.driver.trajectory import (
+    Plan,
+    Trajectory,
+    TrajectoryError,
+    TrajectoryPoint,
+    validate,
+)
 
 log = logging.getLogger(__name__)
 
-NOTICE_HOLD = 2.0  # s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
+NOTICE_HOLD = (
+    2.0  # s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
+)
 SWITCH_INTERVAL = 0.0005  # s, longest GIL hold another thread gets before yielding to the loop
 DRAIN_LIMIT = 100  # frames handled after a late cycle's deadline (4 cycles of the 25-frame layout)
 
@@ -127,13 +144,19 @@ class LegDriver:
         timing_window: cycles the timing statistics cover.
     """
 
-    def __init__(self, config: DriverConfig, bus: can.BusABC, protocol: Protocol | None = None,
-                 owns_bus: bool = False, timing_window: int = 2000):
+    def __init__(
+        self,
+        config: DriverConfig,
+        bus: can.BusABC,
+        protocol: Protocol | None = None,
+        owns_bus: bool = False,
+        timing_window: int = 2000,
+    ):
         self.config = config
         self.bus = bus
         self.protocol = protocol or packaged_protocol()
         self._owns_bus = owns_bus
-        self._status_period = self.protocol.db.get_message_by_name("ActuatorStatus0").cycle_time / 1000.0
+        self._status_period = self.protocol.status_period
         self._requests = RequestQueue()
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
@@ -149,8 +172,10 @@ class LegDriver:
         self._hold: np.ndarray | None = None
         self._sent: np.ndarray | None = None
         self._sent_v = np.zeros(NUM_LEGS)
-        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=STALE_CYCLES)  # for the path check
-        self._asked: collections.deque[float] = collections.deque(maxlen=STALE_CYCLES)  # heartbeat send times
+        # for the path check
+        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=STALE_CYCLES)
+        # heartbeat send times
+        self._asked: collections.deque[float] = collections.deque(maxlen=STALE_CYCLES)
         self._plan_time = 0.0  # s along the plan: advances at most step_interval_max a cycle
         self._plan_clock = 0.0  # monotonic s of the last advance
         self._sent_t = 0.0
@@ -167,7 +192,7 @@ class LegDriver:
         self._tx_failed_cycles = 0
         self._tx_error = ""
         self._heartbeat = 0
-        self._counters = collections.Counter()
+        self._counters: collections.Counter[str] = collections.Counter()
         self._revision = 0
         self._snapshot = self._make_snapshot()
 
@@ -206,7 +231,10 @@ class LegDriver:
         return self._thread is not None and self._thread.is_alive() and not self._closing.is_set()
 
     def close(self, timeout: float = 2.0) -> None:
-        """Stop the loop thread (no safe stop: call :meth:`safe_stop` first) and close an owned bus."""
+        """Stop the loop thread and close an owned bus.
+
+        No safe stop: call :meth:`safe_stop` first.
+        """
         self._closing.set()
         if self._thread is not None:
             self._thread.join(timeout)
@@ -254,7 +282,10 @@ class LegDriver:
         return self._call(self._h_load, trajectory)
 
     def reject(self, reason: str) -> Result:
-        """Record (for the diagnostics) a trajectory rejected for ``reason``; returns the failure."""
+        """Record (for the diagnostics) a trajectory rejected for ``reason``.
+
+        Returns the failure.
+        """
         self._call(self._h_reject, reason)
         return Result(False, reason)
 
@@ -263,8 +294,11 @@ class LegDriver:
         from the snapshot; the loop checks that neither changed meanwhile)."""
         snap = self._snapshot
         if snap.trajectory is None:
-            return Result(False, "no trajectory loaded: publish one first" +
-                          (f" (last rejected: {snap.last_rejection})" if snap.last_rejection else ""))
+            return Result(
+                False,
+                "no trajectory loaded: publish one first"
+                + (f" (last rejected: {snap.last_rejection})" if snap.last_rejection else ""),
+            )
         if snap.hold is None:
             return Result(False, f"not enabled (mode {snap.mode.value}): call enable first")
         mismatch = self._start_mismatch(snap.trajectory, snap.positions)
@@ -284,10 +318,15 @@ class LegDriver:
     def enable(self, on: bool) -> Result:
         """Enable (waits for all 24 actuators to confirm, up to command_timeout) or disable."""
         fut: concurrent.futures.Future = concurrent.futures.Future()
-        return self._call(self._h_enable, bool(on), fut, fut=fut, timeout=self.config.command_timeout + 1.0)
+        return self._call(
+            self._h_enable, bool(on), fut, fut=fut, timeout=self.config.command_timeout + 1.0
+        )
 
     def reconfigure(self, config: DriverConfig) -> Result:
-        """Apply new settings (not while enabling, executing or stopping; bus settings need a restart)."""
+        """Apply new settings.
+
+        Not while enabling, executing or stopping; bus settings need a restart.
+        """
         return self._call(self._h_reconfigure, config)
 
     def safe_stop(self, timeout: float = 3.0) -> str:
@@ -297,7 +336,10 @@ class LegDriver:
         deadline = time.monotonic() + timeout
         before = self._snapshot.mode
         if not self.running:
-            return "safe stop: the control loop is not running; the actuators quick-stop on heartbeat loss"
+            return (
+                "safe stop: the control loop is not running; "
+                "the actuators quick-stop on heartbeat loss"
+            )
         if before in TRACKING or before is Mode.ENABLING:
             self.stop("driver shutting down")
             while self._snapshot.mode is Mode.STOPPING and time.monotonic() < deadline:
@@ -306,17 +348,30 @@ class LegDriver:
         while time.monotonic() < deadline:
             snap = self._snapshot
             if np.all(snap.states == ActuatorState.DISABLED):
-                return f"safe stop from {before.value}: at rest, actuators disabled (they hold unpowered)"
+                return (
+                    f"safe stop from {before.value}: at rest, "
+                    "actuators disabled (they hold unpowered)"
+                )
             time.sleep(self.config.period)
-        return (f"safe stop from {before.value}: {result.message}; not every actuator confirmed DISABLED "
-                f"within {timeout} s (they quick-stop on heartbeat loss)")
+        return (
+            f"safe stop from {before.value}: {result.message}; "
+            "not every actuator confirmed DISABLED "
+            f"within {timeout} s (they quick-stop on heartbeat loss)"
+        )
 
-    def _call(self, fn, *args, fut: concurrent.futures.Future | None = None, timeout: float | None = None) -> Result:
+    def _call(
+        self, fn, *args, fut: concurrent.futures.Future | None = None, timeout: float | None = None
+    ) -> Result:
         """``fn(now, *args)`` on the control thread; its Result."""
         if not self.running:
             return Result(False, "the driver's control loop is not running")
-        return self._requests.call(fn, args, timeout or 10 * self.config.period + 0.5,
-                                   self.config.command_timeout + 1.0, fut)
+        return self._requests.call(
+            fn,
+            args,
+            timeout or 10 * self.config.period + 0.5,
+            self.config.command_timeout + 1.0,
+            fut,
+        )
 
     # == the loop ======================================================================
 
@@ -327,8 +382,11 @@ class LegDriver:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
         except (OSError, AttributeError) as e:
-            self._event(Level.WARN, f"could not run the control thread at SCHED_FIFO priority {priority} "
-                                    f"({e}): normal scheduling, expect more jitter")
+            self._event(
+                Level.WARN,
+                f"could not run the control thread at SCHED_FIFO priority {priority} "
+                f"({e}): normal scheduling, expect more jitter",
+            )
             self._counters["realtime"] = 0
         else:
             self._counters["realtime"] = priority
@@ -353,8 +411,11 @@ class LegDriver:
                 deadline += skipped * self.config.period
                 self._timer.overran(skipped)
                 self._counters["stalls"] += 1
-                self._notice("stall", f"the control loop stalled {1e3 * late:.0f} ms ({skipped} cycles "
-                                      f"skipped): a motion is delayed, never skipped ahead")
+                self._notice(
+                    "stall",
+                    f"the control loop stalled {1e3 * late:.0f} ms ({skipped} cycles "
+                    f"skipped): a motion is delayed, never skipped ahead",
+                )
         self._commands.answer_enable(Result(False, "the driver closed"))
         self._requests.close("the driver closed")
 
@@ -398,8 +459,12 @@ class LegDriver:
             self._meas.update(frame, now)
         else:  # a host frame we did not send: another host drives the legs
             self._counters["rx_foreign_host"] += 1
-            self._notice("foreign", f"another host transmits on the leg bus ({type(frame).__name__} "
-                                    f"0x{msg.arbitration_id:x}): the actuators may follow it", Level.ERROR)
+            self._notice(
+                "foreign",
+                f"another host transmits on the leg bus ({type(frame).__name__} "
+                f"0x{msg.arbitration_id:x}): the actuators may follow it",
+                Level.ERROR,
+            )
 
     def _notice(self, key: str, text: str, level: Level = Level.WARN) -> None:
         if key not in self._notices:
@@ -410,10 +475,21 @@ class LegDriver:
         self._requests.serve(now)
         execution = None
         if self._mode is Mode.EXECUTING:
+            assert self._plan is not None  # EXECUTING is entered with a plan, left without
             execution = Execution(now - self._t0, self._plan.duration, np.array(self._recent))
         asked = self._asked[0] if len(self._asked) == STALE_CYCLES else -np.inf
-        self._conditions = monitor(self._meas, now, self.config, self._status_period, self._mode,
-                                   self._bus_faults, self._tx_failed_cycles, self._tx_error, execution, asked)
+        self._conditions = monitor(
+            self._meas,
+            now,
+            self.config,
+            self._status_period,
+            self._mode,
+            self._bus_faults,
+            self._tx_failed_cycles,
+            self._tx_error,
+            execution,
+            asked,
+        )
         self._bus_faults = []
         for key, (t, text, level) in list(self._notices.items()):
             if now - t > NOTICE_HOLD:
@@ -471,7 +547,9 @@ class LegDriver:
 
     def _internal_error(self, e: Exception) -> None:
         try:
-            self._fault(Condition(Level.ERROR, Action.HOLD, f"internal error in the control loop: {e!r}"))
+            self._fault(
+                Condition(Level.ERROR, Action.HOLD, f"internal error in the control loop: {e!r}")
+            )
         except Exception:  # noqa: BLE001 - already failing; the log has the first traceback
             log.exception("could not hold after an internal error")
 
@@ -484,24 +562,33 @@ class LegDriver:
             self._progress_enable(now)
             return (self._hold, zero) if self._hold is not None else None
         if self._mode is Mode.HOLD:
+            assert self._hold is not None  # every way into HOLD sets it, only leaving clears it
             return self._hold, zero
         if self._mode is Mode.EXECUTING:
+            plan = self._plan
+            assert plan is not None  # EXECUTING is entered with a plan, left without
             # a late cycle delays the plan instead of jumping along it: the setpoint step stays
             # within what the guard allows however long the host stalled
             self._plan_time += min(now - self._plan_clock, self.config.step_interval_max)
             self._plan_clock = now
-            p, v = self._plan.sample(self._plan_time)
-            if self._plan_time >= self._plan.duration:
-                error = np.abs(self._meas.positions - self._plan.final)
+            p, v = plan.sample(self._plan_time)
+            if self._plan_time >= plan.duration:
+                error = np.abs(self._meas.positions - plan.final)
                 if np.all(error <= self.config.goal_tolerance):
-                    self._hold = self._plan.final.copy()
-                    self._finish_goal(GoalState.SUCCEEDED, f"reached the goal within "
-                                      f"{1e3 * float(np.max(error)):.3f} mm in {now - self._t0:.2f} s")
+                    self._hold = plan.final.copy()
+                    self._finish_goal(
+                        GoalState.SUCCEEDED,
+                        f"reached the goal within "
+                        f"{1e3 * float(np.max(error)):.3f} mm in {now - self._t0:.2f} s",
+                    )
                     self._set_mode(Mode.HOLD)
                     return self._hold, zero
             return p, v
         if self._mode is Mode.STOPPING:
-            dt = min(now - self._sent_t, self.config.step_interval_max)  # the guard's cap: no jump after a freeze
+            # STOPPING follows EXECUTING, which only starts after a setpoint went out
+            assert self._sent is not None
+            # the guard's cap: no jump after a freeze
+            dt = min(now - self._sent_t, self.config.step_interval_max)
             p, v = brake(self._sent, self._sent_v, dt, self.config.acceleration_max)
             if not np.any(v):
                 self._hold = p
@@ -512,7 +599,9 @@ class LegDriver:
     def _send_setpoints(self, p: np.ndarray, v: np.ndarray, now: float) -> None:
         reason = setpoint_violation(p, self._sent, now - self._sent_t, self.config)
         if reason is not None:
-            self._fault(Condition(Level.ERROR, Action.HOLD, f"setpoint guard refused to send: {reason}"))
+            self._fault(
+                Condition(Level.ERROR, Action.HOLD, f"setpoint guard refused to send: {reason}")
+            )
             if self._sent is None:
                 return
             p, v = self._sent, np.zeros(NUM_LEGS)  # hold what was last sent, which passed
@@ -571,40 +660,65 @@ class LegDriver:
         error = np.abs(trajectory.positions[0] - measured)
         k = int(np.nanargmax(error)) if np.any(np.isfinite(error)) else 0
         if not error[k] <= self.config.start_tolerance:
-            return (f"trajectory rejected at execute: its start is {1e3 * error[k]:.3f} mm from the measured "
-                    f"length of {names_of([k])} (start_tolerance {1e3 * self.config.start_tolerance:g} mm): "
-                    f"it was planned from another pose than the robot's; plan again from the measured one")
+            return (
+                f"trajectory rejected at execute: its start is {1e3 * error[k]:.3f} mm "
+                f"from the measured length of {names_of([k])} "
+                f"(start_tolerance {1e3 * self.config.start_tolerance:g} mm): "
+                "it was planned from another pose than the robot's; "
+                "plan again from the measured one"
+            )
         return None
 
     def _h_busy(self, now: float) -> Result:
         """The busy rejection of a trajectory sent during an execution (Result ok if none runs)."""
         if self._mode is not Mode.EXECUTING:
             return Result(True, "not executing")
+        assert self._plan is not None  # EXECUTING is entered with a plan, left without
         left = self._plan.duration - self._plan_time
-        return self._h_reject(now, f"trajectory rejected: busy executing another ({max(left, 0):.2f} s "
-                                   f"left); stop it first or wait (one trajectory at a time)")
+        return self._h_reject(
+            now,
+            f"trajectory rejected: busy executing another ({max(left, 0):.2f} s "
+            f"left); stop it first or wait (one trajectory at a time)",
+        )
 
     def _h_load(self, now: float, trajectory: Trajectory) -> Result:
         busy = self._h_busy(now)
         if not busy.ok:
             return busy
         if self._loaded is not None:
-            self._goal_changed(self._goals.set(self._loaded[1], GoalState.CANCELED,
-                                               "replaced by a newer trajectory before execute"))
+            self._goal_changed(
+                self._goals.set(
+                    self._loaded[1],
+                    GoalState.CANCELED,
+                    "replaced by a newer trajectory before execute",
+                )
+            )
         goal_id = uuid.uuid4().bytes
         n, duration = len(trajectory.times), trajectory.duration
         self._loaded = (trajectory, goal_id)
         self._last_rejection = ""
-        self._goal_changed(self._goals.set(goal_id, GoalState.ACCEPTED,
-                                           f"{n} points, {duration:.3f} s: waiting for execute"))
-        return Result(True, f"trajectory accepted: {n} points, {duration:.3f} s; call execute to start it")
+        self._goal_changed(
+            self._goals.set(
+                goal_id, GoalState.ACCEPTED, f"{n} points, {duration:.3f} s: waiting for execute"
+            )
+        )
+        return Result(
+            True, f"trajectory accepted: {n} points, {duration:.3f} s; call execute to start it"
+        )
 
     def _h_execute(self, now: float, plan: Plan, start: np.ndarray) -> Result:
         if self._loaded is None or self._loaded[0] is not plan.trajectory:
             return Result(False, "the loaded trajectory changed meanwhile: execute again")
         if self._mode is not Mode.HOLD:
-            return Result(False, f"cannot execute in mode {self._mode.value}" +
-                          (": call enable first" if self._mode is not Mode.EXECUTING else ": one trajectory at a time"))
+            return Result(
+                False,
+                f"cannot execute in mode {self._mode.value}"
+                + (
+                    ": call enable first"
+                    if self._mode is not Mode.EXECUTING
+                    else ": one trajectory at a time"
+                ),
+            )
         if self._latch is not None:
             return Result(False, f"latched after '{self._latch.text}': call enable to re-arm")
         if self._hold is None or not np.array_equal(self._hold, start):
@@ -619,7 +733,9 @@ class LegDriver:
         goal_id, self._loaded = self._loaded[1], None  # a trajectory runs once
         self._goal_changed(self._goals.start(goal_id, f"executing {plan.duration:.3f} s"))
         self._set_mode(Mode.EXECUTING)
-        return Result(True, f"executing {len(plan.trajectory.times)} points over {plan.duration:.3f} s")
+        return Result(
+            True, f"executing {len(plan.trajectory.times)} points over {plan.duration:.3f} s"
+        )
 
     def _h_stop(self, now: float, reason: str) -> Result:
         mode = self._mode
@@ -635,8 +751,11 @@ class LegDriver:
             return Result(True, "quick-stopped: the actuators hold")
         self._latch_on(Condition(Level.OK, Action.NONE, reason))
         speed = float(np.max(np.abs(self._sent_v)))
-        return Result(True, f"{reason}: braking from {speed:.4f} m/s at {self.config.acceleration_max} m/s^2, "
-                            f"then holding; enable to re-arm")
+        return Result(
+            True,
+            f"{reason}: braking from {speed:.4f} m/s at {self.config.acceleration_max} m/s^2, "
+            f"then holding; enable to re-arm",
+        )
 
     def _h_enable(self, now: float, on: bool, fut: concurrent.futures.Future):
         if not on:
@@ -650,7 +769,9 @@ class LegDriver:
             return Result(True, "disabling: the actuators stop and hold unpowered")
         if self._mode in (Mode.EXECUTING, Mode.ENABLING):
             return Result(False, f"cannot enable while {self._mode.value}")
-        blocking = [c.text for c in self._conditions if c.level is Level.ERROR and not c.cleared_by_enable]
+        blocking = [
+            c.text for c in self._conditions if c.level is Level.ERROR and not c.cleared_by_enable
+        ]
         if blocking:
             return Result(False, "cannot enable: " + "; ".join(blocking))
         hold = self._meas.positions.copy()
@@ -666,7 +787,11 @@ class LegDriver:
     def _h_reconfigure(self, now: float, config: DriverConfig) -> Result:
         if self._mode in (Mode.ENABLING, Mode.EXECUTING, Mode.STOPPING):
             return Result(False, f"cannot change parameters while {self._mode.value}")
-        fixed = [n for n in ("interface", "channel", "bitrate", "thread_priority") if getattr(config, n) != getattr(self.config, n)]
+        fixed = [
+            n
+            for n in ("interface", "channel", "bitrate", "thread_priority")
+            if getattr(config, n) != getattr(self.config, n)
+        ]
         if fixed:
             return Result(False, f"{fixed[0]} cannot change while running: restart the driver")
         if config.period != self.config.period:
@@ -693,8 +818,10 @@ class LegDriver:
 
     def _goal_changed(self, goal: Goal) -> None:
         self._changed()
-        self._event(Level.ERROR if goal.state is GoalState.ABORTED else Level.OK,
-                    f"trajectory {uuid.UUID(bytes=goal.goal_id)}: {goal.state.name.lower()}: {goal.text}")
+        self._event(
+            Level.ERROR if goal.state is GoalState.ABORTED else Level.OK,
+            f"trajectory {uuid.UUID(bytes=goal.goal_id)}: {goal.state.name.lower()}: {goal.text}",
+        )
 
     def _changed(self) -> None:
         self._revision += 1
@@ -707,12 +834,21 @@ class LegDriver:
     def _make_snapshot(self) -> Snapshot:
         m = self._meas
         return Snapshot(
-            mode=self._mode, latch=self._latch, conditions=tuple(self._conditions),
-            positions=m.positions.copy(), velocities=m.velocities.copy(), forces=m.forces.copy(),
-            states=m.states.copy(), feedback_stamp=float(min(np.min(m.stamps["feedback"]), np.min(m.stamps["load_cell"]))),
+            mode=self._mode,
+            latch=self._latch,
+            conditions=tuple(self._conditions),
+            positions=m.positions.copy(),
+            velocities=m.velocities.copy(),
+            forces=m.forces.copy(),
+            states=m.states.copy(),
+            feedback_stamp=float(min(np.min(m.stamps["feedback"]), np.min(m.stamps["load_cell"]))),
             setpoints=None if self._sent is None else self._sent.copy(),
             setpoint_velocities=None if self._sent is None else self._sent_v.copy(),
-            setpoint_stamp=self._sent_stamp, hold=None if self._hold is None else self._hold.copy(),
-            goals=self._goals.goals, trajectory=None if self._loaded is None else self._loaded[0],
-            last_rejection=self._last_rejection, counters=dict(self._counters), revision=self._revision,
+            setpoint_stamp=self._sent_stamp,
+            hold=None if self._hold is None else self._hold.copy(),
+            goals=self._goals.goals,
+            trajectory=None if self._loaded is None else self._loaded[0],
+            last_rejection=self._last_rejection,
+            counters=dict(self._counters),
+            revision=self._revision,
         )

@@ -2,9 +2,10 @@
 
 Updated by the control thread from decoded frames. Each leg keeps its measured length
 (m), a velocity estimate (m/s: the least-squares slope of its last VELOCITY_SAMPLES
-feedback samples over their bus timestamps, within VELOCITY_WINDOW), its load-cell force (N, compression positive), its actuator state
-and fault code, and per stream the host's monotonic receive time (for staleness) and the
-bus timestamp (epoch s, for stamping JointState at CAN receive time). Arrays are (24,).
+feedback samples over their bus timestamps, within VELOCITY_WINDOW), its load-cell force
+(N, compression positive), its actuator state and fault code, and per stream the host's
+monotonic receive time (for staleness) and the bus timestamp (epoch s, for stamping
+JointState at CAN receive time). Arrays are (24,).
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ STREAMS = ("feedback", "load_cell", "status")
 # rounding over 20 us is 0.05 m/s. A fit over 8 samples (70 ms at 100 Hz) is not fooled;
 # it lags the motion by half its span.
 VELOCITY_SAMPLES = 8
-VELOCITY_WINDOW = 0.1  # s: older samples are left out (a leg heard again after a silence starts afresh)
+VELOCITY_WINDOW = (
+    0.1  # s: older samples are left out (a leg heard again after a silence starts afresh)
+)
 UNKNOWN = -1  # state / fault before any status frame
 
 
@@ -56,7 +59,10 @@ class Measurements:
         else:
             legs = slice(frame.group * GROUP_LEGS, (frame.group + 1) * GROUP_LEGS)
             if isinstance(frame, FeedbackFrame):
-                for history, value in ((self._history_t, frame.timestamp), (self._history_p, frame.positions)):
+                for history, value in (
+                    (self._history_t, frame.timestamp),
+                    (self._history_p, frame.positions),
+                ):
                     history[:-1, legs] = history[1:, legs]
                     history[-1, legs] = value
                 self.velocities[legs] = _slope(self._history_t[:, legs], self._history_p[:, legs])

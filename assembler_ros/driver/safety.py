@@ -5,7 +5,8 @@ Modes (the state machine, run by ``control.LegDriver``; :data:`TRANSITIONS` is i
     DISABLED --enable--> ENABLING --all 24 confirm ENABLED--> HOLD --execute--> EXECUTING
     ENABLING --not confirmed in time, a fault, stop--> DISABLED (latched)
     EXECUTING --goal reached--> HOLD
-    EXECUTING --stop, or a HOLD fault--> STOPPING --ramp at rest, or a refused step--> HOLD (latched)
+    EXECUTING --stop, or a HOLD fault--> STOPPING
+    STOPPING --ramp at rest, or a refused step--> HOLD (latched)
     HOLD/STOPPING/QUICK_STOPPED --enable (re-arm)--> ENABLING
     any enabled mode --load-cell overload--> QUICK_STOPPED (latched)
     any mode --disable--> DISABLED
@@ -27,7 +28,13 @@ import numpy as np
 
 from assembler_ros.can.legs import names_of
 from assembler_ros.can.protocol import ActuatorState
-from assembler_ros.driver.config import STALE_CYCLES, STATUS_STALE_PERIODS, TIMEOUT_FACTOR, TIMEOUT_MARGIN, DriverConfig
+from assembler_ros.driver.config import (
+    STALE_CYCLES,
+    STATUS_STALE_PERIODS,
+    TIMEOUT_FACTOR,
+    TIMEOUT_MARGIN,
+    DriverConfig,
+)
 from assembler_ros.driver.measurements import Measurements
 
 
@@ -101,8 +108,9 @@ def _groups(mask: np.ndarray, key: np.ndarray) -> list[np.ndarray]:
     return groups
 
 
-def _stale(m: Measurements, now: float, stream: str, label: str, limit: float,
-           asked: float = math.inf) -> list[Condition]:
+def _stale(
+    m: Measurements, now: float, stream: str, label: str, limit: float, asked: float = math.inf
+) -> list[Condition]:
     """Legs whose ``stream`` is older than ``limit`` s and was last received before ``asked``
     (monotonic s): a device that has not answered what the host asked for since."""
     ages = m.ages(stream, now)
@@ -110,15 +118,28 @@ def _stale(m: Measurements, now: float, stream: str, label: str, limit: float,
     out = []
     for legs in _groups((ages > limit) & (m.received[stream] < asked), shown):
         age = shown[legs[0]]
-        text = (f"no {label} received from {names_of(legs)}" if not np.isfinite(age) else
-                f"{label} of {names_of(legs)} is {1e3 * age:.0f} ms old (limit {1e3 * limit:.0f} ms)")
+        text = (
+            f"no {label} received from {names_of(legs)}"
+            if not np.isfinite(age)
+            else f"{label} of {names_of(legs)} is {1e3 * age:.0f} ms old "
+            f"(limit {1e3 * limit:.0f} ms)"
+        )
         out.append(Condition(Level.ERROR, Action.HOLD, text))
     return out
 
 
-def monitor(m: Measurements, now: float, config: DriverConfig, status_period: float, mode: Mode,
-            bus_faults: Sequence[str], tx_failed_cycles: int, tx_error: str,
-            execution: Execution | None, asked: float = math.inf) -> list[Condition]:
+def monitor(
+    m: Measurements,
+    now: float,
+    config: DriverConfig,
+    status_period: float,
+    mode: Mode,
+    bus_faults: Sequence[str],
+    tx_failed_cycles: int,
+    tx_error: str,
+    execution: Execution | None,
+    asked: float = math.inf,
+) -> list[Condition]:
     """Every condition in force this cycle, most severe action first.
 
     Args:
@@ -140,11 +161,21 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
     for text in bus_faults:
         out.append(Condition(Level.ERROR, Action.HOLD, f"CAN controller error: {text}"))
     if tx_failed_cycles >= STALE_CYCLES:
-        out.append(Condition(Level.ERROR, Action.HOLD, f"CAN transmit failed in {tx_failed_cycles} consecutive "
-                                                       f"cycles ({tx_error})"))
+        out.append(
+            Condition(
+                Level.ERROR,
+                Action.HOLD,
+                f"CAN transmit failed in {tx_failed_cycles} consecutive cycles ({tx_error})",
+            )
+        )
     elif tx_failed_cycles:
-        out.append(Condition(Level.WARN, Action.NONE, f"CAN transmit failed in the last {tx_failed_cycles} "
-                                                      f"cycle(s) ({tx_error})"))
+        out.append(
+            Condition(
+                Level.WARN,
+                Action.NONE,
+                f"CAN transmit failed in the last {tx_failed_cycles} cycle(s) ({tx_error})",
+            )
+        )
     cycle = config.period
     out += _stale(m, now, "feedback", "feedback", STALE_CYCLES * cycle, asked)
     out += _stale(m, now, "load_cell", "load-cell data", STALE_CYCLES * cycle, asked)
@@ -152,24 +183,46 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
     enabled = mode in TRACKING or mode is Mode.ENABLING
     over = np.abs(np.nan_to_num(m.forces)) > config.force_limit
     for k in np.flatnonzero(over):
-        out.append(Condition(Level.ERROR, Action.QUICK_STOP if enabled else Action.NONE,
-                             f"load cell of {names_of([k])} reads {m.forces[k]:.1f} N, beyond the limit "
-                             f"+-{config.force_limit} N: quick stop"))
+        out.append(
+            Condition(
+                Level.ERROR,
+                Action.QUICK_STOP if enabled else Action.NONE,
+                f"load cell of {names_of([k])} reads {m.forces[k]:.1f} N, beyond the limit "
+                f"+-{config.force_limit} N: quick stop",
+            )
+        )
     outside = config.outside_limits(m.positions)
     for k in np.flatnonzero(outside):
-        out.append(Condition(Level.ERROR, Action.HOLD,
-                             f"measured length of {names_of([k])} {m.positions[k]:.6f} m is outside "
-                             f"[{config.length_min}, {config.length_max}] m"))
+        out.append(
+            Condition(
+                Level.ERROR,
+                Action.HOLD,
+                f"measured length of {names_of([k])} {m.positions[k]:.6f} m is outside "
+                f"[{config.length_min}, {config.length_max}] m",
+            )
+        )
     if mode in TRACKING:
         wrong = (m.states != ActuatorState.ENABLED) & np.isfinite(m.received["status"])
-        out += [Condition(Level.ERROR, Action.HOLD, f"actuators {names_of(legs)} are {m.describe_leg_state(legs[0])}, "
-                                                    f"expected enabled", cleared_by_enable=True)
-                for legs in _groups(wrong, m.states * 64 + m.faults)]
+        out += [
+            Condition(
+                Level.ERROR,
+                Action.HOLD,
+                f"actuators {names_of(legs)} are {m.describe_leg_state(legs[0])}, "
+                f"expected enabled",
+                cleared_by_enable=True,
+            )
+            for legs in _groups(wrong, m.states * 64 + m.faults)
+        ]
     else:
         faulted = m.states == ActuatorState.FAULT
-        out += [Condition(Level.WARN, Action.NONE, f"actuators {names_of(legs)} report "
-                                                   f"{m.describe_leg_state(legs[0])}")
-                for legs in _groups(faulted, m.faults)]
+        out += [
+            Condition(
+                Level.WARN,
+                Action.NONE,
+                f"actuators {names_of(legs)} report {m.describe_leg_state(legs[0])}",
+            )
+            for legs in _groups(faulted, m.faults)
+        ]
     if execution is not None:
         out += _execution(m, execution, config)
     rank = {Action.QUICK_STOP: 0, Action.HOLD: 1, Action.NONE: 2}
@@ -179,16 +232,28 @@ def monitor(m: Measurements, now: float, config: DriverConfig, status_period: fl
 def _execution(m: Measurements, e: Execution, config: DriverConfig) -> list[Condition]:
     out = []
     recent = np.atleast_2d(e.setpoints)
-    error = np.maximum(np.maximum(np.min(recent, axis=0) - m.positions, m.positions - np.max(recent, axis=0)), 0.0)
+    error = np.maximum(
+        np.maximum(np.min(recent, axis=0) - m.positions, m.positions - np.max(recent, axis=0)), 0.0
+    )
     k = int(np.nanargmax(error)) if np.any(np.isfinite(error)) else 0
     if error[k] > config.path_tolerance:
-        out.append(Condition(Level.ERROR, Action.HOLD,
-                             f"path tolerance: {names_of([k])} is {1e3 * error[k]:.2f} mm from its setpoint "
-                             f"(path_tolerance {1e3 * config.path_tolerance:g} mm): aborted"))
+        out.append(
+            Condition(
+                Level.ERROR,
+                Action.HOLD,
+                f"path tolerance: {names_of([k])} is {1e3 * error[k]:.2f} mm from its setpoint "
+                f"(path_tolerance {1e3 * config.path_tolerance:g} mm): aborted",
+            )
+        )
     limit = TIMEOUT_FACTOR * e.duration + TIMEOUT_MARGIN
     if e.elapsed > limit:
-        out.append(Condition(Level.ERROR, Action.HOLD,
-                             f"execution timeout: still short of the goal {e.elapsed:.2f} s into a "
-                             f"{e.duration:.2f} s trajectory (limit {TIMEOUT_FACTOR:g} x duration + "
-                             f"{TIMEOUT_MARGIN:g} s = {limit:.2f} s): aborted"))
+        out.append(
+            Condition(
+                Level.ERROR,
+                Action.HOLD,
+                f"execution timeout: still short of the goal {e.elapsed:.2f} s into a "
+                f"{e.duration:.2f} s trajectory (limit {TIMEOUT_FACTOR:g} x duration + "
+                f"{TIMEOUT_MARGIN:g} s = {limit:.2f} s): aborted",
+            )
+        )
     return out

@@ -21,8 +21,9 @@ from assembler_ros.driver.config import DriverConfig
 WIRE_SLACK = 1e-6  # m: the wire rounds each setpoint to 1 um, so a step may look 1 um longer
 
 
-def setpoint_violation(setpoints: np.ndarray, previous: np.ndarray | None, dt: float,
-                       config: DriverConfig) -> str | None:
+def setpoint_violation(
+    setpoints: np.ndarray, previous: np.ndarray | None, dt: float, config: DriverConfig
+) -> str | None:
     """Why ``setpoints`` must not be sent, or None. ``previous`` is the last sent set
     (None right after an enable), ``dt`` s the time since it was sent."""
     bad = first_nonfinite(setpoints)
@@ -31,21 +32,26 @@ def setpoint_violation(setpoints: np.ndarray, previous: np.ndarray | None, dt: f
     out = np.flatnonzero(config.outside_limits(setpoints))
     if out.size:
         j = int(out[0])
-        return (f"setpoint of {leg_name(j)} {setpoints[j]:.6f} m is outside "
-                f"[{config.length_min}, {config.length_max}] m")
+        return (
+            f"setpoint of {leg_name(j)} {setpoints[j]:.6f} m is outside "
+            f"[{config.length_min}, {config.length_max}] m"
+        )
     if previous is None:
         return None
     step = np.abs(setpoints - previous)
     allowed = config.velocity_max * min(dt, config.step_interval_max) + WIRE_SLACK
     j = int(np.argmax(step - allowed))
     if step[j] > allowed:
-        return (f"setpoint of {leg_name(j)} moves {1e3 * step[j]:.4f} mm in {1e3 * dt:.2f} ms "
-                f"({step[j] / dt:.4g} m/s), above velocity_max {config.velocity_max} m/s")
+        return (
+            f"setpoint of {leg_name(j)} moves {1e3 * step[j]:.4f} mm in {1e3 * dt:.2f} ms "
+            f"({step[j] / dt:.4g} m/s), above velocity_max {config.velocity_max} m/s"
+        )
     return None
 
 
-def brake(positions: np.ndarray, velocities: np.ndarray, dt: float,
-          acceleration_max: float) -> tuple[np.ndarray, np.ndarray]:
+def brake(
+    positions: np.ndarray, velocities: np.ndarray, dt: float, acceleration_max: float
+) -> tuple[np.ndarray, np.ndarray]:
     """One step of the stop ramp under constant deceleration a = acceleration_max.
 
     Each leg brakes for tau = min(dt, |v| / a): v' = v - sign(v) a tau and
@@ -55,4 +61,6 @@ def brake(positions: np.ndarray, velocities: np.ndarray, dt: float,
     speed = np.abs(velocities)
     tau = np.minimum(dt, speed / acceleration_max)
     travel = speed * tau - 0.5 * acceleration_max * tau * tau
-    return positions + np.sign(velocities) * travel, velocities - np.sign(velocities) * acceleration_max * tau
+    return positions + np.sign(velocities) * travel, velocities - np.sign(
+        velocities
+    ) * acceleration_max * tau

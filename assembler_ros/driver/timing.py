@@ -72,6 +72,13 @@ class CycleTimer:
             return TimingStats(self.cycles, 0, 0.0, 0.0, 0.0, 0.0, 0.0, self.overruns)
         periods = np.diff(starts)
         jitter = np.abs(periods - self.period)
-        return TimingStats(self.cycles, periods.size, periods.size / (starts[-1] - starts[0]),
-                           float(np.percentile(jitter, 50)), float(np.percentile(jitter, 99)),
-                           float(jitter.max()), float(np.percentile(work, 99)), self.overruns)
+        return TimingStats(
+            self.cycles,
+            periods.size,
+            periods.size / (starts[-1] - starts[0]),
+            float(np.percentile(jitter, 50)),
+            float(np.percentile(jitter, 99)),
+            float(jitter.max()),
+            float(np.percentile(work, 99)),
+            self.overruns,
+        )

@@ -78,8 +78,10 @@ def _stack(points: Sequence[TrajectoryPoint], field: str, order: list[int]) -> n
     for k, s in enumerate(sizes):
         if s != NUM_LEGS:
             what = "missing" if s == 0 else f"{s} values"
-            raise TrajectoryError(f"point {k}: {field} {what}, expected {NUM_LEGS} (one per joint) "
-                                  f"in every point or in none")
+            raise TrajectoryError(
+                f"point {k}: {field} {what}, expected {NUM_LEGS} (one per joint) "
+                f"in every point or in none"
+            )
     try:
         raw = np.array([np.asarray(getattr(p, field), dtype=float) for p in points])
     except (TypeError, ValueError):
@@ -106,11 +108,15 @@ def _joint_order(joint_names: Sequence[str]) -> list[int]:
             raise TrajectoryError(str(e.args[0])) from None
     missing = [n for n in LEG_NAMES if n not in seen]
     if missing:
-        raise TrajectoryError(f"joint_names lacks {len(missing)} of the {NUM_LEGS} legs: {', '.join(missing)}")
+        raise TrajectoryError(
+            f"joint_names lacks {len(missing)} of the {NUM_LEGS} legs: {', '.join(missing)}"
+        )
     return [leg_index(n) for n in names]
 
 
-def validate(joint_names: Sequence[str], points: Sequence[TrajectoryPoint], config: DriverConfig) -> Trajectory:
+def validate(
+    joint_names: Sequence[str], points: Sequence[TrajectoryPoint], config: DriverConfig
+) -> Trajectory:
     """A checked :class:`Trajectory`, or TrajectoryError with the first problem found."""
     order = _joint_order(joint_names)
     check_size(len(points), config)
@@ -118,17 +124,23 @@ def validate(joint_names: Sequence[str], points: Sequence[TrajectoryPoint], conf
     if finite_array(times) is None:
         raise TrajectoryError("time_from_start is not finite")
     if times[-1] > config.trajectory_duration_max:
-        raise TrajectoryError(f"the last point is at {times[-1]:.6g} s, beyond trajectory_duration_max "
-                              f"{config.trajectory_duration_max:g} s")
+        raise TrajectoryError(
+            f"the last point is at {times[-1]:.6g} s, beyond trajectory_duration_max "
+            f"{config.trajectory_duration_max:g} s"
+        )
     if times[0] < 0:
         raise TrajectoryError(f"point 0: time_from_start {times[0]} s is negative")
     steps = np.diff(times)
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise TrajectoryError(f"point {k}: time_from_start {times[k]} s does not increase strictly "
-                              f"(point {k - 1} is at {times[k - 1]} s)")
+        raise TrajectoryError(
+            f"point {k}: time_from_start {times[k]} s does not increase strictly "
+            f"(point {k - 1} is at {times[k - 1]} s)"
+        )
     if times[-1] == 0:
-        raise TrajectoryError("the last point is at time_from_start 0: a trajectory needs a duration")
+        raise TrajectoryError(
+            "the last point is at time_from_start 0: a trajectory needs a duration"
+        )
     positions = _stack(points, "positions", order)
     if positions is None:
         raise TrajectoryError("positions missing: every point needs 24 positions")
@@ -138,14 +150,18 @@ def validate(joint_names: Sequence[str], points: Sequence[TrajectoryPoint], conf
         raise TrajectoryError("accelerations without velocities: give both or velocities alone")
     _check_bounds(positions, config, lambda k: f"point {k}")
     if velocities is not None:
-        k, j = np.unravel_index(np.argmax(np.abs(velocities)), velocities.shape)
+        k, j = map(int, np.unravel_index(np.argmax(np.abs(velocities)), velocities.shape))
         if abs(velocities[k, j]) > config.velocity_max:
-            raise TrajectoryError(f"point {k}: velocity of {leg_name(j)} {velocities[k, j]:.6g} m/s exceeds "
-                                  f"velocity_max {config.velocity_max} m/s")
+            raise TrajectoryError(
+                f"point {k}: velocity of {leg_name(j)} {velocities[k, j]:.6g} m/s exceeds "
+                f"velocity_max {config.velocity_max} m/s"
+            )
         j = int(np.argmax(np.abs(velocities[-1])))
         if abs(velocities[-1, j]) > REST_VELOCITY:
-            raise TrajectoryError(f"last point: velocity of {leg_name(j)} is {velocities[-1, j]:.6g} m/s; "
-                                  f"a trajectory must end at rest")
+            raise TrajectoryError(
+                f"last point: velocity of {leg_name(j)} is {velocities[-1, j]:.6g} m/s; "
+                f"a trajectory must end at rest"
+            )
     traj = Trajectory(times, positions, velocities, accelerations)
     Plan(traj, positions[0]).check(config)  # the curve between the points, from its own start
     return traj
@@ -157,16 +173,19 @@ def check_size(num_points: int, config: DriverConfig) -> None:
     if num_points == 0:
         raise TrajectoryError("no points: a trajectory needs at least one")
     if num_points > config.trajectory_points_max:
-        raise TrajectoryError(f"{num_points} points, more than trajectory_points_max "
-                              f"{config.trajectory_points_max}")
+        raise TrajectoryError(
+            f"{num_points} points, more than trajectory_points_max {config.trajectory_points_max}"
+        )
 
 
 def _check_bounds(positions: np.ndarray, config: DriverConfig, where) -> None:
     outside = config.outside_limits(positions)
     if np.any(outside):
         k, j = np.argwhere(outside)[0]
-        raise TrajectoryError(f"{where(k)}: position of {leg_name(j)} {positions[k, j]:.6f} m is outside "
-                              f"[{config.length_min}, {config.length_max}] m")
+        raise TrajectoryError(
+            f"{where(k)}: position of {leg_name(j)} {positions[k, j]:.6f} m is outside "
+            f"[{config.length_min}, {config.length_max}] m"
+        )
 
 
 class Plan:
@@ -179,7 +198,9 @@ class Plan:
     def __init__(self, trajectory: Trajectory, start: np.ndarray):
         t = trajectory
         orders = [a for a in (t.positions, t.velocities, t.accelerations) if a is not None]
-        start_derivatives = [np.asarray(start, dtype=float)] + [np.zeros(NUM_LEGS)] * (len(orders) - 1)
+        start_derivatives = [np.asarray(start, dtype=float)] + [np.zeros(NUM_LEGS)] * (
+            len(orders) - 1
+        )
         knots = np.stack(orders, axis=1)  # (K, orders, 24)
         if t.times[0] == 0.0:
             if t.velocities is not None and np.max(np.abs(t.velocities[0])) > REST_VELOCITY:
@@ -191,8 +212,10 @@ class Plan:
         self.trajectory = trajectory
         self.duration = trajectory.duration
         self.final = trajectory.positions[-1].copy()
-        bernstein = BPoly.from_derivatives(np.concatenate([[0.0], times]),
-                                           np.concatenate([np.stack(start_derivatives)[None], knots]))
+        bernstein = BPoly.from_derivatives(
+            np.concatenate([[0.0], times]),
+            np.concatenate([np.stack(start_derivatives)[None], knots]),
+        )
         # the same polynomials in the power basis: evaluated by Horner, far faster for quintics
         self._curve = PPoly.from_bernstein_basis(bernstein)
         self._speed = self._curve.derivative()
@@ -208,11 +231,13 @@ class Plan:
         grid = np.arange(0.0, self.duration, config.period / SAMPLES_PER_CYCLE)
         t_all = np.unique(np.concatenate([grid, self.trajectory.times, [self.duration]]))
         for start in range(0, len(t_all), CHECK_CHUNK):
-            t = t_all[start:start + CHECK_CHUNK]
+            t = t_all[start : start + CHECK_CHUNK]
             p, v = self.sample(t)
-            _check_bounds(p, config, lambda k: f"interpolated at t = {t[k]:.3f} s")
-            k, j = np.unravel_index(np.argmax(np.abs(v)), v.shape)
+            _check_bounds(p, config, lambda k, t=t: f"interpolated at t = {t[k]:.3f} s")
+            k, j = map(int, np.unravel_index(np.argmax(np.abs(v)), v.shape))
             if abs(v[k, j]) > config.velocity_max:
-                raise TrajectoryError(f"interpolated at t = {t[k]:.3f} s: {leg_name(j)} moves at "
-                                      f"{abs(v[k, j]):.6g} m/s, above velocity_max {config.velocity_max} m/s "
-                                      f"(slow the trajectory down)")
+                raise TrajectoryError(
+                    f"interpolated at t = {t[k]:.3f} s: {leg_name(j)} moves at "
+                    f"{abs(v[k, j]):.6g} m/s, above velocity_max {config.velocity_max} m/s "
+                    f"(slow the trajectory down)"
+                )

@@ -10,16 +10,26 @@ from typing import Any, Callable
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import (
+    Executor,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from assembler_ros.core.config import ConfigError
 
-#: Streams (measured state, /diagnostics): a late joiner must not take an old sample for a current one.
-STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: Streams (measured state, /diagnostics): a late joiner must not take an old sample for a
+#: current one.
+STATE_QOS = QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+)
 #: Results (plans): the last one reaches subscribers that join later.
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 
 SPIN_PERIOD = 0.1  # s: the longest a BackgroundSpinner takes to notice stop()
 #: s, the range of a node timer's period: rclpy keeps it in int64 ns (1e12 s overflows and
@@ -27,10 +37,17 @@ SPIN_PERIOD = 0.1  # s: the longest a BackgroundSpinner takes to notice stop()
 TIMER_PERIOD_MIN, TIMER_PERIOD_MAX = 0.01, 3600.0
 
 
-def diagnostic_status(level: bytes, name: str, message: str, values: dict[str, Any] | None = None) -> DiagnosticStatus:
+def diagnostic_status(
+    level: bytes, name: str, message: str, values: dict[str, Any] | None = None
+) -> DiagnosticStatus:
     """One /diagnostics entry; ``level`` is DiagnosticStatus.OK / WARN / ERROR / STALE."""
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id="assembler",
-                            values=[KeyValue(key=k, value=str(v)) for k, v in (values or {}).items()])
+    return DiagnosticStatus(
+        level=level,
+        name=name,
+        message=message,
+        hardware_id="assembler",
+        values=[KeyValue(key=k, value=str(v)) for k, v in (values or {}).items()],
+    )
 
 
 def diagnostic_array(stamp: Time, *statuses: DiagnosticStatus) -> DiagnosticArray:
@@ -39,16 +56,28 @@ def diagnostic_array(stamp: Time, *statuses: DiagnosticStatus) -> DiagnosticArra
     return msg
 
 
-def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None, threads: int = 4,
-             errors: tuple[type[Exception], ...] = ()) -> int:
+def run_node(
+    make: Callable[[], Node],
+    name: str,
+    args: list[str] | None = None,
+    threads: int = 4,
+    errors: tuple[type[Exception], ...] = (),
+) -> int:
     """``main()`` of a one-node process: init, spin ``make()`` until Ctrl-C / SIGTERM (exit 0),
     or exit 2 with one line on a bad configuration (ConfigError, ParameterException or one
     of ``errors``). ``threads`` > 1 spins a MultiThreadedExecutor, 1 a single thread.
     A node with a ``shutdown()`` method has it run in ``finally`` (rclpy skips on_shutdown
     on a signal); a string it returns is printed, e.g. the leg driver's safe-stop summary."""
     rclpy.init(args=args)
+    bad_config: tuple[type[Exception], ...] = (
+        ConfigError,
+        rclpy.exceptions.ParameterException,
+        *errors,
+    )
     node = None
-    executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+    executor = (
+        MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+    )
     rc = 0
     try:
         node = make()
@@ -56,7 +85,7 @@ def run_node(make: Callable[[], Node], name: str, args: list[str] | None = None,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, rclpy.exceptions.ParameterException, *errors) as e:
+    except bad_config as e:
         print(f"{name}: error: {e}", file=sys.stderr)
         rc = 2
     except Exception:

@@ -32,7 +32,9 @@ from assembler_ros.core.statics import leg_joints
 from assembler_ros.core.transforms import make_transform
 
 BASE_FRAME = "base_link"
-QUATERNION_TOL = 1e-6  # | |q| - 1 | accepted: rounding of a unit quaternion, not a different rotation
+QUATERNION_TOL = (
+    1e-6  # | |q| - 1 | accepted: rounding of a unit quaternion, not a different rotation
+)
 LEG_LINE_WIDTH = 0.01  # m, RViz line width of a leg
 UNKNOWN_FORCE_RGBA = (0.5, 0.5, 0.5, 1.0)  # grey: statics singular, no force to colour by
 
@@ -56,8 +58,10 @@ def quaternion_to_matrix(q: Quaternion, what: str) -> np.ndarray:
         raise ConversionError(f"{what}: quaternion (x, y, z, w) {v.tolist()} is not finite")
     norm = float(np.linalg.norm(v))
     if abs(norm - 1.0) > QUATERNION_TOL:
-        raise ConversionError(f"{what}: quaternion (x, y, z, w) {v.tolist()} has norm {norm:.9g}, "
-                              f"not 1 within {QUATERNION_TOL:g}")
+        raise ConversionError(
+            f"{what}: quaternion (x, y, z, w) {v.tolist()} has norm {norm:.9g}, "
+            f"not 1 within {QUATERNION_TOL:g}"
+        )
     return Rotation.from_quat(v).as_matrix()
 
 
@@ -72,7 +76,9 @@ def pose_to_transform(pose: Pose, what: str) -> np.ndarray:
 def pose_stamped_to_transform(msg: PoseStamped, what: str) -> np.ndarray:
     """(4, 4) transform of a PoseStamped that must be in ``base_link`` (no TF lookups here)."""
     if msg.header.frame_id != BASE_FRAME:
-        raise ConversionError(f"{what}: header.frame_id is {msg.header.frame_id!r}, expected {BASE_FRAME!r}")
+        raise ConversionError(
+            f"{what}: header.frame_id is {msg.header.frame_id!r}, expected {BASE_FRAME!r}"
+        )
     return pose_to_transform(msg.pose, f"{what}.pose")
 
 
@@ -80,33 +86,49 @@ def transforms_to_poses(T: np.ndarray) -> list[Pose]:
     """geometry_msgs/Pose of each of (K, 4, 4) transforms."""
     T = np.asarray(T, dtype=float)
     q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
-    return [Pose(position=Point(x=p[0], y=p[1], z=p[2]), orientation=Quaternion(x=qi[0], y=qi[1], z=qi[2], w=qi[3]))
-            for p, qi in zip(T[:, :3, 3].tolist(), q.tolist())]
+    return [
+        Pose(
+            position=Point(x=p[0], y=p[1], z=p[2]),
+            orientation=Quaternion(x=qi[0], y=qi[1], z=qi[2], w=qi[3]),
+        )
+        for p, qi in zip(T[:, :3, 3].tolist(), q.tolist())
+    ]
 
 
 def plates_to_pose_array(plates: np.ndarray, stamp: Time) -> PoseArray:
     """PoseArray of (N + 1, 4, 4) plate poses in base_link, base first (pose i = plate i)."""
-    return PoseArray(header=Header(stamp=stamp, frame_id=BASE_FRAME), poses=transforms_to_poses(plates))
+    return PoseArray(
+        header=Header(stamp=stamp, frame_id=BASE_FRAME), poses=transforms_to_poses(plates)
+    )
 
 
 def pose_array_to_plates(msg: PoseArray, num_sps: int, what: str) -> np.ndarray:
     """(N + 1, 4, 4) plate poses of a PoseArray in base_link holding N + 1 poses, base first."""
     if msg.header.frame_id != BASE_FRAME:
-        raise ConversionError(f"{what}: header.frame_id is {msg.header.frame_id!r}, expected {BASE_FRAME!r}")
+        raise ConversionError(
+            f"{what}: header.frame_id is {msg.header.frame_id!r}, expected {BASE_FRAME!r}"
+        )
     if len(msg.poses) != num_sps + 1:
-        raise ConversionError(f"{what}: {len(msg.poses)} poses, expected {num_sps + 1} (base first)")
+        raise ConversionError(
+            f"{what}: {len(msg.poses)} poses, expected {num_sps + 1} (base first)"
+        )
     return np.array([pose_to_transform(p, f"{what}.poses[{k}]") for k, p in enumerate(msg.poses)])
 
 
 def pose_stamped(T: np.ndarray, stamp: Time) -> PoseStamped:
     """PoseStamped of one (4, 4) transform in base_link."""
-    return PoseStamped(header=Header(stamp=stamp, frame_id=BASE_FRAME), pose=transforms_to_poses(T[None])[0])
+    return PoseStamped(
+        header=Header(stamp=stamp, frame_id=BASE_FRAME), pose=transforms_to_poses(T[None])[0]
+    )
 
 
 def path_msg(T_base_ee: np.ndarray, stamp: Time) -> Path:
     """nav_msgs/Path of (K, 4, 4) end-effector poses, every pose stamped ``stamp``, base_link."""
     header = Header(stamp=stamp, frame_id=BASE_FRAME)
-    return Path(header=header, poses=[PoseStamped(header=header, pose=p) for p in transforms_to_poses(T_base_ee)])
+    return Path(
+        header=header,
+        poses=[PoseStamped(header=header, pose=p) for p in transforms_to_poses(T_base_ee)],
+    )
 
 
 # --- trajectories ----------------------------------------------------------------------
@@ -131,20 +153,36 @@ def joint_trajectory_msg(arrays: JointTrajectoryArrays) -> JointTrajectory:
     """The 24-leg JointTrajectory (msg_docs/trajectory_document.md): positions m,
     velocities m/s, effort = predicted leg force N, time_from_start s. Stamp 0: start
     when executed."""
-    points = [JointTrajectoryPoint(positions=p, velocities=v, effort=f, time_from_start=duration_msg(t))
-              for t, p, v, f in zip(arrays.times.tolist(), arrays.positions.tolist(),
-                                    arrays.velocities.tolist(), arrays.efforts.tolist())]
-    return JointTrajectory(header=Header(frame_id=BASE_FRAME), joint_names=list(arrays.joint_names), points=points)
+    points = [
+        JointTrajectoryPoint(positions=p, velocities=v, effort=f, time_from_start=duration_msg(t))
+        for t, p, v, f in zip(
+            arrays.times.tolist(),
+            arrays.positions.tolist(),
+            arrays.velocities.tolist(),
+            arrays.efforts.tolist(),
+        )
+    ]
+    return JointTrajectory(
+        header=Header(frame_id=BASE_FRAME), joint_names=list(arrays.joint_names), points=points
+    )
 
 
-def linear_leg_move(joint_names: list[str], start: np.ndarray, goal: np.ndarray, speed: float) -> JointTrajectory:
+def linear_leg_move(
+    joint_names: list[str], start: np.ndarray, goal: np.ndarray, speed: float
+) -> JointTrajectory:
     """A two-point JointTrajectory, positions only (the driver interpolates linearly): ``start``
     (M,) m at t = 0 to ``goal`` (M,) m, the leg moving furthest at ``speed`` m/s > 0."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
-    duration = max(float(np.max(np.abs(goal - start))) / speed, 1e-3)  # a trajectory needs a duration
-    return JointTrajectory(joint_names=list(joint_names), points=[
-        JointTrajectoryPoint(positions=start.tolist(), time_from_start=duration_msg(0.0)),
-        JointTrajectoryPoint(positions=goal.tolist(), time_from_start=duration_msg(duration))])
+    duration = max(
+        float(np.max(np.abs(goal - start))) / speed, 1e-3
+    )  # a trajectory needs a duration
+    return JointTrajectory(
+        joint_names=list(joint_names),
+        points=[
+            JointTrajectoryPoint(positions=start.tolist(), time_from_start=duration_msg(0.0)),
+            JointTrajectoryPoint(positions=goal.tolist(), time_from_start=duration_msg(duration)),
+        ],
+    )
 
 
 def plate_trajectory_msg(plates: np.ndarray, times: np.ndarray) -> MultiDOFJointTrajectory:
@@ -153,14 +191,31 @@ def plate_trajectory_msg(plates: np.ndarray, times: np.ndarray) -> MultiDOFJoint
     velocities: the leg trajectory is the one that is timed and executed."""
     plates = np.asarray(plates, dtype=float)
     k, n1 = plates.shape[:2]
-    q = Rotation.from_matrix(plates[:, 1:, :3, :3].reshape(-1, 3, 3)).as_quat().reshape(k, n1 - 1, 4).tolist()
+    q = (
+        Rotation.from_matrix(plates[:, 1:, :3, :3].reshape(-1, 3, 3))
+        .as_quat()
+        .reshape(k, n1 - 1, 4)
+        .tolist()
+    )
     p = plates[:, 1:, :3, 3].tolist()
-    points = [MultiDOFJointTrajectoryPoint(
-        transforms=[Transform(translation=Vector3(x=pi[0], y=pi[1], z=pi[2]),
-                              rotation=Quaternion(x=qi[0], y=qi[1], z=qi[2], w=qi[3])) for pi, qi in zip(pk, qk)],
-        time_from_start=duration_msg(t)) for pk, qk, t in zip(p, q, np.asarray(times, dtype=float).tolist())]
-    return MultiDOFJointTrajectory(header=Header(frame_id=BASE_FRAME),
-                                   joint_names=[plate_frame(i) for i in range(1, n1)], points=points)
+    points = [
+        MultiDOFJointTrajectoryPoint(
+            transforms=[
+                Transform(
+                    translation=Vector3(x=pi[0], y=pi[1], z=pi[2]),
+                    rotation=Quaternion(x=qi[0], y=qi[1], z=qi[2], w=qi[3]),
+                )
+                for pi, qi in zip(pk, qk)
+            ],
+            time_from_start=duration_msg(t),
+        )
+        for pk, qk, t in zip(p, q, np.asarray(times, dtype=float).tolist())
+    ]
+    return MultiDOFJointTrajectory(
+        header=Header(frame_id=BASE_FRAME),
+        joint_names=[plate_frame(i) for i in range(1, n1)],
+        points=points,
+    )
 
 
 # --- RViz markers ----------------------------------------------------------------------
@@ -176,13 +231,21 @@ def force_rgba(ratio: float) -> tuple[float, float, float, float]:
 
 
 def plate_size(config: AssemblerConfig) -> tuple[float, float]:
-    """(diameter, thickness) m of the plate cylinders: the joint circle and twice the joint height."""
+    """(diameter, thickness) m of the plate cylinders: joint circle and twice the joint height."""
     joints = np.concatenate([a for sp in config.sps for a in (sp.joints_bottom, sp.joints_top)])
-    return 2.0 * float(np.max(np.linalg.norm(joints[:, :2], axis=1))), 2.0 * float(np.max(np.abs(joints[:, 2])))
+    return 2.0 * float(np.max(np.linalg.norm(joints[:, :2], axis=1))), 2.0 * float(
+        np.max(np.abs(joints[:, 2]))
+    )
 
 
-def markers_msg(config: AssemblerConfig, plates: np.ndarray, forces: np.ndarray, stamp: Time, ns: str,
-                plate_rgba: tuple[float, float, float, float]) -> MarkerArray:
+def markers_msg(
+    config: AssemblerConfig,
+    plates: np.ndarray,
+    forces: np.ndarray,
+    stamp: Time,
+    ns: str,
+    plate_rgba: tuple[float, float, float, float],
+) -> MarkerArray:
     """RViz markers of a stack: one CYLINDER per plate (``<ns>/plates``, id = plate index)
     and one LINE_LIST of the 6N legs (``<ns>/legs``, id 0), each leg coloured by
     |force| / f_max (:func:`force_rgba`).
@@ -194,16 +257,39 @@ def markers_msg(config: AssemblerConfig, plates: np.ndarray, forces: np.ndarray,
     header = Header(stamp=stamp, frame_id=BASE_FRAME)
     diameter, thickness = plate_size(config)
     color = ColorRGBA(r=plate_rgba[0], g=plate_rgba[1], b=plate_rgba[2], a=plate_rgba[3])
-    out = [Marker(header=header, ns=f"{ns}/plates", id=i, type=Marker.CYLINDER, action=Marker.ADD, pose=pose,
-                  scale=Vector3(x=diameter, y=diameter, z=thickness), color=color)
-           for i, pose in enumerate(transforms_to_poses(plates))]
+    out = [
+        Marker(
+            header=header,
+            ns=f"{ns}/plates",
+            id=i,
+            type=Marker.CYLINDER,
+            action=Marker.ADD,
+            pose=pose,
+            scale=Vector3(x=diameter, y=diameter, z=thickness),
+            color=color,
+        )
+        for i, pose in enumerate(transforms_to_poses(plates))
+    ]
     bottom, top = leg_joints(config, plates)
     ends = np.stack([bottom, top], axis=2).reshape(-1, 3).tolist()  # b0, t0, b1, t1, ...
-    leg_rgba = [force_rgba(f) for f in np.abs(np.asarray(forces, dtype=float)).ravel() / config.force_max]
+    leg_rgba = [
+        force_rgba(f) for f in np.abs(np.asarray(forces, dtype=float)).ravel() / config.force_max
+    ]
     colors = [ColorRGBA(r=c[0], g=c[1], b=c[2], a=c[3]) for c in leg_rgba for _end in range(2)]
-    out.append(Marker(header=header, ns=f"{ns}/legs", id=0, type=Marker.LINE_LIST, action=Marker.ADD,
-                      pose=Pose(orientation=Quaternion(w=1.0)), scale=Vector3(x=LEG_LINE_WIDTH),
-                      color=ColorRGBA(a=1.0), points=[Point(x=e[0], y=e[1], z=e[2]) for e in ends], colors=colors))
+    out.append(
+        Marker(
+            header=header,
+            ns=f"{ns}/legs",
+            id=0,
+            type=Marker.LINE_LIST,
+            action=Marker.ADD,
+            pose=Pose(orientation=Quaternion(w=1.0)),
+            scale=Vector3(x=LEG_LINE_WIDTH),
+            color=ColorRGBA(a=1.0),
+            points=[Point(x=e[0], y=e[1], z=e[2]) for e in ends],
+            colors=colors,
+        )
+    )
     return MarkerArray(markers=out)
 
 

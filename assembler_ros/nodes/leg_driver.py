@@ -45,7 +45,13 @@ from assembler_ros.driver.config import DriverConfig, driver_config
 from assembler_ros.driver.control import LegDriver, Snapshot
 from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
-from assembler_ros.nodes.common import LATCHED_QOS, STATE_QOS, TIMER_PERIOD_MAX, TIMER_PERIOD_MIN, run_node
+from assembler_ros.nodes.common import (
+    LATCHED_QOS,
+    STATE_QOS,
+    TIMER_PERIOD_MAX,
+    TIMER_PERIOD_MIN,
+    run_node,
+)
 from assembler_ros.nodes.conversions import time_msg
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
@@ -54,20 +60,43 @@ from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
 NODE_PARAMETERS = Table(
     ASSEMBLER_CONFIG,
     # A faster timer would only republish the same snapshot, taking the GIL from the control loop.
-    Param("publish_rate_hz", "double", 50.0, "Hz", "joint_states and setpoints publishing; 1 .. rate_hz"),
-    Param("diagnostics_period", "double", 1.0, "s", "between periodic status and /diagnostics (plus one on "
-          "every change)", number(f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] s",
-                                  low=TIMER_PERIOD_MIN, high=TIMER_PERIOD_MAX)),
-    Param("simulate", "bool", False, "-", "run the simulator in a process of its own, on the ipc bus of the "
-          "channel (interface virtual only)", read_only=True),
+    Param(
+        "publish_rate_hz",
+        "double",
+        50.0,
+        "Hz",
+        "joint_states and setpoints publishing; 1 .. rate_hz",
+    ),
+    Param(
+        "diagnostics_period",
+        "double",
+        1.0,
+        "s",
+        "between periodic status and /diagnostics (plus one on every change)",
+        number(
+            f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] s",
+            low=TIMER_PERIOD_MIN,
+            high=TIMER_PERIOD_MAX,
+        ),
+    ),
+    Param(
+        "simulate",
+        "bool",
+        False,
+        "-",
+        "run the simulator in a process of its own, on the ipc bus of the "
+        "channel (interface virtual only)",
+        read_only=True,
+    ),
 )
 PARAMETERS = DRIVER_PARAMETERS + NODE_PARAMETERS
-EXECUTOR_PRIORITY_DROP = 20  # executor and validation thread at SCHED_FIFO thread_priority - 20: below the control
-#                             loop (50) and the simulator (40); an equal FIFO priority would never yield them the CPU
+# executor and validation thread at SCHED_FIFO thread_priority - 20: below the control
+# loop (50) and the simulator (40); an equal FIFO priority would never yield them the CPU
+EXECUTOR_PRIORITY_DROP = 20
 MESSAGE_ENVELOPE = 65536  # bytes allowed for a trajectory message's header and joint names
-VALIDATION_QUEUE = 2  # trajectories waiting for validation; more are rejected, not queued without bound
+# trajectories waiting for validation; more are rejected, not queued without bound
+VALIDATION_QUEUE = 2
 VALIDATION_JOIN = 5.0  # s for the validation thread to finish at shutdown
-
 
 
 def trajectory_points(msg: JointTrajectory, config: DriverConfig) -> list[TrajectoryPoint]:
@@ -79,9 +108,17 @@ def trajectory_points(msg: JointTrajectory, config: DriverConfig) -> list[Trajec
     points = []
     for k, p in enumerate(msg.points):
         if p.time_from_start.nanosec >= 1_000_000_000:
-            raise TrajectoryError(f"point {k}: time_from_start.nanosec {p.time_from_start.nanosec} is not below 1e9")
-        points.append(TrajectoryPoint(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
-                                      list(p.positions), list(p.velocities), list(p.accelerations)))
+            raise TrajectoryError(
+                f"point {k}: time_from_start.nanosec {p.time_from_start.nanosec} is not below 1e9"
+            )
+        points.append(
+            TrajectoryPoint(
+                p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
+                list(p.positions),
+                list(p.velocities),
+                list(p.accelerations),
+            )
+        )
     return points
 
 
@@ -97,9 +134,14 @@ def _check_publish_rate(publish_rate_hz: Any, rate_hz: Any) -> None:
     no newer snapshot to publish faster, and each tick takes the GIL from the control loop)."""
     if not isinstance(rate_hz, (int, float)) or isinstance(rate_hz, bool):
         return  # DriverConfig names it
-    if isinstance(publish_rate_hz, bool) or not isinstance(publish_rate_hz, (int, float)) \
-            or not 1.0 <= publish_rate_hz <= rate_hz:
-        raise ConfigError(f"publish_rate_hz: must lie in [1, rate_hz = {rate_hz:g}] Hz, got {publish_rate_hz!r}")
+    if (
+        isinstance(publish_rate_hz, bool)
+        or not isinstance(publish_rate_hz, (int, float))
+        or not 1.0 <= publish_rate_hz <= rate_hz
+    ):
+        raise ConfigError(
+            f"publish_rate_hz: must lie in [1, rate_hz = {rate_hz:g}] Hz, got {publish_rate_hz!r}"
+        )
 
 
 class LegDriverNode(ParameterNode):
@@ -116,10 +158,14 @@ class LegDriverNode(ParameterNode):
         self._assembler = load_config(values["assembler_config"] or None)
         config = driver_config({n: values[n] for n in DRIVER_PARAMETERS.names}, self._assembler)
         # simulate: this driver and the simulator's own process share the channel's ipc bus
-        bus = bus or can.Bus(interface=IPC_INTERFACE if values["simulate"] else config.interface,
-                             channel=config.channel)
+        bus = bus or can.Bus(
+            interface=IPC_INTERFACE if values["simulate"] else config.interface,
+            channel=config.channel,
+        )
         try:
-            if values["simulate"]:  # after the bus, so the driver hears the simulator's first status
+            if values[
+                "simulate"
+            ]:  # after the bus, so the driver hears the simulator's first status
                 self.sim = SimProcess(config.channel, self._assembler)
             self.driver = LegDriver(config, bus, owns_bus=True).start()
         except Exception:
@@ -128,7 +174,9 @@ class LegDriverNode(ParameterNode):
             bus.shutdown()
             raise
         self._validation_queue: queue.Queue[bytes | None] = queue.Queue(maxsize=VALIDATION_QUEUE)
-        self._validator = threading.Thread(target=self._validate_forever, name="trajectory-validation", daemon=True)
+        self._validator = threading.Thread(
+            target=self._validate_forever, name="trajectory-validation", daemon=True
+        )
         self._validator.start()
         self._last_feedback = 0.0
         self._last_setpoint = 0.0
@@ -142,15 +190,22 @@ class LegDriverNode(ParameterNode):
         # raw: rclpy's conversion of a message to Python holds the GIL throughout (a 1e5-point
         # one stalled the control loop 30+ ms), so the size is checked on the serialized bytes
         # and only a message that can be a valid trajectory is converted, off the executor
-        self.create_subscription(JointTrajectory, "~/trajectory", self._on_trajectory, STATE_QOS, raw=True)
+        self.create_subscription(
+            JointTrajectory, "~/trajectory", self._on_trajectory, STATE_QOS, raw=True
+        )
         self.create_service(Trigger, "~/execute", self._on_execute)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish)
-        self.get_logger().info(f"leg driver on {config.interface}:{config.channel} at {config.rate_hz:g} Hz; "
-                               f"{config.bus_load.describe()}" +
-                               (f"; simulator process {self.sim.pid} on {IPC_INTERFACE}:{config.channel}"
-                                if self.sim else ""))
+        self.get_logger().info(
+            f"leg driver on {config.interface}:{config.channel} at {config.rate_hz:g} Hz; "
+            f"{config.bus_load.describe()}"
+            + (
+                f"; simulator process {self.sim.pid} on {IPC_INTERFACE}:{config.channel}"
+                if self.sim
+                else ""
+            )
+        )
 
     # -- parameters --
 
@@ -165,8 +220,10 @@ class LegDriverNode(ParameterNode):
             NODE_PARAMETERS.check(merged)
             _check_publish_rate(merged["publish_rate_hz"], merged["rate_hz"])
             if merged["simulate"] and merged["interface"] != "virtual":
-                raise ConfigError(f"simulate: the simulated bus needs interface 'virtual', "
-                                  f"got {merged['interface']!r}")
+                raise ConfigError(
+                    f"simulate: the simulated bus needs interface 'virtual', "
+                    f"got {merged['interface']!r}"
+                )
             assembler = self._assembler or load_config(merged["assembler_config"] or None)
             config = driver_config({n: merged[n] for n in DRIVER_PARAMETERS.names}, assembler)
         except ConfigError as e:
@@ -185,33 +242,44 @@ class LegDriverNode(ParameterNode):
         """Hand the serialized message to the validation thread: the executor stays free for
         execute and stop. A message too large for trajectory_points_max points is rejected
         unread; at most VALIDATION_QUEUE wait, a further one is rejected at once."""
+        assert self.driver is not None  # set in __init__, before any callback exists
         limit = trajectory_bytes_max(self.driver.config.trajectory_points_max)
         if len(raw) > limit:
-            self.driver.reject(f"trajectory rejected: a {len(raw)}-byte message, more than {limit} bytes "
-                               f"(trajectory_points_max {self.driver.config.trajectory_points_max} points of "
-                               f"{NUM_LEGS} joints): not read")
+            self.driver.reject(
+                f"trajectory rejected: a {len(raw)}-byte message, more than {limit} bytes "
+                f"(trajectory_points_max {self.driver.config.trajectory_points_max} points of "
+                f"{NUM_LEGS} joints): not read"
+            )
             return
         try:
             self._validation_queue.put_nowait(raw)
         except queue.Full:
-            self.driver.reject(f"trajectory rejected: {VALIDATION_QUEUE} trajectories wait for validation; "
-                               f"send it again when they are answered")
+            self.driver.reject(
+                f"trajectory rejected: {VALIDATION_QUEUE} trajectories wait for validation; "
+                f"send it again when they are answered"
+            )
 
     def _validate_forever(self) -> None:
         # the executor's priority: validating holds the GIL in bursts, and a preempted
         # normal-priority holder would stall the control loop behind any busy process
+        assert self.driver is not None  # set in __init__, before any callback exists
         _at_executor_priority(self.driver.config.thread_priority)
         while (raw := self._validation_queue.get()) is not None:
             self._validate(raw)
 
     def _validate(self, raw: bytes) -> None:
+        assert self.driver is not None  # set in __init__, before any callback exists
         try:
             msg = deserialize_message(raw, JointTrajectory)
-            result = self.driver.submit(list(msg.joint_names), trajectory_points(msg, self.driver.config))
+            result = self.driver.submit(
+                list(msg.joint_names), trajectory_points(msg, self.driver.config)
+            )
         except TrajectoryError as e:
             result = self.driver.reject(f"trajectory rejected: {e}")
         except Exception as e:  # noqa: BLE001 - one message must never take the driver down
-            result = self.driver.reject(f"trajectory rejected: internal error while validating: {e!r}")
+            result = self.driver.reject(
+                f"trajectory rejected: internal error while validating: {e!r}"
+            )
         if result.ok:  # a rejection is a driver event (WARN), logged with the others: not twice
             self._log(Level.OK, result.message)
 
@@ -242,22 +310,33 @@ class LegDriverNode(ParameterNode):
     # -- publishing (decoupled from the control loop) --
 
     def _publish(self) -> None:
+        assert self.driver is not None  # set in __init__, before any callback exists
         snap = self.driver.snapshot()
         complete = np.all(np.isfinite(snap.positions)) and np.all(np.isfinite(snap.forces))
-        if snap.feedback_stamp > self._last_feedback and complete:  # never a stale or partial state
+        if (
+            snap.feedback_stamp > self._last_feedback and complete
+        ):  # never a stale or partial state
             self._last_feedback = snap.feedback_stamp
-            self._joint_pub.publish(self._joint_state(snap.feedback_stamp, snap.positions, snap.velocities,
-                                                      snap.forces))
+            self._joint_pub.publish(
+                self._joint_state(
+                    snap.feedback_stamp, snap.positions, snap.velocities, snap.forces
+                )
+            )
         if snap.setpoints is not None and snap.setpoint_stamp > self._last_setpoint:
             self._last_setpoint = snap.setpoint_stamp
-            self._setpoint_pub.publish(self._joint_state(snap.setpoint_stamp, snap.setpoints,
-                                                         snap.setpoint_velocities, None))
+            self._setpoint_pub.publish(
+                self._joint_state(
+                    snap.setpoint_stamp, snap.setpoints, snap.setpoint_velocities, None
+                )
+            )
         for seq, level, text in self.driver.events_since(self._event_seq):
             self._log(level, text)
             self._event_seq = seq
         now = time.monotonic()
-        if snap.revision != self._last_revision or now - self._last_diagnostics >= self.get_parameter(
-                "diagnostics_period").value:
+        if (
+            snap.revision != self._last_revision
+            or now - self._last_diagnostics >= self.get_parameter("diagnostics_period").value
+        ):
             self._last_revision, self._last_diagnostics = snap.revision, now
             self._status_pub.publish(self._status(snap))
             self._diag_pub.publish(self._diagnostics(snap))
@@ -273,38 +352,67 @@ class LegDriverNode(ParameterNode):
 
     def _status(self, snap: Snapshot) -> GoalStatusArray:
         msg = GoalStatusArray()
-        msg.status_list = [GoalStatus(goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=time_msg(g.stamp)),
-                                      status=int(g.state)) for g in snap.goals]
+        msg.status_list = [
+            GoalStatus(
+                goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=time_msg(g.stamp)),
+                status=int(g.state),
+            )
+            for g in snap.goals
+        ]
         return msg
 
     def _diagnostics(self, snap: Snapshot) -> DiagnosticArray:
         d = self.driver
+        assert d is not None  # set in __init__, before any callback exists
         hardware = f"{d.config.interface}:{d.config.channel}"
         timing = d.timing()
-        safety = DiagnosticStatus(level=bytes([int(snap.level)]), name="leg_driver: safety", message=snap.message,
-                                  hardware_id=hardware)
-        safety.values = [KeyValue(key="mode", value=snap.mode.value),
-                         KeyValue(key="latched", value=snap.latch.text if snap.latch else "")]
-        safety.values += [KeyValue(key=f"condition {k}", value=f"{c.level.name} {c.action.value}: {c.text}")
-                          for k, c in enumerate(snap.conditions)]
+        safety = DiagnosticStatus(
+            level=bytes([int(snap.level)]),
+            name="leg_driver: safety",
+            message=snap.message,
+            hardware_id=hardware,
+        )
+        safety.values = [
+            KeyValue(key="mode", value=snap.mode.value),
+            KeyValue(key="latched", value=snap.latch.text if snap.latch else ""),
+        ]
+        safety.values += [
+            KeyValue(key=f"condition {k}", value=f"{c.level.name} {c.action.value}: {c.text}")
+            for k, c in enumerate(snap.conditions)
+        ]
         rejected = snap.last_rejection
-        trajectory = DiagnosticStatus(level=bytes([int(Level.WARN if rejected else Level.OK)]),
-                                      name="leg_driver: trajectory", hardware_id=hardware,
-                                      message=rejected or ("loaded, waiting for execute" if snap.loaded else
-                                                           (snap.goals[-1].text if snap.goals else "none received")))
-        trajectory.values = [KeyValue(key=str(uuid.UUID(bytes=g.goal_id)), value=f"{g.state.name}: {g.text}")
-                             for g in snap.goals]
+        trajectory = DiagnosticStatus(
+            level=bytes([int(Level.WARN if rejected else Level.OK)]),
+            name="leg_driver: trajectory",
+            hardware_id=hardware,
+            message=rejected
+            or (
+                "loaded, waiting for execute"
+                if snap.loaded
+                else (snap.goals[-1].text if snap.goals else "none received")
+            ),
+        )
+        trajectory.values = [
+            KeyValue(key=str(uuid.UUID(bytes=g.goal_id)), value=f"{g.state.name}: {g.text}")
+            for g in snap.goals
+        ]
         load = d.bus_load
-        bus = DiagnosticStatus(level=bytes([int(Level.OK)]), name="leg_driver: can bus", hardware_id=hardware,
-                               message=load.describe())
-        bus.values = [KeyValue(key="bus_load_percent", value=f"{100 * load.load:.2f}"),
-                      KeyValue(key="frames_per_s_planned", value=f"{load.frames_per_s:.0f}"),
-                      KeyValue(key="kbit_per_s_planned", value=f"{load.bits_per_s / 1e3:.1f}"),
-                      KeyValue(key="max_rate_hz", value=f"{load.max_rate_hz:.1f}"),
-                      KeyValue(key="rate_hz_achieved", value=f"{timing.rate_hz:.2f}"),
-                      KeyValue(key="jitter_p50_ms", value=f"{1e3 * timing.jitter_p50:.3f}"),
-                      KeyValue(key="jitter_p99_ms", value=f"{1e3 * timing.jitter_p99:.3f}"),
-                      KeyValue(key="overruns", value=str(timing.overruns))]
+        bus = DiagnosticStatus(
+            level=bytes([int(Level.OK)]),
+            name="leg_driver: can bus",
+            hardware_id=hardware,
+            message=load.describe(),
+        )
+        bus.values = [
+            KeyValue(key="bus_load_percent", value=f"{100 * load.load:.2f}"),
+            KeyValue(key="frames_per_s_planned", value=f"{load.frames_per_s:.0f}"),
+            KeyValue(key="kbit_per_s_planned", value=f"{load.bits_per_s / 1e3:.1f}"),
+            KeyValue(key="max_rate_hz", value=f"{load.max_rate_hz:.1f}"),
+            KeyValue(key="rate_hz_achieved", value=f"{timing.rate_hz:.2f}"),
+            KeyValue(key="jitter_p50_ms", value=f"{1e3 * timing.jitter_p50:.3f}"),
+            KeyValue(key="jitter_p99_ms", value=f"{1e3 * timing.jitter_p99:.3f}"),
+            KeyValue(key="overruns", value=str(timing.overruns)),
+        ]
         bus.values += [KeyValue(key=k, value=str(v)) for k, v in sorted(snap.counters.items())]
         msg = DiagnosticArray(status=[safety, trajectory, bus])
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -332,10 +440,13 @@ def _make_node() -> LegDriverNode:
     control loop: a normal-priority thread preempted while holding the GIL would stall the
     control loop (and the in-process simulator) behind every busy process on the machine."""
     node = LegDriverNode()
+    assert node.driver is not None  # a node without a driver raises in __init__
     refused = _at_executor_priority(node.driver.config.thread_priority)
     if refused:
-        node.get_logger().warning(f"executor thread at normal scheduling ({refused}): expect control-loop jitter "
-                                  "when the machine is busy")
+        node.get_logger().warning(
+            f"executor thread at normal scheduling ({refused}): expect control-loop jitter "
+            "when the machine is busy"
+        )
     return node
 
 
@@ -344,7 +455,9 @@ def _at_executor_priority(priority: int) -> str | None:
     0); the reason if refused."""
     if priority > 0:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, priority - EXECUTOR_PRIORITY_DROP)))
+            os.sched_setscheduler(
+                0, os.SCHED_FIFO, os.sched_param(max(1, priority - EXECUTOR_PRIORITY_DROP))
+            )
         except (OSError, AttributeError) as e:
             return str(e)
     return None
@@ -354,8 +467,13 @@ def main(args: list[str] | None = None) -> int:
     # one thread: rclpy's multi-threaded executor contends for the GIL with the control
     # loop (tens of ms under load); the driver answers every request within a cycle or
     # two, enable within command_timeout
-    return run_node(_make_node, "leg_driver", args, threads=1,
-                    errors=(ProtocolError, can.CanError, ValueError, OSError))
+    return run_node(
+        _make_node,
+        "leg_driver",
+        args,
+        threads=1,
+        errors=(ProtocolError, can.CanError, ValueError, OSError),
+    )
 
 
 if __name__ == "__main__":

@@ -77,32 +77,107 @@ _OPT = OptOptions()
 
 #: The node's own parameters (ValidatedParameters declares assembler_config and payload.* first).
 PARAMETERS = Table(
-    Param("method", "string", "auto", "-", "plan_trajectory: naive, trust, or auto (naive first, the trust region "
-          "when naive is not valid, force-valid and behaved)", one_of(METHODS)),
-    Param("enforce_force_max", "bool", _OPT.enforce_force_max, "-",
-          "plan_pose: |leg force| <= f_max as an OPT constraint (a pose over f_max then fails)",
-          Rule("must be true or false", lambda v: isinstance(v, bool))),
-    Param("opt.starts", "int", 1, "-", "plan_pose: OPT starts (same-SP, reflected same-SP, SIK, random), the best "
-          "valid wins", integer("must be an integer >= 1", 1)),
-    Param("opt.max_iterations", "int", _OPT.max_iterations, "-", "plan_pose: IPOPT iterations over all refinement runs",
-          integer("must be an integer > 0", 1)),
-    Param("trust.eps_pos", "double", _TRUST.eps_pos, "m", "trust-region step bound on each plate's translation",
-          number("must be a finite number > 0 (m)", above=0)),
-    Param("trust.eps_rot", "double", _TRUST.eps_rot, "rad", "trust-region step bound on each plate's rotation",
-          number("must lie in (0, pi] (rad)", above=0, high=math.pi)),
-    Param("trust.lambda_force", "double", _TRUST.lambda_force, "-",
-          "weight of the force terms (lambda_pose = 1 - lambda_force)", number("must lie in (0, 1]", above=0, high=1)),
-    Param("trust.lambda_avg", "double", _TRUST.lambda_avg, "-", "weight of the average |force|",
-          number("must be a finite number >= 0", low=0)),
-    Param("trust.max_steps", "int", _TRUST.max_steps, "-", "step problems per trust-region attempt",
-          integer("must be an integer > 0", 1)),
-    Param("waypoint_spacing", "double", WAYPOINT_SPACING, "m", "largest leg motion between waypoints",
-          number("must be a finite number > 0 (m)", above=0)),
-    Param("measured_pose_timeout", "double", 0.5, "s", "a measured pose older than this is not the current one",
-          number("must be a finite number > 0 (s)", above=0)),
-    Param("diagnostics_period", "double", 1.0, "s", "between status reports (a change applies from the next tick)",
-          number(f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] (s)", low=TIMER_PERIOD_MIN,
-                 high=TIMER_PERIOD_MAX)),
+    Param(
+        "method",
+        "string",
+        "auto",
+        "-",
+        "plan_trajectory: naive, trust, or auto (naive first, the trust region "
+        "when naive is not valid, force-valid and behaved)",
+        one_of(METHODS),
+    ),
+    Param(
+        "enforce_force_max",
+        "bool",
+        _OPT.enforce_force_max,
+        "-",
+        "plan_pose: |leg force| <= f_max as an OPT constraint (a pose over f_max then fails)",
+        Rule("must be true or false", lambda v: isinstance(v, bool)),
+    ),
+    Param(
+        "opt.starts",
+        "int",
+        1,
+        "-",
+        "plan_pose: OPT starts (same-SP, reflected same-SP, SIK, random), the best valid wins",
+        integer("must be an integer >= 1", 1),
+    ),
+    Param(
+        "opt.max_iterations",
+        "int",
+        _OPT.max_iterations,
+        "-",
+        "plan_pose: IPOPT iterations over all refinement runs",
+        integer("must be an integer > 0", 1),
+    ),
+    Param(
+        "trust.eps_pos",
+        "double",
+        _TRUST.eps_pos,
+        "m",
+        "trust-region step bound on each plate's translation",
+        number("must be a finite number > 0 (m)", above=0),
+    ),
+    Param(
+        "trust.eps_rot",
+        "double",
+        _TRUST.eps_rot,
+        "rad",
+        "trust-region step bound on each plate's rotation",
+        number("must lie in (0, pi] (rad)", above=0, high=math.pi),
+    ),
+    Param(
+        "trust.lambda_force",
+        "double",
+        _TRUST.lambda_force,
+        "-",
+        "weight of the force terms (lambda_pose = 1 - lambda_force)",
+        number("must lie in (0, 1]", above=0, high=1),
+    ),
+    Param(
+        "trust.lambda_avg",
+        "double",
+        _TRUST.lambda_avg,
+        "-",
+        "weight of the average |force|",
+        number("must be a finite number >= 0", low=0),
+    ),
+    Param(
+        "trust.max_steps",
+        "int",
+        _TRUST.max_steps,
+        "-",
+        "step problems per trust-region attempt",
+        integer("must be an integer > 0", 1),
+    ),
+    Param(
+        "waypoint_spacing",
+        "double",
+        WAYPOINT_SPACING,
+        "m",
+        "largest leg motion between waypoints",
+        number("must be a finite number > 0 (m)", above=0),
+    ),
+    Param(
+        "measured_pose_timeout",
+        "double",
+        0.5,
+        "s",
+        "a measured pose older than this is not the current one",
+        number("must be a finite number > 0 (s)", above=0),
+    ),
+    Param(
+        "diagnostics_period",
+        "double",
+        1.0,
+        "s",
+        "between status reports (a change applies from the next tick)",
+        number(
+            f"must lie in [{TIMER_PERIOD_MIN:g}, {TIMER_PERIOD_MAX:g}] (s)",
+            low=TIMER_PERIOD_MIN,
+            high=TIMER_PERIOD_MAX,
+        ),
+    ),
 )
 
 PLAN_RGBA = (0.3, 0.5, 0.9, 0.6)  # planned plates: translucent blue
@@ -127,15 +202,25 @@ class PlannerSettings:
 def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> PlannerSettings:
     """Settings from parameter values; ConfigError naming the first bad parameter."""
     PARAMETERS.check(values)
-    trust = dataclasses.replace(_TRUST, eps_pos=float(values["trust.eps_pos"]), eps_rot=float(values["trust.eps_rot"]),
-                                lambda_force=float(values["trust.lambda_force"]),
-                                lambda_avg=float(values["trust.lambda_avg"]), max_steps=values["trust.max_steps"])
+    trust = dataclasses.replace(
+        _TRUST,
+        eps_pos=float(values["trust.eps_pos"]),
+        eps_rot=float(values["trust.eps_rot"]),
+        lambda_force=float(values["trust.lambda_force"]),
+        lambda_avg=float(values["trust.lambda_avg"]),
+        max_steps=values["trust.max_steps"],
+    )
     return PlannerSettings(
         config=config,
-        opt=dataclasses.replace(_OPT, enforce_force_max=values["enforce_force_max"],
-                                max_iterations=values["opt.max_iterations"]),
+        opt=dataclasses.replace(
+            _OPT,
+            enforce_force_max=values["enforce_force_max"],
+            max_iterations=values["opt.max_iterations"],
+        ),
         starts=values["opt.starts"],
-        plan=PlanSettings(method=values["method"], spacing=float(values["waypoint_spacing"]), trust=trust),
+        plan=PlanSettings(
+            method=values["method"], spacing=float(values["waypoint_spacing"]), trust=trust
+        ),
         measured_pose_timeout=float(values["measured_pose_timeout"]),
         diagnostics_period=float(values["diagnostics_period"]),
     )
@@ -160,40 +245,64 @@ class Outcome:
 
 
 class PlannerNode(ParameterNode):
-    """The planner node; keyword arguments go to rclpy's Node (context, parameter_overrides, ...)."""
+    """The planner node.
 
-    def __init__(self, **node_kwargs):
+    Keyword arguments go to rclpy's Node (context, parameter_overrides, ...).
+    """
+
+    def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("planner", **node_kwargs)
-        self.params: ValidatedParameters[PlannerSettings] = ValidatedParameters(self, PARAMETERS, planner_settings)
+        self.params: ValidatedParameters[PlannerSettings] = ValidatedParameters(
+            self, PARAMETERS, planner_settings
+        )
         self._busy = threading.Lock()
-        self._running: tuple[str, float] | None = None  # (service, monotonic start) of the solve in progress
+        # (service, monotonic start) of the solve in progress
+        self._running: tuple[str, float] | None = None
         self._measured: tuple[np.ndarray, float] | None = None  # (plates, monotonic receive time)
         self._stats_lock = threading.Lock()
         self._counts = {"served": 0, "failed": 0, "rejected_busy": 0}
         self._last_result = "none"
         self._plates_pub = self.create_publisher(PoseArray, "~/plates", LATCHED_QOS)
-        self._joint_trajectory_pub = self.create_publisher(JointTrajectory, "~/joint_trajectory", LATCHED_QOS)
-        self._plate_trajectory_pub = self.create_publisher(MultiDOFJointTrajectory, "~/plate_trajectory", LATCHED_QOS)
+        self._joint_trajectory_pub = self.create_publisher(
+            JointTrajectory, "~/joint_trajectory", LATCHED_QOS
+        )
+        self._plate_trajectory_pub = self.create_publisher(
+            MultiDOFJointTrajectory, "~/plate_trajectory", LATCHED_QOS
+        )
         self._markers_pub = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         plans = ReentrantCallbackGroup()  # a request during a solve must run, to be told "busy"
         self.create_service(GetPlan, "~/plan_pose", self._on_plan_pose, callback_group=plans)
-        self.create_service(GetPlan, "~/plan_trajectory", self._on_plan_trajectory, callback_group=plans)
+        self.create_service(
+            GetPlan, "~/plan_trajectory", self._on_plan_trajectory, callback_group=plans
+        )
         # The 50 Hz measured plates on a node of their own, spun by its own single-threaded
         # executor: on the multi-threaded one the solves need, rclpy's wait loop spins a core
         # at that rate (ros2/rclpy#1223). Same namespace; global remappings do not reach it.
-        self._listener = Node(f"{self.get_name()}_measured_pose", namespace=self.get_namespace(),
-                              context=self.context, use_global_arguments=False)
-        self._measured_sub = self._listener.create_subscription(PoseArray, "state/plates", self._on_measured,
-                                                                STATE_QOS)
+        self._listener = Node(
+            f"{self.get_name()}_measured_pose",
+            namespace=self.get_namespace(),
+            context=self.context,
+            use_global_arguments=False,
+        )
+        self._measured_sub = self._listener.create_subscription(
+            PoseArray, "state/plates", self._on_measured, STATE_QOS
+        )
         listener_executor = SingleThreadedExecutor(context=self.context)
         listener_executor.add_node(self._listener)
-        self._listener_spinner = BackgroundSpinner(listener_executor, "planner-measured-pose").start()
-        self._timer = self.create_timer(self.params.settings.diagnostics_period, self._publish_status,
-                                        callback_group=MutuallyExclusiveCallbackGroup())
-        self.get_logger().info(f"ready: {self.params.robot.num_sps} SPs, method "
-                               f"{self.params.settings.plan.method}, measured plates from "
-                               f"{self._measured_sub.topic_name}")
+        self._listener_spinner = BackgroundSpinner(
+            listener_executor, "planner-measured-pose"
+        ).start()
+        self._timer = self.create_timer(
+            self.params.settings.diagnostics_period,
+            self._publish_status,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        self.get_logger().info(
+            f"ready: {self.params.robot.num_sps} SPs, method "
+            f"{self.params.settings.plan.method}, measured plates from "
+            f"{self._measured_sub.topic_name}"
+        )
 
     def destroy_node(self) -> None:
         self._listener_spinner.stop()
@@ -204,7 +313,9 @@ class PlannerNode(ParameterNode):
 
     def _on_measured(self, msg: PoseArray) -> None:
         try:
-            plates = pose_array_to_plates(msg, self.params.robot.num_sps, self._measured_sub.topic_name)
+            plates = pose_array_to_plates(
+                msg, self.params.robot.num_sps, self._measured_sub.topic_name
+            )
         except ConversionError as e:
             self.get_logger().warning(f"measured pose ignored: {e}", throttle_duration_sec=1.0)
             return
@@ -213,21 +324,29 @@ class PlannerNode(ParameterNode):
     def _measured_start(self, settings: PlannerSettings) -> np.ndarray:
         latest, topic = self._measured, self._measured_sub.topic_name
         if latest is None:
-            raise RequestFailed(f"start: an empty header.frame_id asks for the current measured pose, "
-                                f"but none has arrived on {topic}")
+            raise RequestFailed(
+                f"start: an empty header.frame_id asks for the current measured pose, "
+                f"but none has arrived on {topic}"
+            )
         age = time.monotonic() - latest[1]
         if age > settings.measured_pose_timeout:
-            raise RequestFailed(f"start: the latest measured pose on {topic} is {age:.2f} s old "
-                                f"(measured_pose_timeout {settings.measured_pose_timeout:g} s)")
+            raise RequestFailed(
+                f"start: the latest measured pose on {topic} is {age:.2f} s old "
+                f"(measured_pose_timeout {settings.measured_pose_timeout:g} s)"
+            )
         return latest[0]
 
     # -- services --
 
-    def _on_plan_pose(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+    def _on_plan_pose(
+        self, request: GetPlan.Request, response: GetPlan.Response
+    ) -> GetPlan.Response:
         response.plan = self._serve("plan_pose", lambda s: self._plan_pose(s, request))
         return response
 
-    def _on_plan_trajectory(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+    def _on_plan_trajectory(
+        self, request: GetPlan.Request, response: GetPlan.Response
+    ) -> GetPlan.Response:
         response.plan = self._serve("plan_trajectory", lambda s: self._plan_trajectory(s, request))
         return response
 
@@ -235,8 +354,17 @@ class PlannerNode(ParameterNode):
         """Run one request if no other is running; report it; the Path to answer with."""
         if not self._busy.acquire(blocking=False):
             running = self._running[0] if self._running else "another request"
-            self._report(service, "rejected_busy", Outcome(Path(), DiagnosticStatus.ERROR,
-                         f"busy: {running} is running (one plan at a time); ask again when it has finished", {}))
+            self._report(
+                service,
+                "rejected_busy",
+                Outcome(
+                    Path(),
+                    DiagnosticStatus.ERROR,
+                    f"busy: {running} is running (one plan at a time); "
+                    "ask again when it has finished",
+                    {},
+                ),
+            )
             return Path()
         try:
             self._running = (service, time.monotonic())
@@ -245,11 +373,17 @@ class PlannerNode(ParameterNode):
                 outcome = work(self.params.settings)
             except RequestFailed as e:
                 outcome = Outcome(Path(), DiagnosticStatus.ERROR, str(e), e.values)
-            except ValueError as e:  # malformed message (ConversionError) or the core refusing its input
+            except (
+                ValueError
+            ) as e:  # malformed message (ConversionError) or the core refusing its input
                 outcome = Outcome(Path(), DiagnosticStatus.ERROR, str(e), {})
-            except Exception as e:  # a bug must not take the node down: answer, log the traceback, keep serving
+            except (
+                Exception
+            ) as e:  # a bug must not take the node down: answer, log the traceback, keep serving
                 self.get_logger().error(traceback.format_exc())
-                outcome = Outcome(Path(), DiagnosticStatus.ERROR, f"internal error: {type(e).__name__}: {e}", {})
+                outcome = Outcome(
+                    Path(), DiagnosticStatus.ERROR, f"internal error: {type(e).__name__}: {e}", {}
+                )
         finally:
             self._running = None
             self._busy.release()
@@ -260,22 +394,44 @@ class PlannerNode(ParameterNode):
     def _plan_pose(self, settings: PlannerSettings, request: GetPlan.Request) -> Outcome:
         goal = transform_to_taa(pose_stamped_to_transform(request.goal, "goal"))
         config = settings.config
-        result = multistart.solve(config, multistart.PoseRequest(goal, starts=settings.starts, options=settings.opt))
-        values = {"status": result.status.value, "start": result.start, "max_force_N": f"{result.max_force:.3f}",
-                  "force_max_N": f"{config.force_max:.3f}", "iterations": result.iterations,
-                  "solve_time_s": f"{result.solve_time:.4f}", "goal_taa": np.round(goal, 6).tolist()}
+        result = multistart.solve(
+            config, multistart.PoseRequest(goal, starts=settings.starts, options=settings.opt)
+        )
+        values = {
+            "status": result.status.value,
+            "start": result.start,
+            "max_force_N": f"{result.max_force:.3f}",
+            "force_max_N": f"{config.force_max:.3f}",
+            "iterations": result.iterations,
+            "solve_time_s": f"{result.solve_time:.4f}",
+            "goal_taa": np.round(goal, 6).tolist(),
+        }
         over = result.status is OptStatus.OVER_FORCE_MAX
-        if not (result.status is OptStatus.OPTIMAL or (over and not settings.opt.enforce_force_max)):
-            raise RequestFailed(f"goal: {result.status.value}" + (f" ({', '.join(result.binding)})"
-                                                                  if result.binding else ""), values)
+        if not (
+            result.status is OptStatus.OPTIMAL or (over and not settings.opt.enforce_force_max)
+        ):
+            raise RequestFailed(
+                f"goal: {result.status.value}"
+                + (f" ({', '.join(result.binding)})" if result.binding else ""),
+                values,
+            )
         stamp = self.get_clock().now().to_msg()
         plates = result.report.T_base_plate
         self._plates_pub.publish(plates_to_pose_array(plates, stamp))
-        self._markers_pub.publish(markers_msg(config, plates, result.report.leg_forces, stamp, "plan", PLAN_RGBA))
-        message = (f"{result.status.value}: max |force| {result.max_force:.1f} N (f_max {config.force_max:.1f} N), "
-                   f"{1e3 * result.solve_time:.0f} ms")
-        return Outcome(path_msg(plates[-1:], stamp), DiagnosticStatus.WARN if over else DiagnosticStatus.OK,
-                       message, values)
+        self._markers_pub.publish(
+            markers_msg(config, plates, result.report.leg_forces, stamp, "plan", PLAN_RGBA)
+        )
+        message = (
+            f"{result.status.value}: max |force| {result.max_force:.1f} N "
+            f"(f_max {config.force_max:.1f} N), "
+            f"{1e3 * result.solve_time:.0f} ms"
+        )
+        return Outcome(
+            path_msg(plates[-1:], stamp),
+            DiagnosticStatus.WARN if over else DiagnosticStatus.OK,
+            message,
+            values,
+        )
 
     def _plan_trajectory(self, settings: PlannerSettings, request: GetPlan.Request) -> Outcome:
         goal = transform_to_taa(pose_stamped_to_transform(request.goal, "goal"))
@@ -286,25 +442,41 @@ class PlannerNode(ParameterNode):
             start_text = str(np.round(start, 6).tolist())
         config = settings.config
         result = plan(config, goal, start, settings.plan)
-        values = {"status": result.status.value, "method": result.method, "start": start_text,
-                  "goal_taa": np.round(goal, 6).tolist(), "planning_time_s": f"{result.planning_time:.3f}",
-                  "trust_iterations": result.trust_iterations}
+        values = {
+            "status": result.status.value,
+            "method": result.method,
+            "start": start_text,
+            "goal_taa": np.round(goal, 6).tolist(),
+            "planning_time_s": f"{result.planning_time:.3f}",
+            "trust_iterations": result.trust_iterations,
+        }
         if result.status is not PlanStatus.OK:
             raise RequestFailed(f"{result.status.value}: {result.reason}", values)
         arrays = joint_trajectory(result)
-        m = result.metrics
-        values.update(waypoints=len(arrays.times), duration_s=f"{arrays.times[-1]:.3f}",
-                      max_force_N=f"{m.max_force:.3f}", max_force_ends_N=f"{m.max_force_ends:.3f}",
-                      behaved=m.behaved, force_valid=m.force_valid, energy_J=f"{m.energy:.3f}")
+        path, m = result.path, result.metrics
+        assert path is not None and m is not None  # an OK plan carries both
+        values.update(
+            waypoints=len(arrays.times),
+            duration_s=f"{arrays.times[-1]:.3f}",
+            max_force_N=f"{m.max_force:.3f}",
+            max_force_ends_N=f"{m.max_force_ends:.3f}",
+            behaved=m.behaved,
+            force_valid=m.force_valid,
+            energy_J=f"{m.energy:.3f}",
+        )
         stamp = self.get_clock().now().to_msg()
-        plates = result.path.plates
+        plates = path.plates
         self._plates_pub.publish(plates_to_pose_array(plates[-1], stamp))
-        self._markers_pub.publish(markers_msg(config, plates[-1], result.path.reports[-1].leg_forces, stamp, "plan",
-                                              PLAN_RGBA))
+        self._markers_pub.publish(
+            markers_msg(config, plates[-1], path.reports[-1].leg_forces, stamp, "plan", PLAN_RGBA)
+        )
         self._joint_trajectory_pub.publish(joint_trajectory_msg(arrays))
         self._plate_trajectory_pub.publish(plate_trajectory_msg(plates, arrays.times))
-        message = (f"{result.method}: {result.reason}, {arrays.times[-1]:.1f} s, max |force| {m.max_force:.1f} N, "
-                   f"planned in {result.planning_time:.2f} s")
+        message = (
+            f"{result.method}: {result.reason}, {arrays.times[-1]:.1f} s, "
+            f"max |force| {m.max_force:.1f} N, "
+            f"planned in {result.planning_time:.2f} s"
+        )
         level = DiagnosticStatus.OK if m.force_valid and m.behaved else DiagnosticStatus.WARN
         return Outcome(path_msg(plates[:, -1], stamp), level, message, values)
 
@@ -323,21 +495,36 @@ class PlannerNode(ParameterNode):
             logger.warning(text)
         else:
             logger.error(text)
-        status = diagnostic_status(outcome.level, f"{self.get_name()}: {service}", outcome.message, outcome.values)
+        status = diagnostic_status(
+            outcome.level, f"{self.get_name()}: {service}", outcome.message, outcome.values
+        )
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), status))
 
     def _publish_status(self) -> None:
         settings = self.params.settings
         period_ns = int(settings.diagnostics_period * 1e9)
-        if self._timer.timer_period_ns != period_ns:  # a new diagnostics_period applies from the next tick
+        if (
+            self._timer.timer_period_ns != period_ns
+        ):  # a new diagnostics_period applies from the next tick
             self._timer.timer_period_ns = period_ns
         running, measured = self._running, self._measured
-        message = "idle" if running is None else f"busy: {running[0]} for {time.monotonic() - running[1]:.1f} s"
+        message = (
+            "idle"
+            if running is None
+            else f"busy: {running[0]} for {time.monotonic() - running[1]:.1f} s"
+        )
         with self._stats_lock:
             values = {**self._counts, "last_result": self._last_result}
-        values.update(method=settings.plan.method, payload_mass_kg=settings.config.payload_mass,
-                      measured_pose_age_s="none" if measured is None else f"{time.monotonic() - measured[1]:.3f}")
-        status = diagnostic_status(DiagnosticStatus.OK, f"{self.get_name()}: status", message, values)
+        values.update(
+            method=settings.plan.method,
+            payload_mass_kg=settings.config.payload_mass,
+            measured_pose_age_s="none"
+            if measured is None
+            else f"{time.monotonic() - measured[1]:.3f}",
+        )
+        status = diagnostic_status(
+            DiagnosticStatus.OK, f"{self.get_name()}: status", message, values
+        )
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), status))
 
 

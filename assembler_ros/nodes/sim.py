@@ -13,6 +13,7 @@ injections, which take effect when set at run time:
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import can
 import numpy as np
@@ -25,35 +26,124 @@ from assembler_ros.nodes.common import run_node
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
 from assembler_ros.sim.simulator import SimConfig, Simulator
 
-_LEG_INDICES = Rule(f"leg indices lie in 0..{NUM_LEGS - 1}", lambda v: all(0 <= k < NUM_LEGS for k in (v or [])))
-_PER_LEG = Rule(f"expected {NUM_LEGS} values or none", lambda v: not v or len(v) == NUM_LEGS, form="{name}: {text}")
+_LEG_INDICES = Rule(
+    f"leg indices lie in 0..{NUM_LEGS - 1}", lambda v: all(0 <= k < NUM_LEGS for k in (v or []))
+)
+_PER_LEG = Rule(
+    f"expected {NUM_LEGS} values or none",
+    lambda v: not v or len(v) == NUM_LEGS,
+    form="{name}: {text}",
+)
 
 #: The node's parameters: SimConfig's fields and the bus, fixed at start (read_only); the
 #: fault injections, applied when set.
 PARAMETERS = Table(
-    Param("interface", "string", "virtual", "-", "python-can interface of the bus shared with the driver (ipc, "
-          "or socketcan with a vcan channel)", read_only=True),
+    Param(
+        "interface",
+        "string",
+        "virtual",
+        "-",
+        "python-can interface of the bus shared with the driver (ipc, "
+        "or socketcan with a vcan channel)",
+        read_only=True,
+    ),
     Param("channel", "string", "assembler", "-", "python-can channel", read_only=True),
     ASSEMBLER_CONFIG,
-    Param("velocity_max", "double", SimConfig.velocity_max, "m/s", "actuator speed limit (finite, > 0; meant to be "
-          "at least the driver's 0.025 so it can follow)", read_only=True),
-    Param("acceleration_max", "double", SimConfig.acceleration_max, "m/s^2", "actuator acceleration limit (finite, "
-          "> 0), also the quick-stop deceleration", read_only=True),
-    Param("force_noise_std", "double", SimConfig.force_noise_std, "N", "standard deviation of each reading's noise "
-          "(finite, >= 0)", read_only=True),
-    Param("force_offsets", "double[24]", None, "N", "fixed per-leg load-cell offset; unset: zeros", _PER_LEG,
-          read_only=True),
-    Param("heartbeat_timeout", "double", SimConfig.heartbeat_timeout, "s", "no valid heartbeat for this long: "
-          "quick stop (finite, > 0)", read_only=True),
-    Param("initial_lengths", "double[24]", None, "m", "start lengths; unset: the rest pose", _PER_LEG, read_only=True),
-    Param("seed", "int", SimConfig.seed, "-", "seed of the noise and drop generator", read_only=True),
-    Param("silenced_feedback", "int[]", None, "-", "legs whose ActuatorFeedback frame is not sent", _LEG_INDICES),
-    Param("silenced_load_cells", "int[]", None, "-", "legs whose LoadCell frame is not sent", _LEG_INDICES),
-    Param("stuck_legs", "int[]", None, "-", "actuators stopped dead, whatever they are told", _LEG_INDICES),
-    Param("spiked_legs", "int[]", None, "-", "load cells whose readings get spike_force added", _LEG_INDICES),
+    Param(
+        "velocity_max",
+        "double",
+        SimConfig.velocity_max,
+        "m/s",
+        "actuator speed limit (finite, > 0; meant to be "
+        "at least the driver's 0.025 so it can follow)",
+        read_only=True,
+    ),
+    Param(
+        "acceleration_max",
+        "double",
+        SimConfig.acceleration_max,
+        "m/s^2",
+        "actuator acceleration limit (finite, > 0), also the quick-stop deceleration",
+        read_only=True,
+    ),
+    Param(
+        "force_noise_std",
+        "double",
+        SimConfig.force_noise_std,
+        "N",
+        "standard deviation of each reading's noise (finite, >= 0)",
+        read_only=True,
+    ),
+    Param(
+        "force_offsets",
+        "double[24]",
+        None,
+        "N",
+        "fixed per-leg load-cell offset; unset: zeros",
+        _PER_LEG,
+        read_only=True,
+    ),
+    Param(
+        "heartbeat_timeout",
+        "double",
+        SimConfig.heartbeat_timeout,
+        "s",
+        "no valid heartbeat for this long: quick stop (finite, > 0)",
+        read_only=True,
+    ),
+    Param(
+        "initial_lengths",
+        "double[24]",
+        None,
+        "m",
+        "start lengths; unset: the rest pose",
+        _PER_LEG,
+        read_only=True,
+    ),
+    Param(
+        "seed", "int", SimConfig.seed, "-", "seed of the noise and drop generator", read_only=True
+    ),
+    Param(
+        "silenced_feedback",
+        "int[]",
+        None,
+        "-",
+        "legs whose ActuatorFeedback frame is not sent",
+        _LEG_INDICES,
+    ),
+    Param(
+        "silenced_load_cells",
+        "int[]",
+        None,
+        "-",
+        "legs whose LoadCell frame is not sent",
+        _LEG_INDICES,
+    ),
+    Param(
+        "stuck_legs",
+        "int[]",
+        None,
+        "-",
+        "actuators stopped dead, whatever they are told",
+        _LEG_INDICES,
+    ),
+    Param(
+        "spiked_legs",
+        "int[]",
+        None,
+        "-",
+        "load cells whose readings get spike_force added",
+        _LEG_INDICES,
+    ),
     Param("spike_force", "double", 0.0, "N", "added to the spiked_legs' readings"),
-    Param("drop_rate", "double", 0.0, "-", "probability of dropping each frame the devices send or receive",
-          number("must lie in [0, 1]", low=0, high=1, form="{name} {text}, got {value!r}")),
+    Param(
+        "drop_rate",
+        "double",
+        0.0,
+        "-",
+        "probability of dropping each frame the devices send or receive",
+        number("must lie in [0, 1]", low=0, high=1, form="{name} {text}, got {value!r}"),
+    ),
 )
 _FAULTS = tuple(p.name for p in PARAMETERS if not p.read_only)
 
@@ -61,24 +151,34 @@ _FAULTS = tuple(p.name for p in PARAMETERS if not p.read_only)
 class SimNode(ParameterNode):
     """Owns a :class:`Simulator` on the bus its parameters name."""
 
-    def __init__(self, **node_kwargs):
+    def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("assembler_sim", **node_kwargs)
         self.sim: Simulator | None = None
         self.add_on_set_parameters_callback(self._on_set)
         v = self.declare_table(PARAMETERS)
         assembler = load_config(v["assembler_config"] or None)
-        config = SimConfig(v["velocity_max"], v["acceleration_max"], v["force_noise_std"],
-                           np.array(v["force_offsets"]) if v["force_offsets"] else None, v["heartbeat_timeout"],
-                           np.array(v["initial_lengths"]) if v["initial_lengths"] else None, v["seed"])
+        config = SimConfig(
+            v["velocity_max"],
+            v["acceleration_max"],
+            v["force_noise_std"],
+            np.array(v["force_offsets"]) if v["force_offsets"] else None,
+            v["heartbeat_timeout"],
+            np.array(v["initial_lengths"]) if v["initial_lengths"] else None,
+            v["seed"],
+        )
         self.sim = Simulator.open(v["interface"], v["channel"], assembler, config).start()
         self._apply({n: v[n] for n in _FAULTS})
-        self.get_logger().info(f"simulating 24 actuators and load cells on {v['interface']}:{v['channel']}")
+        self.get_logger().info(
+            f"simulating 24 actuators and load cells on {v['interface']}:{v['channel']}"
+        )
 
     def _on_set(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
         fixed = PARAMETERS.restart_only(changes) if self.sim is not None else []
         if fixed:
-            return SetParametersResult(successful=False, reason=f"{fixed[0]}: fixed at start, restart the node")
+            return SetParametersResult(
+                successful=False, reason=f"{fixed[0]}: fixed at start, restart the node"
+            )
         try:
             PARAMETERS.check(changes)
         except ConfigError as e:
@@ -88,20 +188,25 @@ class SimNode(ParameterNode):
         return SetParametersResult(successful=True)
 
     def _apply(self, faults: dict) -> None:
+        sim = self.sim
+        assert sim is not None  # called once the simulator runs
         everyone = range(NUM_LEGS)
-        for name, inject in (("silenced_feedback", self.sim.silence_feedback),
-                             ("silenced_load_cells", self.sim.silence_load_cells), ("stuck_legs", self.sim.stick)):
+        for name, inject in (
+            ("silenced_feedback", sim.silence_feedback),
+            ("silenced_load_cells", sim.silence_load_cells),
+            ("stuck_legs", sim.stick),
+        ):
             if name in faults:
                 legs = set(faults[name] or [])
                 inject([k for k in everyone if k not in legs], False)
                 inject(sorted(legs), True)
         if "spiked_legs" in faults or "spike_force" in faults:
-            legs = faults.get("spiked_legs", self.parameter_value("spiked_legs")) or []
+            spiked = faults.get("spiked_legs", self.parameter_value("spiked_legs")) or []
             force = faults.get("spike_force", self.parameter_value("spike_force"))
-            self.sim.spike_load_cell(list(everyone), 0.0)
-            self.sim.spike_load_cell(list(legs), force)
+            sim.spike_load_cell(list(everyone), 0.0)
+            sim.spike_load_cell(list(spiked), force)
         if "drop_rate" in faults:
-            self.sim.set_drop_rate(faults["drop_rate"])
+            sim.set_drop_rate(faults["drop_rate"])
 
     def shutdown(self) -> None:
         if self.sim is not None:

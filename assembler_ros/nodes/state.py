@@ -15,7 +15,8 @@ load cells. Interfaces (relative names, node ``state``):
   force_warn / force_error), on every level change and every diagnostics_period.
 
 A message whose pose cannot be computed publishes no pose: the last one is never sent
-again as current. ``python -m assembler_ros.nodes.state --ros-args --params-file config/state.yaml``.
+again as current. Run:
+``python -m assembler_ros.nodes.state --ros-args --params-file config/state.yaml``.
 """
 
 from __future__ import annotations
@@ -53,11 +54,31 @@ from assembler_ros.nodes.parameters import ParameterNode, ValidatedParameters
 _POSITIVE = number("must be a finite number > 0", above=0)
 #: The node's own parameters (ValidatedParameters declares assembler_config and payload.* first).
 PARAMETERS = Table(
-    Param("force_warn", "double", 25.0, "N", "max |measured - model| above this is WARN; below force_error",
-          _POSITIVE),
+    Param(
+        "force_warn",
+        "double",
+        25.0,
+        "N",
+        "max |measured - model| above this is WARN; below force_error",
+        _POSITIVE,
+    ),
     Param("force_error", "double", 75.0, "N", "and above this ERROR", _POSITIVE),
-    Param("diagnostics_period", "double", 1.0, "s", "between /diagnostics reports when no level changes", _POSITIVE),
-    Param("markers_period", "double", 0.1, "s", "at least this between marker publications", _POSITIVE),
+    Param(
+        "diagnostics_period",
+        "double",
+        1.0,
+        "s",
+        "between /diagnostics reports when no level changes",
+        _POSITIVE,
+    ),
+    Param(
+        "markers_period",
+        "double",
+        0.1,
+        "s",
+        "at least this between marker publications",
+        _POSITIVE,
+    ),
 )
 
 MEASURED_RGBA = (0.7, 0.7, 0.7, 0.9)  # measured plates: grey
@@ -79,26 +100,43 @@ def state_settings(values: dict[str, Any], config: AssemblerConfig) -> StateSett
     """Settings from parameter values; ConfigError naming the first bad parameter."""
     PARAMETERS.check(values)
     if not values["force_warn"] < values["force_error"]:
-        raise ConfigError(f"force_warn: must be below force_error ({values['force_error']!r}), "
-                          f"got {values['force_warn']!r}")
-    return StateSettings(config, force_warn=float(values["force_warn"]), force_error=float(values["force_error"]),
-                         diagnostics_period=float(values["diagnostics_period"]),
-                         markers_period=float(values["markers_period"]))
+        raise ConfigError(
+            f"force_warn: must be below force_error ({values['force_error']!r}), "
+            f"got {values['force_warn']!r}"
+        )
+    return StateSettings(
+        config,
+        force_warn=float(values["force_warn"]),
+        force_error=float(values["force_error"]),
+        diagnostics_period=float(values["diagnostics_period"]),
+        markers_period=float(values["markers_period"]),
+    )
 
 
-def force_check(measured: np.ndarray, model: np.ndarray, names: list[str], settings: StateSettings
-                ) -> tuple[bytes, str, dict[str, Any]]:
+def force_check(
+    measured: np.ndarray, model: np.ndarray, names: list[str], settings: StateSettings
+) -> tuple[bytes, str, dict[str, Any]]:
     """(level, message, values) of measured (load cells) against model leg forces, (M,) N each."""
     diff = measured - model
     worst = int(np.argmax(np.abs(diff)))
     peak, rms = float(abs(diff[worst])), float(np.sqrt(np.mean(diff**2)))
-    level = (DiagnosticStatus.OK if peak <= settings.force_warn else
-             DiagnosticStatus.WARN if peak <= settings.force_error else DiagnosticStatus.ERROR)
+    level = (
+        DiagnosticStatus.OK
+        if peak <= settings.force_warn
+        else DiagnosticStatus.WARN
+        if peak <= settings.force_error
+        else DiagnosticStatus.ERROR
+    )
     message = f"max |measured - model| {peak:.2f} N at {names[worst]}, RMS {rms:.2f} N"
-    values = {"max_difference_N": f"{peak:.6f}", "rms_difference_N": f"{rms:.6f}", "worst_joint": names[worst],
-              "max_abs_measured_N": f"{np.max(np.abs(measured)):.3f}",
-              "max_abs_model_N": f"{np.max(np.abs(model)):.3f}",
-              "force_warn_N": settings.force_warn, "force_error_N": settings.force_error}
+    values = {
+        "max_difference_N": f"{peak:.6f}",
+        "rms_difference_N": f"{rms:.6f}",
+        "worst_joint": names[worst],
+        "max_abs_measured_N": f"{np.max(np.abs(measured)):.3f}",
+        "max_abs_model_N": f"{np.max(np.abs(model)):.3f}",
+        "force_warn_N": settings.force_warn,
+        "force_error_N": settings.force_error,
+    }
     return level, message, values
 
 
@@ -114,12 +152,15 @@ class _NoSolution(ValueError):
 class StateNode(ParameterNode):
     """The state node; keyword arguments go to rclpy's Node (context, parameter_overrides, ...)."""
 
-    def __init__(self, **node_kwargs):
+    def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("state", **node_kwargs)
-        self.params: ValidatedParameters[StateSettings] = ValidatedParameters(self, PARAMETERS, state_settings)
+        self.params: ValidatedParameters[StateSettings] = ValidatedParameters(
+            self, PARAMETERS, state_settings
+        )
         robot = self.params.robot
         self._names = joint_names(robot.num_sps)
-        self._rel = np.array([sp.T_bottom_top_rest for sp in robot.sps])  # FK warm start: the last solution
+        # FK warm start: the last solution
+        self._rel = np.array([sp.T_bottom_top_rest for sp in robot.sps])
         self._fk_times: collections.deque[float] = collections.deque(maxlen=FK_WINDOW)
         self._latencies: collections.deque[float] = collections.deque(maxlen=FK_WINDOW)
         self._counts = {"poses": 0, "rejected": 0, "fk_failures": 0}
@@ -133,21 +174,23 @@ class StateNode(ParameterNode):
         self._markers_pub = self.create_publisher(MarkerArray, "~/markers", STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         # One group: messages are solved in order, each warm-started from the one before.
-        self._sub = self.create_subscription(JointState, "joint_states", self._on_joint_state, STATE_QOS,
-                                             callback_group=MutuallyExclusiveCallbackGroup())
+        self._sub = self.create_subscription(
+            JointState,
+            "joint_states",
+            self._on_joint_state,  # type: ignore[arg-type]  # rclpy also takes (msg, info)
+            STATE_QOS,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
         self.get_logger().info(f"FK of {robot.num_sps} SPs from {self._sub.topic_name}")
 
     @property
-    def fk_times(self) -> list[float]:
-        """s, FK time (all SPs, chain composed) of up to the last FK_WINDOW solved messages."""
-        return list(self._fk_times)
-
-    @property
     def latencies(self) -> list[float]:
-        """s, JointState received (rmw timestamp) to its plates published, of up to the last FK_WINDOW poses."""
+        """s, JointState received (rmw timestamp) to plates published, up to the last FK_WINDOW."""
         return list(self._latencies)
 
-    def _on_joint_state(self, msg: JointState, info: dict[str, int]) -> None:  # info: rclpy's MessageInfo
+    def _on_joint_state(
+        self, msg: JointState, info: dict[str, int]
+    ) -> None:  # info: rclpy's MessageInfo
         settings = self.params.settings
         stamp: Time = msg.header.stamp
         t0 = time.perf_counter()
@@ -157,9 +200,17 @@ class StateNode(ParameterNode):
             rel = self._solve(settings.config, lengths)
         except ValueError as e:  # ConversionError, non-positive lengths or no FK solution
             self._counts["fk_failures" if isinstance(e, _NoSolution) else "rejected"] += 1
-            self.get_logger().error(f"joint_states: {e}; no pose published", throttle_duration_sec=1.0)
-            self._diagnose(diagnostic_status(DiagnosticStatus.ERROR, self._fk_name, f"no pose: {e}",
-                                             {**self._counts, "joint_state_stamp": _stamp_text(stamp)}))
+            self.get_logger().error(
+                f"joint_states: {e}; no pose published", throttle_duration_sec=1.0
+            )
+            self._diagnose(
+                diagnostic_status(
+                    DiagnosticStatus.ERROR,
+                    self._fk_name,
+                    f"no pose: {e}",
+                    {**self._counts, "joint_state_stamp": _stamp_text(stamp)},
+                )
+            )
             return
         plates = compose(rel)
         self._fk_times.append(time.perf_counter() - t0)
@@ -173,16 +224,28 @@ class StateNode(ParameterNode):
         now = time.monotonic()
         if now - self._last_markers >= settings.markers_period:
             self._last_markers = now
-            self._markers_pub.publish(markers_msg(settings.config, plates, model, stamp, "measured", MEASURED_RGBA))
+            self._markers_pub.publish(
+                markers_msg(settings.config, plates, model, stamp, "measured", MEASURED_RGBA)
+            )
         times_ms = 1e3 * np.array(self._fk_times)
         latency_ms = 1e3 * np.array(self._latencies or [np.nan])
-        fk = diagnostic_status(DiagnosticStatus.OK, self._fk_name, f"pose of {len(rel)} SPs in {times_ms[-1]:.2f} ms",
-                               {**self._counts, "joint_state_stamp": _stamp_text(stamp),
-                                "fk_ms_last": f"{times_ms[-1]:.3f}", "fk_ms_mean": f"{times_ms.mean():.3f}",
-                                "fk_ms_max": f"{times_ms.max():.3f}",
-                                "latency_ms_mean": f"{latency_ms.mean():.3f}", "latency_ms_max": f"{latency_ms.max():.3f}"})
-        forces = diagnostic_status(level, self._forces_name, message,
-                                   {**values, "joint_state_stamp": _stamp_text(stamp)})
+        fk = diagnostic_status(
+            DiagnosticStatus.OK,
+            self._fk_name,
+            f"pose of {len(rel)} SPs in {times_ms[-1]:.2f} ms",
+            {
+                **self._counts,
+                "joint_state_stamp": _stamp_text(stamp),
+                "fk_ms_last": f"{times_ms[-1]:.3f}",
+                "fk_ms_mean": f"{times_ms.mean():.3f}",
+                "fk_ms_max": f"{times_ms.max():.3f}",
+                "latency_ms_mean": f"{latency_ms.mean():.3f}",
+                "latency_ms_max": f"{latency_ms.max():.3f}",
+            },
+        )
+        forces = diagnostic_status(
+            level, self._forces_name, message, {**values, "joint_state_stamp": _stamp_text(stamp)}
+        )
         self._diagnose(fk, forces)
 
     def _solve(self, config: AssemblerConfig, lengths: np.ndarray) -> np.ndarray:
@@ -190,18 +253,28 @@ class StateNode(ParameterNode):
         results = chain_forward_kinematics(config.sps, lengths, self._rel)
         for i, fk in enumerate(results):
             if not fk.ok:
-                raise _NoSolution(f"SP {i}: no pose has leg lengths {np.round(lengths[i], 6).tolist()} m "
-                                  f"(best residual {fk.residual:.3g} m from the last pose)")
+                raise _NoSolution(
+                    f"SP {i}: no pose has leg lengths {np.round(lengths[i], 6).tolist()} m "
+                    f"(best residual {fk.residual:.3g} m from the last pose)"
+                )
         return np.array([fk.T_bottom_top for fk in results])
 
-    def _check_forces(self, msg: JointState, order: np.ndarray, settings: StateSettings, plates: np.ndarray
-                      ) -> tuple[bytes, str, dict[str, Any], np.ndarray]:
-        """(level, message, values) of the load-cell check, and the model's (N, 6) forces (NaN when singular)."""
+    def _check_forces(
+        self, msg: JointState, order: np.ndarray, settings: StateSettings, plates: np.ndarray
+    ) -> tuple[bytes, str, dict[str, Any], np.ndarray]:
+        """(level, message, values) of the load-cell check, and the model's (N, 6) forces.
+
+        The forces are NaN when the statics are singular.
+        """
         try:
             model = leg_forces(settings.config, plates)
         except np.linalg.LinAlgError:
-            return DiagnosticStatus.ERROR, "statics singular at the measured pose", {}, np.full(
-                (settings.config.num_sps, 6), np.nan)
+            return (
+                DiagnosticStatus.ERROR,
+                "statics singular at the measured pose",
+                {},
+                np.full((settings.config.num_sps, 6), np.nan),
+            )
         try:
             measured = joint_values(msg, "effort", order, self._names)
         except ValueError as e:

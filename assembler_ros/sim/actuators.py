@@ -36,7 +36,10 @@ class ActuatorLimits:
             if not (is_finite_number(v) and v > 0):
                 raise ValueError(f"actuator {name} must be finite and > 0, got {v}")
         if not self.length_min < self.length_max:
-            raise ValueError(f"actuator stroke needs length_min < length_max, got {self.length_min}, {self.length_max}")
+            raise ValueError(
+                "actuator stroke needs length_min < length_max, "
+                f"got {self.length_min}, {self.length_max}"
+            )
 
 
 class ActuatorBank:
@@ -118,13 +121,23 @@ class ActuatorBank:
             braking = np.sqrt(half * half + 2.0 * a * np.abs(error)) - half
             speed = np.minimum(np.minimum(vmax, braking), np.abs(error) / h)
             wanted = np.where(tracking, np.sign(error) * speed, 0.0)
-            self.velocities = np.where(held, 0.0, self.velocities + np.clip(wanted - self.velocities, -a * h, a * h))
+            self.velocities = np.where(
+                held, 0.0, self.velocities + np.clip(wanted - self.velocities, -a * h, a * h)
+            )
             self.positions = self.positions + self.velocities * h
             # mechanical end stops
-            at_stop = (self.positions < self.limits.length_min) | (self.positions > self.limits.length_max)
+            at_stop = (self.positions < self.limits.length_min) | (
+                self.positions > self.limits.length_max
+            )
             if np.any(at_stop):
-                self.positions = np.clip(self.positions, self.limits.length_min, self.limits.length_max)
+                self.positions = np.clip(
+                    self.positions, self.limits.length_min, self.limits.length_max
+                )
                 self.velocities[at_stop] = 0.0
-        settled = tracking & (np.abs(self.targets - self.positions) < 1e-12) & (np.abs(self.velocities) < 1e-9)
+        settled = (
+            tracking
+            & (np.abs(self.targets - self.positions) < 1e-12)
+            & (np.abs(self.velocities) < 1e-9)
+        )
         self.positions[settled] = self.targets[settled]
         self.velocities[settled] = 0.0

@@ -34,5 +34,7 @@ class FaultyBus(VirtualBus):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._tx_full.is_set():
             self.refused += 1
-            raise can.CanOperationError(f"Failed to transmit: {os.strerror(errno.ENOBUFS)}", errno.ENOBUFS)
+            raise can.CanOperationError(
+                f"Failed to transmit: {os.strerror(errno.ENOBUFS)}", errno.ENOBUFS
+            )
         super().send(msg, timeout)

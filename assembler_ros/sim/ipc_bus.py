@@ -47,8 +47,14 @@ MAGIC = b"C1"
 DATA_MAX = 64  # bytes, CAN FD
 CLASSIC_MAX = 8  # bytes, classic CAN
 PACKET_MAX = HEADER.size + DATA_MAX
-_FLAGS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
-          "error_state_indicator")  # bit k of the flags byte
+_FLAGS = (
+    "is_extended_id",
+    "is_remote_frame",
+    "is_error_frame",
+    "is_fd",
+    "bitrate_switch",
+    "error_state_indicator",
+)  # bit k of the flags byte
 
 
 def slot_name(channel: str, slot: int | str) -> bytes:
@@ -61,11 +67,15 @@ def pack(msg: can.Message, timestamp: float) -> bytes:
     n = len(msg.data)
     limit = DATA_MAX if msg.is_fd else CLASSIC_MAX
     if n > limit:
-        raise ValueError(f"ipc bus: {n} data bytes exceed the {'CAN FD' if msg.is_fd else 'classic CAN'} "
-                         f"maximum of {limit}")
+        raise ValueError(
+            f"ipc bus: {n} data bytes exceed the {'CAN FD' if msg.is_fd else 'classic CAN'} "
+            f"maximum of {limit}"
+        )
     id_bits = 29 if msg.is_extended_id else 11
     if not 0 <= msg.arbitration_id < 1 << id_bits:
-        raise ValueError(f"ipc bus: arbitration id 0x{msg.arbitration_id:x} does not fit {id_bits} bits")
+        raise ValueError(
+            f"ipc bus: arbitration id 0x{msg.arbitration_id:x} does not fit {id_bits} bits"
+        )
     if not 0 <= msg.dlc <= limit:
         raise ValueError(f"ipc bus: dlc {msg.dlc} outside 0..{limit}")
     flags = sum(1 << k for k, name in enumerate(_FLAGS) if getattr(msg, name))
@@ -75,17 +85,28 @@ def pack(msg: can.Message, timestamp: float) -> bytes:
 def unpack(packet: bytes, channel: str) -> can.Message:
     """A received frame; CanOperationError naming what is wrong with a malformed one."""
     if len(packet) > PACKET_MAX:
-        raise can.CanOperationError(f"ipc bus {channel}: malformed frame: longer than {PACKET_MAX} bytes")
+        raise can.CanOperationError(
+            f"ipc bus {channel}: malformed frame: longer than {PACKET_MAX} bytes"
+        )
     if len(packet) < HEADER.size or packet[:2] != MAGIC:
-        raise can.CanOperationError(f"ipc bus {channel}: malformed frame: {len(packet)} bytes without the "
-                                    f"{HEADER.size}-byte header {MAGIC!r}")
+        raise can.CanOperationError(
+            f"ipc bus {channel}: malformed frame: {len(packet)} bytes without the "
+            f"{HEADER.size}-byte header {MAGIC!r}"
+        )
     _, flags, timestamp, arbitration_id, dlc = HEADER.unpack_from(packet)
     fields = {name: bool(flags >> k & 1) for k, name in enumerate(_FLAGS)}
-    data = packet[HEADER.size:]
+    data = packet[HEADER.size :]
     if len(data) > (DATA_MAX if fields["is_fd"] else CLASSIC_MAX):
         raise can.CanOperationError(f"ipc bus {channel}: malformed frame: {len(data)} data bytes")
-    return can.Message(timestamp=timestamp, arbitration_id=arbitration_id, dlc=dlc, data=data, channel=channel,
-                       is_rx=True, **fields)
+    return can.Message(
+        timestamp=timestamp,
+        arbitration_id=arbitration_id,
+        dlc=dlc,
+        data=data,
+        channel=channel,
+        is_rx=True,
+        **fields,
+    )
 
 
 def _seqpacket() -> socket.socket:
@@ -103,7 +124,9 @@ class IpcBus(can.BusABC):
 
     def __init__(self, channel: str, **kwargs):
         if not isinstance(channel, str) or not 0 < len(channel.encode()) <= CHANNEL_MAX:
-            raise ValueError(f"ipc bus: channel must be a name of 1..{CHANNEL_MAX} bytes, got {channel!r}")
+            raise ValueError(
+                f"ipc bus: channel must be a name of 1..{CHANNEL_MAX} bytes, got {channel!r}"
+            )
         self.channel = channel
         self.channel_info = f"ipc bus {channel}"
         self.overflows = 0
@@ -128,14 +151,20 @@ class IpcBus(can.BusABC):
             deadline = time.monotonic() + JOIN_TIMEOUT
             while not _bound(lock, slot_name(self.channel, "join")):
                 if time.monotonic() > deadline:
-                    raise can.CanInitializationError(f"ipc bus {self.channel}: another peer has been joining "
-                                                     f"for {JOIN_TIMEOUT:g} s")
+                    raise can.CanInitializationError(
+                        f"ipc bus {self.channel}: another peer has been joining "
+                        f"for {JOIN_TIMEOUT:g} s"
+                    )
                 time.sleep(0.001)
             listener = _seqpacket()
-            mine = next((k for k in range(MAX_PEERS) if _bound(listener, slot_name(self.channel, k))), None)
+            mine = next(
+                (k for k in range(MAX_PEERS) if _bound(listener, slot_name(self.channel, k))), None
+            )
             if mine is None:
                 listener.close()
-                raise can.CanInitializationError(f"ipc bus {self.channel}: all {MAX_PEERS} peer slots are taken")
+                raise can.CanInitializationError(
+                    f"ipc bus {self.channel}: all {MAX_PEERS} peer slots are taken"
+                )
             try:
                 listener.listen(MAX_PEERS)
                 listener.setblocking(False)
@@ -196,8 +225,12 @@ class IpcBus(can.BusABC):
             try:
                 ready, _, _ = select.select(waiting, [], [], left)
             except (OSError, ValueError) as e:
-                if all(sock.fileno() >= 0 for sock in waiting):  # not a connection a send dropped meanwhile
-                    raise can.CanOperationError(f"ipc bus {self.channel}: select failed: {e}") from e
+                if all(
+                    sock.fileno() >= 0 for sock in waiting
+                ):  # not a connection a send dropped meanwhile
+                    raise can.CanOperationError(
+                        f"ipc bus {self.channel}: select failed: {e}"
+                    ) from e
                 ready = []
             with self._lock:
                 self._check_open()
@@ -210,7 +243,10 @@ class IpcBus(can.BusABC):
                 return None, False
 
     def _read(self, conn: socket.socket) -> bytes | None:
-        """One packet of ``conn``, or None if it has none (or its peer has gone; caller holds the lock)."""
+        """One packet of ``conn``, or None if it has none or its peer has gone.
+
+        The caller holds the lock.
+        """
         if conn not in self._conns:
             return None
         try:
@@ -260,5 +296,7 @@ def _connect(name: bytes) -> socket.socket | None:
         return None
     except OSError as e:
         conn.close()
-        raise can.CanInitializationError(f"ipc bus: cannot connect to peer {name[1:].decode()!r}: {e}") from None
+        raise can.CanInitializationError(
+            f"ipc bus: cannot connect to peer {name[1:].decode()!r}: {e}"
+        ) from None
     return conn

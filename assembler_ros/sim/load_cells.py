@@ -22,7 +22,7 @@ RECOMPUTE = 0.5e-6  # m: lengths moved less than this (half the wire's 1 um) reu
 
 
 class LoadCellError(RuntimeError):
-    """The measured lengths have no forward kinematics (from the warm start) or singular statics."""
+    """The measured lengths have no FK (from the warm start) or singular statics."""
 
 
 class LoadCells:
@@ -36,13 +36,21 @@ class LoadCells:
         full_scale: N, the sensor's range +-full_scale (``Protocol.force_full_scale``).
     """
 
-    def __init__(self, config: AssemblerConfig, noise_std: float, offsets: np.ndarray, rng: np.random.Generator,
-                 full_scale: float):
+    def __init__(
+        self,
+        config: AssemblerConfig,
+        noise_std: float,
+        offsets: np.ndarray,
+        rng: np.random.Generator,
+        full_scale: float,
+    ):
         if config.num_sps != NUM_SPS:
             raise ValueError(f"the leg bus carries {NUM_SPS} SPs, the config has {config.num_sps}")
         offsets = np.array(offsets, dtype=float)
         if finite_array(offsets, (NUM_LEGS,)) is None:
-            raise ValueError(f"load-cell offsets: expected {NUM_LEGS} finite numbers, got {offsets.tolist()}")
+            raise ValueError(
+                f"load-cell offsets: expected {NUM_LEGS} finite numbers, got {offsets.tolist()}"
+            )
         if not (is_finite_number(noise_std) and noise_std >= 0):
             raise ValueError(f"load-cell noise_std must be finite and >= 0, got {noise_std}")
         self.config = config
@@ -64,8 +72,10 @@ class LoadCells:
         results = chain_forward_kinematics(self.config.sps, per_sp, self._T)
         for i, result in enumerate(results):
             if not result.ok:
-                raise LoadCellError(f"SP {i}: no forward kinematics for lengths {np.round(per_sp[i], 6).tolist()} "
-                                    f"(residual {result.residual:.2e} m)")
+                raise LoadCellError(
+                    f"SP {i}: no forward kinematics for lengths {np.round(per_sp[i], 6).tolist()} "
+                    f"(residual {result.residual:.2e} m)"
+                )
         T = np.array([result.T_bottom_top for result in results])
         try:
             forces = leg_forces(self.config, compose(T)).reshape(NUM_LEGS)
@@ -75,7 +85,10 @@ class LoadCells:
         return forces.copy()
 
     def read(self, lengths: np.ndarray) -> np.ndarray:
-        """(24,) N, what the load cells report at ``lengths``: true + offset + noise + spike, saturated."""
+        """(24,) N, what the load cells report at ``lengths``.
+
+        True + offset + noise + spike, saturated.
+        """
         noise = self._rng.normal(0.0, self.noise_std, NUM_LEGS) if self.noise_std > 0 else 0.0
         reading = self.true_forces(lengths) + self.offsets + noise + self.spikes
         # a load cell's amplifier saturates at its full scale

@@ -1,4 +1,6 @@
-"""The simulator in a process of its own: :class:`SimProcess`, a proxy of ``sim.simulator.Simulator``.
+"""The simulator in a process of its own.
+
+:class:`SimProcess` is a proxy of ``sim.simulator.Simulator``.
 
 In one process with the driver, the simulator's device thread shares the driver's GIL: a gc
 pass, the ROS executor or any busy thread there delays its answers past the driver's 30 ms
@@ -39,13 +41,28 @@ from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.sim.simulator import SimConfig, SimStats, Simulator
 
 IPC_INTERFACE = "ipc"  # sim.ipc_bus, registered with python-can in setup.py
-START_TIMEOUT = 60.0  # s for the child to import, build and start the simulator on a loaded machine
+START_TIMEOUT = (
+    60.0  # s for the child to import, build and start the simulator on a loaded machine
+)
 CALL_TIMEOUT = 5.0  # s for one forwarded call
 CLOSE_TIMEOUT = 5.0  # s for the child to stop before it is killed
 MESSAGE_MAX = 1 << 16  # bytes of one pickled request or reply
 CONTROL_PRIORITY_DROP = 10  # the serving thread's SCHED_FIFO priority below the device thread's
-FORWARDED = frozenset({"positions", "states", "true_forces", "stats", "silence_feedback", "silence_load_cells",
-                       "stick", "spike_load_cell", "fault_actuator", "set_drop_rate", "inject_error_frame"})
+FORWARDED = frozenset(
+    {
+        "positions",
+        "states",
+        "true_forces",
+        "stats",
+        "silence_feedback",
+        "silence_load_cells",
+        "stick",
+        "spike_load_cell",
+        "fault_actuator",
+        "set_drop_rate",
+        "inject_error_frame",
+    }
+)
 
 
 class SimProcessError(ChildProcessError):
@@ -66,14 +83,23 @@ class SimProcess:
         start_timeout: s for the child to start the simulator.
     """
 
-    def __init__(self, channel: str, assembler: AssemblerConfig, config: SimConfig = SimConfig(),
-                 interface: str = IPC_INTERFACE, start_timeout: float = START_TIMEOUT):
+    def __init__(
+        self,
+        channel: str,
+        assembler: AssemblerConfig,
+        config: SimConfig = SimConfig(),
+        interface: str = IPC_INTERFACE,
+        start_timeout: float = START_TIMEOUT,
+    ):
         self._lock = threading.Lock()
         self._closed = False
         self._conn, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
-            self._process = subprocess.Popen([sys.executable, "-m", __name__, str(child.fileno())],
-                                             pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL)
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", __name__, str(child.fileno())],
+                pass_fds=(child.fileno(),),
+                stdin=subprocess.DEVNULL,
+            )
         except BaseException:
             self._conn.close()
             raise
@@ -144,7 +170,9 @@ class SimProcess:
                 pass  # already gone: the exit status says how
             self._stop()
         if self._process.returncode != 0:
-            raise SimProcessError(f"simulator process {self.pid} ended with status {self._process.returncode}")
+            raise SimProcessError(
+                f"simulator process {self.pid} ended with status {self._process.returncode}"
+            )
 
     def __enter__(self) -> "SimProcess":
         return self
@@ -176,8 +204,10 @@ class SimProcess:
                 reply = self._conn.recv(MESSAGE_MAX)
             except TimeoutError:  # a late answer would pass for the next one's: give the child up
                 self._conn.close()
-                raise SimProcessError(f"simulator process {self.pid} did not answer {request[0]} within "
-                                      f"{timeout:g} s") from None
+                raise SimProcessError(
+                    f"simulator process {self.pid} did not answer {request[0]} within "
+                    f"{timeout:g} s"
+                ) from None
             except OSError:  # closed, or ECONNRESET
                 reply = b""
         if not reply:
@@ -198,24 +228,38 @@ class SimProcess:
 def _packet(message: tuple) -> bytes:
     data = pickle.dumps(message)
     if len(data) > MESSAGE_MAX:
-        raise ValueError(f"simulator process: a {message[0]} message of {len(data)} bytes exceeds {MESSAGE_MAX}")
+        raise ValueError(
+            f"simulator process: a {message[0]} message of {len(data)} bytes exceeds {MESSAGE_MAX}"
+        )
     return data
 
 
 # == the child ========================================================================
 
+
 def _realtime(priority: int) -> None:
-    """This (serving) thread at SCHED_FIFO CONTROL_PRIORITY_DROP below ``priority``; a WARN on refusal."""
+    """This (serving) thread at SCHED_FIFO CONTROL_PRIORITY_DROP below ``priority``.
+
+    A WARN on refusal.
+    """
     if priority == 0:
         return
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, priority - CONTROL_PRIORITY_DROP)))
+        os.sched_setscheduler(
+            0, os.SCHED_FIFO, os.sched_param(max(1, priority - CONTROL_PRIORITY_DROP))
+        )
     except OSError as e:
-        print(f"assembler sim process: SCHED_FIFO refused ({e}): normal scheduling, its frames may come late "
-              "on a busy machine", file=sys.stderr, flush=True)
+        print(
+            f"assembler sim process: SCHED_FIFO refused ({e}): normal scheduling, "
+            "its frames may come late on a busy machine",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
-def _start(interface: str, channel: str, assembler: AssemblerConfig, config: SimConfig) -> Simulator:
+def _start(
+    interface: str, channel: str, assembler: AssemblerConfig, config: SimConfig
+) -> Simulator:
     _realtime(config.thread_priority)
     sim = Simulator.open(interface, channel, assembler, config)
     gc.collect()  # the imports' heap frozen: later collections walk only what the simulator makes
@@ -227,7 +271,9 @@ def _reply(conn: socket.socket, status: str, value) -> None:
     try:
         data = _packet((status, value))
     except (pickle.PicklingError, TypeError, AttributeError, ValueError) as e:
-        data = _packet(("error", SimProcessError(f"{type(value).__name__}: {value} (reply not sent: {e})")))
+        data = _packet(
+            ("error", SimProcessError(f"{type(value).__name__}: {value} (reply not sent: {e})"))
+        )
     conn.send(data)
 
 
@@ -244,11 +290,15 @@ def serve(conn: socket.socket) -> int:
         return 1
     _reply(conn, "ok", os.getpid())
     try:
-        while (packet := conn.recv(MESSAGE_MAX)) and (request := pickle.loads(packet))[0] != "close":
+        while (packet := conn.recv(MESSAGE_MAX)) and (request := pickle.loads(packet))[
+            0
+        ] != "close":
             method, *args = request
             try:
                 if method not in FORWARDED:
-                    raise ValueError(f"simulator process: no method {method!r} (forwarded: {sorted(FORWARDED)})")
+                    raise ValueError(
+                        f"simulator process: no method {method!r} (forwarded: {sorted(FORWARDED)})"
+                    )
                 _reply(conn, "ok", getattr(sim, method)(*args))
             except Exception as e:
                 _reply(conn, "error", e)
@@ -259,7 +309,9 @@ def serve(conn: socket.socket) -> int:
     return 0
 
 
-if __name__ == "__main__":  # the child: the imported module's serve, so what it pickles names this module
+if (
+    __name__ == "__main__"
+):  # the child: the imported module's serve, so what it pickles names this module
     from assembler_ros.sim.process import serve as _serve
 
     sys.exit(_serve(socket.socket(fileno=int(sys.argv[1]))))

@@ -66,7 +66,9 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         if not (is_finite_number(self.heartbeat_timeout) and self.heartbeat_timeout > 0):
-            raise ValueError(f"heartbeat_timeout must be finite and > 0, got {self.heartbeat_timeout}")
+            raise ValueError(
+                f"heartbeat_timeout must be finite and > 0, got {self.heartbeat_timeout}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +86,9 @@ class SimStats:
 
 def rest_lengths(config: AssemblerConfig) -> np.ndarray:
     """(24,) m, every SP at its rest pose."""
-    return np.concatenate([leg_lengths(config.sp(i), config.sp(i).T_bottom_top_rest) for i in range(config.num_sps)])
+    return np.concatenate(
+        [leg_lengths(config.sp(i), config.sp(i).T_bottom_top_rest) for i in range(config.num_sps)]
+    )
 
 
 class Simulator:
@@ -97,27 +101,43 @@ class Simulator:
         protocol: the DBC protocol (the packaged one if None).
     """
 
-    def __init__(self, bus: can.BusABC, assembler: AssemblerConfig, config: SimConfig = SimConfig(),
-                 protocol: Protocol | None = None, owns_bus: bool = False):
+    def __init__(
+        self,
+        bus: can.BusABC,
+        assembler: AssemblerConfig,
+        config: SimConfig = SimConfig(),
+        protocol: Protocol | None = None,
+        owns_bus: bool = False,
+    ):
         self.bus = bus
         self.protocol = protocol or load_protocol()
         self.config = config
         self._owns_bus = owns_bus
-        initial = rest_lengths(assembler) if config.initial_lengths is None else config.initial_lengths
-        limits = ActuatorLimits(config.velocity_max, config.acceleration_max, assembler.length_min, assembler.length_max)
+        initial = (
+            rest_lengths(assembler) if config.initial_lengths is None else config.initial_lengths
+        )
+        limits = ActuatorLimits(
+            config.velocity_max,
+            config.acceleration_max,
+            assembler.length_min,
+            assembler.length_max,
+        )
         self._bank = ActuatorBank(limits, initial)
         self._rng = np.random.default_rng(config.seed)
         offsets = np.zeros(NUM_LEGS) if config.force_offsets is None else config.force_offsets
-        self._cells = LoadCells(assembler, config.force_noise_std, offsets, self._rng,
-                                self.protocol.force_full_scale)
-        self._status_period = self.protocol.db.get_message_by_name("ActuatorStatus0").cycle_time / 1000.0
+        self._cells = LoadCells(
+            assembler, config.force_noise_std, offsets, self._rng, self.protocol.force_full_scale
+        )
+        self._status_period = self.protocol.status_period
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._silent_feedback = np.zeros(NUM_LEGS, dtype=bool)
         self._silent_cells = np.zeros(NUM_LEGS, dtype=bool)
         self._drop_rate = 0.0
-        self._counts = dict(sent=0, received=0, dropped=0, send_errors=0, bad_frames=0, heartbeats=0)
+        self._counts = dict(
+            sent=0, received=0, dropped=0, send_errors=0, bad_frames=0, heartbeats=0
+        )
         self._last_error = ""
         self._last_counter: int | None = None
         now = time.monotonic()
@@ -127,10 +147,21 @@ class Simulator:
         self._sent_status: tuple | None = None
 
     @classmethod
-    def open(cls, interface: str, channel: str, assembler: AssemblerConfig, config: SimConfig = SimConfig(),
-             **bus_kwargs) -> "Simulator":
+    def open(
+        cls,
+        interface: str,
+        channel: str,
+        assembler: AssemblerConfig,
+        config: SimConfig = SimConfig(),
+        **bus_kwargs,
+    ) -> "Simulator":
         """A simulator on its own new python-can bus (closed with the simulator)."""
-        return cls(can.Bus(interface=interface, channel=channel, **bus_kwargs), assembler, config, owns_bus=True)
+        return cls(
+            can.Bus(interface=interface, channel=channel, **bus_kwargs),
+            assembler,
+            config,
+            owns_bus=True,
+        )
 
     # -- life cycle --
 
@@ -235,9 +266,13 @@ class Simulator:
     def _run(self) -> None:
         if self.config.thread_priority:
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.config.thread_priority))
+                os.sched_setscheduler(
+                    0, os.SCHED_FIFO, os.sched_param(self.config.thread_priority)
+                )
             except OSError as e:
-                self._last_error = f"normal scheduling: SCHED_FIFO {self.config.thread_priority} refused ({e})"
+                self._last_error = (
+                    f"normal scheduling: SCHED_FIFO {self.config.thread_priority} refused ({e})"
+                )
         while not self._stop.is_set():
             with self._lock:
                 wake = min(self._next_status, self._last_heartbeat + self.config.heartbeat_timeout)
@@ -302,10 +337,10 @@ class Simulator:
             self._last_error = str(e)
             cells = []
         for g, msg in enumerate(feedback):
-            if not self._silent_feedback[g * GROUP_LEGS:(g + 1) * GROUP_LEGS].any():
+            if not self._silent_feedback[g * GROUP_LEGS : (g + 1) * GROUP_LEGS].any():
                 self._send(msg)
         for g, msg in enumerate(cells):
-            if not self._silent_cells[g * GROUP_LEGS:(g + 1) * GROUP_LEGS].any():
+            if not self._silent_cells[g * GROUP_LEGS : (g + 1) * GROUP_LEGS].any():
                 self._send(msg)
 
     def _send_status(self, now: float) -> None:
