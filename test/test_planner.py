@@ -21,10 +21,10 @@ from assembler_ros.core.kinematics import (
 )
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions
+from assembler_ros.core.path_timing import hermite
 from assembler_ros.core.plan_document import joint_names, joint_trajectory, to_trajectory_document
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
 from assembler_ros.core.statics import leg_forces
-from assembler_ros.core.timing import hermite
 from assembler_ros.core.trajectory import WAYPOINT_SPACING
 from assembler_ros.core.transforms import taa_to_transform
 

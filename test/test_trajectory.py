@@ -14,7 +14,7 @@ from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.trajectory import (
     BEHAVED_TOL,
     WAYPOINT_SPACING,
-    Path,
+    WaypointPath,
     interpolate_legs,
     interpolate_sp_poses,
     motion_energy,
@@ -255,7 +255,7 @@ def gravity_reports(config):
 
 
 def make_path(reports, ks):
-    return Path(tuple(reports[k] for k in ks))
+    return WaypointPath(tuple(reports[k] for k in ks))
 
 
 def test_path_metrics_behaved_and_force_valid(config, gravity_reports):
@@ -295,8 +295,8 @@ def test_path_metrics_behaved_tolerance(config, gravity_reports):
     end = reports[1.0]
     just_over = dataclasses.replace(end, max_force=end.max_force + 0.5 * BEHAVED_TOL)
     clearly_over = dataclasses.replace(end, max_force=end.max_force + 10 * BEHAVED_TOL)
-    assert path_metrics(config, Path((end, just_over, end))).behaved
-    assert not path_metrics(config, Path((end, clearly_over, end))).behaved
+    assert path_metrics(config, WaypointPath((end, just_over, end))).behaved
+    assert not path_metrics(config, WaypointPath((end, clearly_over, end))).behaved
 
 
 def test_path_metrics_invalid_waypoint_is_not_force_valid(config, gravity_reports):
@@ -306,7 +306,7 @@ def test_path_metrics_invalid_waypoint_is_not_force_valid(config, gravity_report
     goal[0, 3] += 0.01
     invalid = evaluate(config, rest, goal)  # the rest stack misses this goal
     assert not invalid.valid
-    m = path_metrics(config, Path((reports[1.0], reports[1.0], invalid)))
+    m = path_metrics(config, WaypointPath((reports[1.0], reports[1.0], invalid)))
     assert not m.valid and not m.force_valid and m.behaved
 
 
@@ -329,12 +329,13 @@ def test_motion_energy_compression(config):
     )  # SP 0 extends, others do not
     assert np.all(a.leg_forces > 0) and np.all(b.leg_forces > 0)  # all under compression
     expected = analytic_energy(a, b)
-    assert motion_energy(Path((a, b))) == pytest.approx(expected, rel=ENERGY_RTOL)
+    assert motion_energy(WaypointPath((a, b))) == pytest.approx(expected, rel=ENERGY_RTOL)
     assert expected > 0
-    assert motion_energy(Path((b, a))) <= ENERGY_NOISE  # contracting under compression is free
+    # Contracting under compression is free.
+    assert motion_energy(WaypointPath((b, a))) <= ENERGY_NOISE
     # Holding still costs nothing, and a round trip costs the extension only.
-    assert motion_energy(Path((a, a))) == 0.0
-    assert motion_energy(Path((a, b, a))) == pytest.approx(expected, rel=ENERGY_RTOL)
+    assert motion_energy(WaypointPath((a, a))) == 0.0
+    assert motion_energy(WaypointPath((a, b, a))) == pytest.approx(expected, rel=ENERGY_RTOL)
 
 
 def test_motion_energy_tension(config):
@@ -342,10 +343,10 @@ def test_motion_energy_tension(config):
     rest = config.rest_plates()
     a, b = evaluate(upside, rest), evaluate(upside, raised(upside, rest))
     assert np.all(a.leg_forces < 0) and np.all(b.leg_forces < 0)
-    assert motion_energy(Path((a, b))) <= ENERGY_NOISE  # extending under tension is free
+    assert motion_energy(WaypointPath((a, b))) <= ENERGY_NOISE  # extending under tension is free
     expected = analytic_energy(b, a)  # contracting under tension costs |f| |dl|
     assert expected > 0
-    assert motion_energy(Path((b, a))) == pytest.approx(expected, rel=ENERGY_RTOL)
+    assert motion_energy(WaypointPath((b, a))) == pytest.approx(expected, rel=ENERGY_RTOL)
 
 
 def test_motion_energy_is_the_lift_work(config):
@@ -364,7 +365,7 @@ def test_motion_energy_is_the_lift_work(config):
     weight = carried * float(np.linalg.norm(config.gravity))
     rest = config.rest_plates()
     a, b = evaluate(config, rest), evaluate(config, raised(config, rest))
-    assert motion_energy(Path((a, b))) == pytest.approx(weight * RAISE, rel=LIFT_RTOL)
+    assert motion_energy(WaypointPath((a, b))) == pytest.approx(weight * RAISE, rel=LIFT_RTOL)
 
 
 # --- plate_distance ------------------------------------------------------------------

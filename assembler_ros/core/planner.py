@@ -7,7 +7,7 @@
 - ``auto``: the paper's recommendation: naive first; trust region when the naive path is
   not valid, not force-valid or not behaved.
 
-Every result is timed (:mod:`timing`) for the actuator limits of the config and carries
+Every result is timed (:mod:`path_timing`) for the actuator limits of the config and carries
 the paper's metrics. A failure is a status with a reason, never an exception.
 """
 
@@ -27,12 +27,12 @@ from assembler_ros.core.evaluation import evaluate
 from assembler_ros.core.methods import Method, values
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions, OptResult
-from assembler_ros.core.timing import Timing, time_parameterise
+from assembler_ros.core.path_timing import Timing, time_parameterise
 from assembler_ros.core.trajectory import (
     WAYPOINT_SPACING,
     Interpolation,
-    Path,
     PathMetrics,
+    WaypointPath,
     interpolate_legs,
     interpolate_sp_poses,
     path_metrics,
@@ -66,7 +66,7 @@ class PlanResult:
     status: PlanStatus
     reason: str
     method: str
-    path: Path | None
+    path: WaypointPath | None
     timing: Timing | None
     metrics: PathMetrics | None
     planned_metrics: PathMetrics | None
@@ -213,7 +213,8 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
         metrics
         if method is Method.NAIVE
         else path_metrics(
-            config, Path(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],))
+            config,
+            WaypointPath(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)),
         )
     )
     if broken is not None or not path.valid:

@@ -31,7 +31,7 @@ BEHAVED_TOL = 1e-6  # N: mid-path force may equal the endpoint force to within t
 
 
 @dataclasses.dataclass(frozen=True)
-class Path:
+class WaypointPath:
     """K waypoints: the numpy core's report of each, first to last."""
 
     reports: tuple[PoseReport, ...]
@@ -76,7 +76,7 @@ class PathMetrics:
     valid: bool
 
 
-def path_metrics(config: AssemblerConfig, path: Path) -> PathMetrics:
+def path_metrics(config: AssemblerConfig, path: WaypointPath) -> PathMetrics:
     """The metrics of 5.3 over every waypoint of a path."""
     peaks = np.array([r.max_force for r in path.reports])
     ends = float(max(peaks[0], peaks[-1]))
@@ -94,7 +94,7 @@ def path_metrics(config: AssemblerConfig, path: Path) -> PathMetrics:
     )
 
 
-def motion_energy(path: Path) -> float:
+def motion_energy(path: WaypointPath) -> float:
     """J: sum over segments and legs of max(0, f dl), f the mean of the segment's end forces.
 
     Compression f > 0 while extending (dl > 0) costs work, as does tension while
@@ -192,7 +192,7 @@ def path_through(
     interpolators=(interpolate_legs,),
     bridge: Bridge | None = None,
     bridge_depth: int = BRIDGE_DEPTH,
-) -> tuple[Path, int, int | None, list[np.ndarray]]:
+) -> tuple[WaypointPath, int, int | None, list[np.ndarray]]:
     """The dense path through a list of stacks, each consecutive pair interpolated.
 
     Args:
@@ -221,8 +221,8 @@ def path_through(
         joined += seg.poses
         fallbacks += seg.fallbacks
         if not seg.reached:
-            return Path(tuple(reports)), fallbacks, k, joined
-    return Path(tuple(reports)), fallbacks, None, joined
+            return WaypointPath(tuple(reports)), fallbacks, k, joined
+    return WaypointPath(tuple(reports)), fallbacks, None, joined
 
 
 @dataclasses.dataclass(frozen=True)

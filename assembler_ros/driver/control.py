@@ -51,6 +51,7 @@ from assembler_ros.can.protocol import (
 )
 from assembler_ros.driver.commands import HostCommands
 from assembler_ros.driver.config import STALE_CYCLES, DriverConfig, packaged_protocol
+from assembler_ros.driver.cycle_timing import CycleTimer, TimingStats
 from assembler_ros.driver.goals import Goal, GoalHistory, GoalState
 from assembler_ros.driver.measurements import Measurements
 from assembler_ros.driver.request_queue import PENDING, RequestQueue, Result
@@ -65,7 +66,6 @@ from assembler_ros.driver.safety import (
     monitor,
 )
 from assembler_ros.driver.setpoints import brake, setpoint_violation
-from assembler_ros.driver.timing import CycleTimer, TimingStats
 from assembler_ros.driver.trajectory import (
     Plan,
     Trajectory,

@@ -1,9 +1,9 @@
-"""Cycle timing statistics on synthetic cycle times (assembler_ros.driver.timing)."""
+"""Cycle timing statistics on synthetic cycle times (assembler_ros.driver.cycle_timing)."""
 
 import numpy as np
 import pytest
 
-from assembler_ros.driver.timing import CycleTimer
+from assembler_ros.driver.cycle_timing import CycleTimer
 
 
 def test_rate_jitter_and_work_from_recorded_cycles():

@@ -1,4 +1,4 @@
-"""Time parameterisation of leg-space paths (assembler_ros.core.timing).
+"""Time parameterisation of leg-space paths (assembler_ros.core.path_timing).
 
 Property checks on random smooth paths, random walks and straight lines: the waypoint
 times, the Hermite spline through them and its velocity / acceleration against the
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from assembler_ros.core.timing import TimingError, hermite, segment_peaks, time_parameterise
+from assembler_ros.core.path_timing import TimingError, hermite, segment_peaks, time_parameterise
 from assembler_ros.core.trajectory import WAYPOINT_SPACING
 
 N_LEGS = 24  # 4 SPs x 6 legs
