@@ -4,21 +4,34 @@ import math
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Pose, PoseArray, Quaternion
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
+from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS
 from assembler_ros.core.plan_document import JointTrajectoryArrays, joint_names
 from assembler_ros.core.statics import leg_forces, leg_joints
+from assembler_ros.driver.config import DriverConfig
+from assembler_ros.driver.control import Snapshot
+from assembler_ros.driver.cycle_timing import TimingStats
+from assembler_ros.driver.goals import Goal, GoalState
+from assembler_ros.driver.safety import Action, Condition, Level, Mode
+from assembler_ros.driver.trajectory import TrajectoryError
 from assembler_ros.nodes.conversions import (
     QUATERNION_TOL,
     ConversionError,
+    driver_diagnostics,
+    driver_trajectory,
     duration_msg,
     force_rgba,
+    goal_status_array,
     joint_order,
     joint_trajectory_msg,
     joint_values,
+    leg_joint_state,
     linear_leg_move,
     markers_msg,
     path_msg,
@@ -273,3 +286,182 @@ def test_linear_leg_move_runs_the_furthest_leg_at_the_speed():
     assert (
         not first.velocities and not last.velocities
     )  # positions only: the driver interpolates linearly
+
+
+# --- leg driver ------------------------------------------------------------------------
+
+DRIVER = DriverConfig()
+
+
+def test_driver_trajectory_round_trips_the_arrays(config):
+    rng = np.random.default_rng(1)
+    k, m = 4, 6 * config.num_sps
+    arrays = JointTrajectoryArrays(
+        joint_names(config.num_sps),
+        np.array([0.0, 0.25, 1.5, 3.000000001]),
+        rng.uniform(0.4, 0.58, (k, m)),
+        rng.normal(size=(k, m)),
+        rng.normal(size=(k, m)),
+    )
+    names, points = driver_trajectory(joint_trajectory_msg(arrays), DRIVER)
+    assert names == arrays.joint_names
+    np.testing.assert_allclose([p.time_from_start for p in points], arrays.times, atol=1e-9)
+    np.testing.assert_array_equal([p.positions for p in points], arrays.positions)
+    np.testing.assert_array_equal([p.velocities for p in points], arrays.velocities)
+    assert all(p.accelerations == [] for p in points)  # none sent: none read
+
+
+def test_driver_trajectory_hands_nan_on_for_the_driver_to_refuse():
+    msg = linear_leg_move(list(LEG_NAMES), np.full(24, 0.45), np.full(24, 0.46), 0.01)
+    msg.points[1].positions[3] = math.nan
+    _, points = driver_trajectory(msg, DRIVER)
+    assert math.isnan(points[1].positions[3]) and points[0].positions[3] == 0.45
+
+
+def _trajectory(n, nanosec=0):
+    return JointTrajectory(
+        joint_names=list(LEG_NAMES),
+        points=[
+            JointTrajectoryPoint(
+                positions=[0.45] * NUM_LEGS, time_from_start=Duration(sec=k, nanosec=nanosec)
+            )
+            for k in range(n)
+        ],
+    )
+
+
+@pytest.mark.parametrize(
+    "msg, words",
+    [
+        (_trajectory(0), r"^no points: a trajectory needs at least one$"),
+        (
+            _trajectory(DRIVER.trajectory_points_max + 1, nanosec=1_000_000_000),
+            rf"^{DRIVER.trajectory_points_max + 1} points, more than trajectory_points_max",
+        ),  # counted before a point is read
+        (
+            _trajectory(3, nanosec=1_000_000_000),
+            r"^point 0: time_from_start.nanosec 1000000000 is not below 1e9$",
+        ),
+    ],
+    ids=["empty", "too-many", "nanosec"],
+)
+def test_driver_trajectory_refuses_malformed_messages(msg, words):
+    with pytest.raises(TrajectoryError, match=words):
+        driver_trajectory(msg, DRIVER)
+
+
+def test_leg_joint_state_carries_the_legs_and_nan():
+    positions, velocities = np.linspace(0.4, 0.5, NUM_LEGS), np.zeros(NUM_LEGS)
+    velocities[2] = math.nan  # carried as it is: the node decides what is publishable
+    msg = leg_joint_state(42.5, positions, velocities, np.arange(NUM_LEGS, dtype=float))
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (42, 500_000_000)
+    assert msg.name == list(LEG_NAMES)
+    np.testing.assert_array_equal(msg.position, positions)
+    np.testing.assert_array_equal(msg.velocity, velocities)
+    np.testing.assert_array_equal(msg.effort, np.arange(NUM_LEGS))
+    assert list(leg_joint_state(1.0, positions, velocities, None).effort) == []
+
+
+GOALS = (
+    Goal(bytes(range(16)), GoalState.SUCCEEDED, 1700000000.25, "reached the goal"),
+    Goal(bytes(range(16, 32)), GoalState.EXECUTING, 1700000010.5, "executing"),
+)
+
+
+def test_goal_status_array_round_trips_ids_stamps_and_states():
+    msg = goal_status_array(GOALS)
+    assert len(msg.status_list) == len(GOALS)
+    stamps = [(1700000000, 250_000_000), (1700000010, 500_000_000)]
+    for status, goal, stamp in zip(msg.status_list, GOALS, stamps):
+        assert bytes(status.goal_info.goal_id.uuid) == goal.goal_id
+        # an epoch float resolves about 0.24 us: the nanoseconds are that close
+        assert status.goal_info.stamp.sec == stamp[0]
+        assert status.goal_info.stamp.nanosec == pytest.approx(stamp[1], abs=1000)
+        assert status.status == int(goal.state)
+    assert goal_status_array(()).status_list == []
+
+
+def _snapshot(**changes):
+    legs = np.full(NUM_LEGS, 0.45)
+    fields = dict(
+        mode=Mode.HOLD,
+        latch=None,
+        conditions=(),
+        positions=legs,
+        velocities=np.zeros(NUM_LEGS),
+        forces=np.zeros(NUM_LEGS),
+        states=np.zeros(NUM_LEGS, dtype=int),
+        feedback_stamp=1.0,
+        setpoints=legs,
+        setpoint_velocities=np.zeros(NUM_LEGS),
+        setpoint_stamp=1.0,
+        hold=legs,
+        goals=(),
+        trajectory=None,
+        last_rejection="",
+        counters={"frames_sent": 7, "bus_errors": 0},
+        revision=3,
+    )
+    return Snapshot(**{**fields, **changes})
+
+
+TIMING = TimingStats(
+    cycles=500,
+    window=100,
+    rate_hz=99.5,
+    jitter_p50=1e-4,
+    jitter_p99=2e-3,
+    jitter_max=3e-3,
+    work_p99=1e-3,
+    overruns=2,
+)
+
+
+def _diagnostics(snap):
+    msg = driver_diagnostics(snap, "virtual:test", TIMING, DRIVER.bus_load, STAMP)
+    assert msg.header.stamp == STAMP
+    assert [s.name for s in msg.status] == [
+        "leg_driver: safety",
+        "leg_driver: trajectory",
+        "leg_driver: can bus",
+    ]
+    assert all(s.hardware_id == "virtual:test" for s in msg.status)
+    return [(s.level, s.message, {v.key: v.value for v in s.values}) for s in msg.status]
+
+
+def test_driver_diagnostics_when_all_is_well():
+    safety, trajectory, bus = _diagnostics(_snapshot())
+    assert safety == (DiagnosticStatus.OK, "hold", {"mode": "hold", "latched": ""})
+    assert trajectory == (DiagnosticStatus.OK, "none received", {})
+    level, message, values = bus
+    assert level == DiagnosticStatus.OK and message == DRIVER.bus_load.describe()
+    assert values["rate_hz_achieved"] == "99.50" and values["overruns"] == "2"
+    assert (values["jitter_p50_ms"], values["jitter_p99_ms"]) == ("0.100", "2.000")
+    assert (values["frames_sent"], values["bus_errors"]) == ("7", "0")
+    assert values["bus_load_percent"] == f"{100 * DRIVER.bus_load.load:.2f}"
+
+
+def test_driver_diagnostics_carry_the_latch_conditions_goals_and_rejection():
+    latch = Condition(Level.ERROR, Action.QUICK_STOP, "leg 3 overload")
+    warn = Condition(Level.WARN, Action.NONE, "leg 5 slow")
+    snap = _snapshot(
+        mode=Mode.QUICK_STOPPED,
+        latch=latch,
+        conditions=(warn,),
+        goals=GOALS,
+        last_rejection="trajectory rejected: no points",
+    )
+    safety, trajectory, _ = _diagnostics(snap)
+    assert safety[0] == DiagnosticStatus.ERROR and safety[1] == snap.message
+    assert safety[2] == {
+        "mode": "quick_stopped",
+        "latched": "leg 3 overload",
+        "condition 0": "WARN none: leg 5 slow",
+    }
+    assert trajectory[:2] == (DiagnosticStatus.WARN, "trajectory rejected: no points")
+    assert trajectory[2] == {
+        "00010203-0405-0607-0809-0a0b0c0d0e0f": "SUCCEEDED: reached the goal",
+        "10111213-1415-1617-1819-1a1b1c1d1e1f": "EXECUTING: executing",
+    }
+    _, latest, _ = _diagnostics(_snapshot(goals=GOALS))
+    assert latest[:2] == (DiagnosticStatus.OK, "executing")  # the latest goal's text

@@ -1,10 +1,14 @@
-"""What the nodes and the client share: QoS profiles, timer bounds, diagnostics, the
-``main()`` of a node process and a background spinner (parameters: nodes.parameters)."""
+"""What the nodes and the client share: QoS profiles, timer bounds, diagnostics, severity
+logging, throttling, the ``main()`` of a node process and a background spinner
+(parameters: nodes.parameters)."""
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
+import time
+from collections.abc import Hashable
 from typing import Any, Callable
 
 import rclpy
@@ -16,6 +20,7 @@ from rclpy.executors import (
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
+from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -54,6 +59,36 @@ def diagnostic_array(stamp: Time, *statuses: DiagnosticStatus) -> DiagnosticArra
     msg = DiagnosticArray(status=list(statuses))
     msg.header.stamp = stamp
     return msg
+
+
+def log_at_level(logger: RcutilsLogger, level: int | bytes, text: str) -> None:
+    """Log ``text`` at the severity of a diagnostic ``level`` (an int, such as the driver's
+    Level, or DiagnosticStatus bytes): OK info, WARN warning, anything worse error."""
+    severity = level[0] if isinstance(level, bytes) else int(level)
+    # one call site per severity: rclpy refuses a call site whose severity changes
+    if severity == DiagnosticStatus.OK[0]:
+        logger.info(text)
+    elif severity == DiagnosticStatus.WARN[0]:
+        logger.warning(text)
+    else:
+        logger.error(text)
+
+
+class Throttle:
+    """Whether to publish now: at once when ``key`` (e.g. the levels reported) differs from
+    the last published one, otherwise once ``period`` s have passed since the last."""
+
+    def __init__(self) -> None:
+        self._key: Hashable = object()  # equal to no key: the first call is due
+        self._last = -math.inf
+
+    def due(self, period: float, key: Hashable = None) -> bool:
+        """True (and counted as published) when due; monotonic time."""
+        now = time.monotonic()
+        if key == self._key and now - self._last < period:
+            return False
+        self._key, self._last = key, now
+        return True
 
 
 def run_node(

@@ -1,4 +1,5 @@
-"""Messages <-> numpy for the planner and state nodes (msg_docs/planner.md, msg_docs/state.md).
+"""Messages <-> numpy and driver types for the nodes (msg_docs/planner.md, msg_docs/state.md,
+msg_docs/leg_driver.md).
 
 Pure functions over message objects: no node, no publishing, no clock. Poses are (4, 4)
 transforms ``T_base_x`` in ``base_link`` (m); quaternions are (x, y, z, w) (REP-103).
@@ -10,8 +11,13 @@ rounding). Plate frames are ``base_link`` (plate 0) and ``plate<i>`` (plate i, 1
 
 from __future__ import annotations
 
+import uuid
+from collections.abc import Sequence
+
 import numpy as np
+from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Transform, Vector3
 from nav_msgs.msg import Path
 from scipy.spatial.transform import Rotation
@@ -23,13 +29,22 @@ from trajectory_msgs.msg import (
     MultiDOFJointTrajectory,
     MultiDOFJointTrajectoryPoint,
 )
+from unique_identifier_msgs.msg import UUID
 from visualization_msgs.msg import Marker, MarkerArray
 
+from assembler_ros.can.bus_load import BusLoad
+from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.plan_document import JointTrajectoryArrays
 from assembler_ros.core.statics import leg_joints
 from assembler_ros.core.transforms import make_transform
+from assembler_ros.driver.config import DriverConfig
+from assembler_ros.driver.control import Snapshot
+from assembler_ros.driver.cycle_timing import TimingStats
+from assembler_ros.driver.goals import Goal
+from assembler_ros.driver.safety import Level
+from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
 
 BASE_FRAME = "base_link"
 QUATERNION_TOL = (
@@ -326,3 +341,117 @@ def joint_values(msg: JointState, field: str, order: np.ndarray, names: list[str
     if bad:
         raise ConversionError(f"{field} of {bad} is not finite")
     return values
+
+
+# --- leg driver ------------------------------------------------------------------------
+
+
+def driver_trajectory(
+    msg: JointTrajectory, config: DriverConfig
+) -> tuple[list[str], list[TrajectoryPoint]]:
+    """The joint names and points of a JointTrajectory as plain numbers, in the message's
+    joint order (the driver validates them).
+
+    TrajectoryError for no or too many points (counted before a point is read) or a
+    ``time_from_start.nanosec`` of 1e9 or more."""
+    check_size(len(msg.points), config)
+    points = []
+    for k, p in enumerate(msg.points):
+        if p.time_from_start.nanosec >= 1_000_000_000:
+            raise TrajectoryError(
+                f"point {k}: time_from_start.nanosec {p.time_from_start.nanosec} is not below 1e9"
+            )
+        points.append(
+            TrajectoryPoint(
+                p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
+                list(p.positions),
+                list(p.velocities),
+                list(p.accelerations),
+            )
+        )
+    return list(msg.joint_names), points
+
+
+def leg_joint_state(
+    t: float, positions: np.ndarray, velocities: np.ndarray, efforts: np.ndarray | None
+) -> JointState:
+    """JointState of the 24 legs (``LEG_NAMES`` order) stamped epoch ``t`` s: (24,) m, m/s
+    and N; no efforts (an empty effort[]) for ``efforts`` None."""
+    msg = JointState()
+    msg.header.stamp = time_msg(t)
+    msg.name = list(LEG_NAMES)
+    msg.position = positions.tolist()
+    msg.velocity = velocities.tolist()
+    msg.effort = [] if efforts is None else efforts.tolist()
+    return msg
+
+
+def goal_status_array(goals: Sequence[Goal]) -> GoalStatusArray:
+    """GoalStatusArray of the driver's goals, in their order (GoalState is the status code)."""
+    return GoalStatusArray(
+        status_list=[
+            GoalStatus(
+                goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=time_msg(g.stamp)),
+                status=int(g.state),
+            )
+            for g in goals
+        ]
+    )
+
+
+def driver_diagnostics(
+    snap: Snapshot, hardware: str, timing: TimingStats, load: BusLoad, stamp: Time
+) -> DiagnosticArray:
+    """/diagnostics of the leg driver: ``leg_driver: safety`` (mode, latch, conditions),
+    ``leg_driver: trajectory`` (the last rejection or the loaded / latest goal, one value
+    per goal) and ``leg_driver: can bus`` (planned load, achieved timing, counters)."""
+    safety = DiagnosticStatus(
+        level=bytes([int(snap.level)]),
+        name="leg_driver: safety",
+        message=snap.message,
+        hardware_id=hardware,
+    )
+    safety.values = [
+        KeyValue(key="mode", value=snap.mode.value),
+        KeyValue(key="latched", value=snap.latch.text if snap.latch else ""),
+    ]
+    safety.values += [
+        KeyValue(key=f"condition {k}", value=f"{c.level.name} {c.action.value}: {c.text}")
+        for k, c in enumerate(snap.conditions)
+    ]
+    rejected = snap.last_rejection
+    trajectory = DiagnosticStatus(
+        level=bytes([int(Level.WARN if rejected else Level.OK)]),
+        name="leg_driver: trajectory",
+        hardware_id=hardware,
+        message=rejected
+        or (
+            "loaded, waiting for execute"
+            if snap.loaded
+            else (snap.goals[-1].text if snap.goals else "none received")
+        ),
+    )
+    trajectory.values = [
+        KeyValue(key=str(uuid.UUID(bytes=g.goal_id)), value=f"{g.state.name}: {g.text}")
+        for g in snap.goals
+    ]
+    bus = DiagnosticStatus(
+        level=bytes([int(Level.OK)]),
+        name="leg_driver: can bus",
+        hardware_id=hardware,
+        message=load.describe(),
+    )
+    bus.values = [
+        KeyValue(key="bus_load_percent", value=f"{100 * load.load:.2f}"),
+        KeyValue(key="frames_per_s_planned", value=f"{load.frames_per_s:.0f}"),
+        KeyValue(key="kbit_per_s_planned", value=f"{load.bits_per_s / 1e3:.1f}"),
+        KeyValue(key="max_rate_hz", value=f"{load.max_rate_hz:.1f}"),
+        KeyValue(key="rate_hz_achieved", value=f"{timing.rate_hz:.2f}"),
+        KeyValue(key="jitter_p50_ms", value=f"{1e3 * timing.jitter_p50:.3f}"),
+        KeyValue(key="jitter_p99_ms", value=f"{1e3 * timing.jitter_p99:.3f}"),
+        KeyValue(key="overruns", value=str(timing.overruns)),
+    ]
+    bus.values += [KeyValue(key=k, value=str(v)) for k, v in sorted(snap.counters.items())]
+    msg = DiagnosticArray(status=[safety, trajectory, bus])
+    msg.header.stamp = stamp
+    return msg

@@ -1,8 +1,8 @@
 """``leg_driver``: the ROS 2 node around ``driver.control.LegDriver`` (msg_docs/leg_driver.md).
 
-Thin on purpose: messages <-> numpy, parameters <-> ``DriverConfig``, and a publishing
-timer that reads the driver's latest snapshot, decoupled from the control loop (which
-runs on its own thread). Interfaces (relative names, node ``leg_driver``):
+Thin on purpose: messages <-> numpy (``nodes.conversions``), parameters <-> ``DriverConfig``,
+and a publishing timer that reads the driver's latest snapshot, decoupled from the control
+loop (which runs on its own thread). Interfaces (relative names, node ``leg_driver``):
 
 - sub ``~/trajectory`` trajectory_msgs/JointTrajectory: validated and loaded (or rejected
   with the reason on /diagnostics and in the log);
@@ -21,38 +21,42 @@ import os
 import queue
 import sys
 import threading
-import time
-import uuid
 from typing import Any
 
 import can
 import numpy as np
-from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from action_msgs.msg import GoalStatusArray
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
-from unique_identifier_msgs.msg import UUID
 
-from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS
+from assembler_ros.can.legs import NUM_LEGS
 from assembler_ros.can.protocol import ProtocolError
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.core.parameters import Param, Table, number
 from assembler_ros.driver.config import PARAMETERS as DRIVER_PARAMETERS
-from assembler_ros.driver.config import DriverConfig, driver_config
-from assembler_ros.driver.control import LegDriver, Snapshot
+from assembler_ros.driver.config import driver_config
+from assembler_ros.driver.control import LegDriver
 from assembler_ros.driver.safety import Level
-from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
+from assembler_ros.driver.trajectory import TrajectoryError
 from assembler_ros.nodes.common import (
     LATCHED_QOS,
     STATE_QOS,
     TIMER_PERIOD_MAX,
     TIMER_PERIOD_MIN,
+    Throttle,
+    log_at_level,
     run_node,
 )
-from assembler_ros.nodes.conversions import time_msg
+from assembler_ros.nodes.conversions import (
+    driver_diagnostics,
+    driver_trajectory,
+    goal_status_array,
+    leg_joint_state,
+)
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
 
@@ -97,29 +101,6 @@ MESSAGE_ENVELOPE = 65536  # bytes allowed for a trajectory message's header and 
 # trajectories waiting for validation; more are rejected, not queued without bound
 VALIDATION_QUEUE = 2
 VALIDATION_JOIN = 5.0  # s for the validation thread to finish at shutdown
-
-
-def trajectory_points(msg: JointTrajectory, config: DriverConfig) -> list[TrajectoryPoint]:
-    """The points of a JointTrajectory as plain numbers, in the message's joint order.
-
-    TrajectoryError for too many points (counted before a point is read) or a
-    ``time_from_start.nanosec`` of 1e9 or more."""
-    check_size(len(msg.points), config)
-    points = []
-    for k, p in enumerate(msg.points):
-        if p.time_from_start.nanosec >= 1_000_000_000:
-            raise TrajectoryError(
-                f"point {k}: time_from_start.nanosec {p.time_from_start.nanosec} is not below 1e9"
-            )
-        points.append(
-            TrajectoryPoint(
-                p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
-                list(p.positions),
-                list(p.velocities),
-                list(p.accelerations),
-            )
-        )
-    return points
 
 
 def trajectory_bytes_max(points_max: int) -> int:
@@ -180,8 +161,7 @@ class LegDriverNode(ParameterNode):
         self._validator.start()
         self._last_feedback = 0.0
         self._last_setpoint = 0.0
-        self._last_revision = -1
-        self._last_diagnostics = 0.0
+        self._diagnostics = Throttle()  # at once on a new snapshot revision
         self._event_seq = 0
         self._joint_pub = self.create_publisher(JointState, "joint_states", STATE_QOS)
         self._setpoint_pub = self.create_publisher(JointState, "~/setpoints", STATE_QOS)
@@ -271,9 +251,7 @@ class LegDriverNode(ParameterNode):
         assert self.driver is not None  # set in __init__, before any callback exists
         try:
             msg = deserialize_message(raw, JointTrajectory)
-            result = self.driver.submit(
-                list(msg.joint_names), trajectory_points(msg, self.driver.config)
-            )
+            result = self.driver.submit(*driver_trajectory(msg, self.driver.config))
         except TrajectoryError as e:
             result = self.driver.reject(f"trajectory rejected: {e}")
         except Exception as e:  # noqa: BLE001 - one message must never take the driver down
@@ -284,13 +262,8 @@ class LegDriverNode(ParameterNode):
             self._log(Level.OK, result.message)
 
     def _log(self, level: Level, text: str) -> None:
-        # one call site per severity: rclpy refuses a call site whose severity changes
-        if level is Level.OK:
-            self.get_logger().info(text)
-        elif level is Level.WARN:
-            self.get_logger().warning(text)
-        else:
-            self.get_logger().error(text)
+        # the one path of driver events and accepted trajectories to the log (tests record it)
+        log_at_level(self.get_logger(), level, text)
 
     def _on_execute(self, request, response):
         result = self.driver.execute()
@@ -318,105 +291,31 @@ class LegDriverNode(ParameterNode):
         ):  # never a stale or partial state
             self._last_feedback = snap.feedback_stamp
             self._joint_pub.publish(
-                self._joint_state(
-                    snap.feedback_stamp, snap.positions, snap.velocities, snap.forces
-                )
+                leg_joint_state(snap.feedback_stamp, snap.positions, snap.velocities, snap.forces)
             )
         if snap.setpoints is not None and snap.setpoint_stamp > self._last_setpoint:
             self._last_setpoint = snap.setpoint_stamp
+            assert snap.setpoint_velocities is not None  # sent with the setpoints
             self._setpoint_pub.publish(
-                self._joint_state(
+                leg_joint_state(
                     snap.setpoint_stamp, snap.setpoints, snap.setpoint_velocities, None
                 )
             )
         for seq, level, text in self.driver.events_since(self._event_seq):
             self._log(level, text)
             self._event_seq = seq
-        now = time.monotonic()
-        if (
-            snap.revision != self._last_revision
-            or now - self._last_diagnostics >= self.get_parameter("diagnostics_period").value
-        ):
-            self._last_revision, self._last_diagnostics = snap.revision, now
-            self._status_pub.publish(self._status(snap))
-            self._diag_pub.publish(self._diagnostics(snap))
-
-    def _joint_state(self, t: float, positions, velocities, efforts) -> JointState:
-        msg = JointState()
-        msg.header.stamp = time_msg(t)
-        msg.name = list(LEG_NAMES)
-        msg.position = positions.tolist()
-        msg.velocity = velocities.tolist()
-        msg.effort = [] if efforts is None else efforts.tolist()
-        return msg
-
-    def _status(self, snap: Snapshot) -> GoalStatusArray:
-        msg = GoalStatusArray()
-        msg.status_list = [
-            GoalStatus(
-                goal_info=GoalInfo(goal_id=UUID(uuid=list(g.goal_id)), stamp=time_msg(g.stamp)),
-                status=int(g.state),
+        if self._diagnostics.due(self.get_parameter("diagnostics_period").value, snap.revision):
+            self._status_pub.publish(goal_status_array(snap.goals))
+            config = self.driver.config
+            self._diag_pub.publish(
+                driver_diagnostics(
+                    snap,
+                    f"{config.interface}:{config.channel}",
+                    self.driver.timing(),
+                    self.driver.bus_load,
+                    self.get_clock().now().to_msg(),
+                )
             )
-            for g in snap.goals
-        ]
-        return msg
-
-    def _diagnostics(self, snap: Snapshot) -> DiagnosticArray:
-        d = self.driver
-        assert d is not None  # set in __init__, before any callback exists
-        hardware = f"{d.config.interface}:{d.config.channel}"
-        timing = d.timing()
-        safety = DiagnosticStatus(
-            level=bytes([int(snap.level)]),
-            name="leg_driver: safety",
-            message=snap.message,
-            hardware_id=hardware,
-        )
-        safety.values = [
-            KeyValue(key="mode", value=snap.mode.value),
-            KeyValue(key="latched", value=snap.latch.text if snap.latch else ""),
-        ]
-        safety.values += [
-            KeyValue(key=f"condition {k}", value=f"{c.level.name} {c.action.value}: {c.text}")
-            for k, c in enumerate(snap.conditions)
-        ]
-        rejected = snap.last_rejection
-        trajectory = DiagnosticStatus(
-            level=bytes([int(Level.WARN if rejected else Level.OK)]),
-            name="leg_driver: trajectory",
-            hardware_id=hardware,
-            message=rejected
-            or (
-                "loaded, waiting for execute"
-                if snap.loaded
-                else (snap.goals[-1].text if snap.goals else "none received")
-            ),
-        )
-        trajectory.values = [
-            KeyValue(key=str(uuid.UUID(bytes=g.goal_id)), value=f"{g.state.name}: {g.text}")
-            for g in snap.goals
-        ]
-        load = d.bus_load
-        bus = DiagnosticStatus(
-            level=bytes([int(Level.OK)]),
-            name="leg_driver: can bus",
-            hardware_id=hardware,
-            message=load.describe(),
-        )
-        bus.values = [
-            KeyValue(key="bus_load_percent", value=f"{100 * load.load:.2f}"),
-            KeyValue(key="frames_per_s_planned", value=f"{load.frames_per_s:.0f}"),
-            KeyValue(key="kbit_per_s_planned", value=f"{load.bits_per_s / 1e3:.1f}"),
-            KeyValue(key="max_rate_hz", value=f"{load.max_rate_hz:.1f}"),
-            KeyValue(key="rate_hz_achieved", value=f"{timing.rate_hz:.2f}"),
-            KeyValue(key="jitter_p50_ms", value=f"{1e3 * timing.jitter_p50:.3f}"),
-            KeyValue(key="jitter_p99_ms", value=f"{1e3 * timing.jitter_p99:.3f}"),
-            KeyValue(key="overruns", value=str(timing.overruns)),
-        ]
-        bus.values += [KeyValue(key=k, value=str(v)) for k, v in sorted(snap.counters.items())]
-        msg = DiagnosticArray(status=[safety, trajectory, bus])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        return msg
 
     # -- shutdown --
 

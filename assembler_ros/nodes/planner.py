@@ -58,6 +58,7 @@ from assembler_ros.nodes.common import (
     BackgroundSpinner,
     diagnostic_array,
     diagnostic_status,
+    log_at_level,
     run_node,
 )
 from assembler_ros.nodes.conversions import (
@@ -487,14 +488,7 @@ class PlannerNode(ParameterNode):
             self._counts[count] += 1
             if count != "rejected_busy":
                 self._last_result = f"{service}: {outcome.message}"
-        text, logger = f"{service}: {outcome.message}", self.get_logger()
-        # One call site per severity: rclpy refuses a second severity from the same call site.
-        if outcome.level == DiagnosticStatus.OK:
-            logger.info(text)
-        elif outcome.level == DiagnosticStatus.WARN:
-            logger.warning(text)
-        else:
-            logger.error(text)
+        log_at_level(self.get_logger(), outcome.level, f"{service}: {outcome.message}")
         status = diagnostic_status(
             outcome.level, f"{self.get_name()}: {service}", outcome.message, outcome.values
         )

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import math
 import time
 from typing import Any
 
@@ -41,7 +40,13 @@ from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.parameters import Param, Table, number
 from assembler_ros.core.plan_document import joint_names
 from assembler_ros.core.statics import leg_forces
-from assembler_ros.nodes.common import STATE_QOS, diagnostic_array, diagnostic_status, run_node
+from assembler_ros.nodes.common import (
+    STATE_QOS,
+    Throttle,
+    diagnostic_array,
+    diagnostic_status,
+    run_node,
+)
 from assembler_ros.nodes.conversions import (
     joint_order,
     joint_values,
@@ -166,9 +171,8 @@ class StateNode(ParameterNode):
         self._counts = {"poses": 0, "rejected": 0, "fk_failures": 0}
         self._fk_name = f"{self.get_name()}: forward kinematics"
         self._forces_name = f"{self.get_name()}: leg forces"
-        self._levels: dict[str, bytes] = {}  # last published level per diagnostics name
-        self._last_diagnostics = -math.inf
-        self._last_markers = -math.inf
+        self._diagnostics = Throttle()  # at once when a level changes
+        self._markers = Throttle()
         self._plates_pub = self.create_publisher(PoseArray, "~/plates", STATE_QOS)
         self._ee_pub = self.create_publisher(PoseStamped, "~/end_effector", STATE_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, "~/markers", STATE_QOS)
@@ -221,9 +225,7 @@ class StateNode(ParameterNode):
             self._latencies.append(1e-9 * (time.time_ns() - received_ns))
         self._ee_pub.publish(pose_stamped(plates[-1], stamp))
         level, message, values, model = self._check_forces(msg, order, settings, plates)
-        now = time.monotonic()
-        if now - self._last_markers >= settings.markers_period:
-            self._last_markers = now
+        if self._markers.due(settings.markers_period):
             self._markers_pub.publish(
                 markers_msg(settings.config, plates, model, stamp, "measured", MEASURED_RGBA)
             )
@@ -283,12 +285,9 @@ class StateNode(ParameterNode):
 
     def _diagnose(self, *statuses: DiagnosticStatus) -> None:
         """Publish when a level changed or diagnostics_period has passed."""
-        now = time.monotonic()
-        changed = any(self._levels.get(s.name) != s.level for s in statuses)
-        if not changed and now - self._last_diagnostics < self.params.settings.diagnostics_period:
+        levels = tuple((s.name, s.level) for s in statuses)
+        if not self._diagnostics.due(self.params.settings.diagnostics_period, levels):
             return
-        self._last_diagnostics = now
-        self._levels.update({s.name: s.level for s in statuses})
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), *statuses))
 
 
