@@ -1,8 +1,11 @@
-"""Shared fixtures for the core (pure numpy) tests.
+"""Fixtures shared by the test folders (core, can, driver, sim, nodes, bench, system).
 
 - ``config``: the packaged default configuration (config/assembler.yaml).
 - ``random_valid_stack``: a factory ``make(rng, config=None) -> (N + 1, 4, 4)``
   drawing kinematically valid stacks near the rest pose.
+- ``leak_check``: no thread or python-can virtual channel outlives the test.
+- ``wait_until``: poll a predicate with a bounded wait that names what it waited for.
+- ``leg_motion``: a linear two-point leg trajectory between two (24,) length sets.
 """
 
 import numpy as np
@@ -120,14 +123,3 @@ def leg_motion():
         ]
 
     return make
-
-
-@pytest.fixture
-def no_stray_output(capsys):
-    """For a test that checks its exact stderr: collect garbage first, so an earlier test's
-    rclpy task that died at node shutdown does not print 'exception was never retrieved' (its
-    finaliser's line) into this one's output."""
-    import gc
-
-    gc.collect()
-    capsys.readouterr()

@@ -3,7 +3,7 @@
 An entry (:class:`Param`) holds what the node declares (name, type, default, the
 description and the read_only flag of its descriptor), what its value must keep (rules,
 checked on every set) and its unit. ``nodes.parameters`` declares a table on rclpy;
-``test/test_node_parameters.py`` checks each node's ``config/<node>.yaml`` and the
+``test/nodes/test_node_parameters.py`` checks each node's ``config/<node>.yaml`` and the
 parameter table of its ``msg_docs`` page against it.
 """
 

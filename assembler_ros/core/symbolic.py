@@ -1,7 +1,7 @@
 """CasADi expressions of the chain's kinematics and statics, for the optimisers.
 
 The same equations as :mod:`kinematics` and :mod:`statics`, written for CasADi SX
-symbols and evaluated in the base frame; ``test/test_symbolic.py`` checks them against
+symbols and evaluated in the base frame; ``test/core/test_symbolic.py`` checks them against
 the numpy core at random poses. A plate pose is a pair ``(R, p)``: a (3, 3) rotation and
 a (3, 1) position, both base frame. Wrench order [moment; force], as in :mod:`statics`.
 """

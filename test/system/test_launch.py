@@ -21,7 +21,7 @@ import pytest
 from assembler_ros import launch
 from assembler_ros.client import StackClient
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 READY = 90.0  # s for the stack to come up on a loaded 2-core machine
 FAKE_NODE = textwrap.dedent('''
     """Stand-in node: -p behaviour:=normal|stubborn|crash (after the --ros-args of NodeSpec)."""

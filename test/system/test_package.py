@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PKG = "assembler_ros"
 VENV_BIN = Path(sys.executable).parent
 # setup.py's console scripts: the CLIs and the four nodes (``ros2 run assembler_ros <name>``)

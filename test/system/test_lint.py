@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ["assembler_ros", "test", "launch", "setup.py"]
 TIMEOUT = 600  # s: mypy from a cold cache on a busy 2-core machine
 

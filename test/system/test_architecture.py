@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[1] / "assembler_ros"
+PACKAGE = Path(__file__).resolve().parents[2] / "assembler_ros"
 
 #: part -> the parts it may import (a part: a subpackage, or a top-level module).
 ALLOWED = {

@@ -23,7 +23,7 @@ from assembler_ros.nodes.parameters import (
     described,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: node name -> (its parameters as declared, its parameter file or None, its msg_docs page)
 NODES = {
     "planner": (ValidatedParameters.declared(planner.PARAMETERS), "planner.yaml", "planner.md"),
