@@ -16,8 +16,9 @@ What a caller's thread needs of the driver's state (the busy check, execute's pl
 reads from the snapshot.
 
 Its parts: ``request_queue`` (the hand-over to the loop), ``commands`` (the HostCommand
-in flight), ``goals`` (each trajectory's fate), ``safety`` (the modes and their
-transitions, the monitor).
+in flight), ``goals`` (each trajectory's fate), ``events`` (the event log, the bus
+notices), ``stream`` (the setpoints sent), ``safety`` (the modes and their transitions,
+the monitor).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ from assembler_ros.can.protocol import (
 from assembler_ros.driver.commands import HostCommands
 from assembler_ros.driver.config import STALE_CYCLES, DriverConfig, packaged_protocol
 from assembler_ros.driver.cycle_timing import CycleTimer, TimingStats
+from assembler_ros.driver.events import Event, EventLog, Notices
 from assembler_ros.driver.goals import Goal, GoalHistory, GoalState
 from assembler_ros.driver.measurements import Measurements
 from assembler_ros.driver.request_queue import PENDING, RequestQueue, Result
@@ -65,7 +67,8 @@ from assembler_ros.driver.safety import (
     Mode,
     monitor,
 )
-from assembler_ros.driver.setpoints import brake, setpoint_violation
+from assembler_ros.driver.setpoints import setpoint_violation
+from assembler_ros.driver.stream import SetpointStream
 from assembler_ros.driver.trajectory import (
     Plan,
     Trajectory,
@@ -76,9 +79,6 @@ from assembler_ros.driver.trajectory import (
 
 log = logging.getLogger(__name__)
 
-NOTICE_HOLD = (
-    2.0  # s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
-)
 SWITCH_INTERVAL = 0.0005  # s, longest GIL hold another thread gets before yielding to the loop
 DRAIN_LIMIT = 100  # frames handled after a late cycle's deadline (4 cycles of the 25-frame layout)
 
@@ -161,25 +161,18 @@ class LegDriver:
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
         self._timer = CycleTimer(config.period, timing_window)
-        self._events: collections.deque[tuple[int, Level, str]] = collections.deque(maxlen=200)
-        self._event_seq = 0
-        self._events_lock = threading.Lock()
+        self._events = EventLog()
         # -- owned by the control thread --
         self._meas = Measurements()
         self._mode = Mode.DISABLED
         self._latch: Condition | None = None
         self._conditions: list[Condition] = []
         self._hold: np.ndarray | None = None
-        self._sent: np.ndarray | None = None
-        self._sent_v = np.zeros(NUM_LEGS)
-        # for the path check
-        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=STALE_CYCLES)
+        self._stream = SetpointStream()
         # heartbeat send times
         self._asked: collections.deque[float] = collections.deque(maxlen=STALE_CYCLES)
         self._plan_time = 0.0  # s along the plan: advances at most step_interval_max a cycle
         self._plan_clock = 0.0  # monotonic s of the last advance
-        self._sent_t = 0.0
-        self._sent_stamp = 0.0
         self._plan: Plan | None = None
         self._t0 = 0.0
         self._loaded: tuple[Trajectory, bytes] | None = None  # and its goal id
@@ -187,7 +180,7 @@ class LegDriver:
         self._last_rejection = ""
         self._commands = HostCommands(self._requests, self._status_period)
         self._bus_faults: list[str] = []
-        self._notices: dict[str, tuple[float, str, Level]] = {}
+        self._notices = Notices(self._events)
         self._tx_failed = False
         self._tx_failed_cycles = 0
         self._tx_error = ""
@@ -261,10 +254,9 @@ class LegDriver:
     def bus_load(self) -> BusLoad:
         return self.config.bus_load
 
-    def events_since(self, seq: int) -> list[tuple[int, Level, str]]:
+    def events_since(self, seq: int) -> list[Event]:
         """Log-worthy events (faults, state changes) with a sequence number above ``seq``."""
-        with self._events_lock:
-            return [e for e in self._events if e[0] > seq]
+        return self._events.since(seq)
 
     def submit(self, joint_names: Sequence[str], points: Sequence[TrajectoryPoint]) -> Result:
         """Validate a trajectory (in the caller's thread) and load it for :meth:`execute`.
@@ -382,7 +374,7 @@ class LegDriver:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
         except (OSError, AttributeError) as e:
-            self._event(
+            self._events.append(
                 Level.WARN,
                 f"could not run the control thread at SCHED_FIFO priority {priority} "
                 f"({e}): normal scheduling, expect more jitter",
@@ -411,7 +403,7 @@ class LegDriver:
                 deadline += skipped * self.config.period
                 self._timer.overran(skipped)
                 self._counters["stalls"] += 1
-                self._notice(
+                self._notices.post(
                     "stall",
                     f"the control loop stalled {1e3 * late:.0f} ms ({skipped} cycles "
                     f"skipped): a motion is delayed, never skipped ahead",
@@ -429,7 +421,7 @@ class LegDriver:
             try:
                 msg = self.bus.recv(timeout=max(remaining, 0.0))
             except can.CanError as e:
-                self._notice("receive", f"CAN receive failed: {e}")
+                self._notices.post("receive", f"CAN receive failed: {e}")
                 self._bus_faults.append(f"receive failed: {e}")
                 self._closing.wait(max(deadline - time.monotonic(), 0.0))
                 return
@@ -446,7 +438,7 @@ class LegDriver:
             frame = self.protocol.decode(msg)
         except ProtocolError as e:
             self._counters["rx_malformed"] += 1
-            self._notice("malformed", f"malformed frame ignored: {e}")
+            self._notices.post("malformed", f"malformed frame ignored: {e}")
             return
         if isinstance(frame, ErrorFrame):
             if frame.fatal:
@@ -454,29 +446,24 @@ class LegDriver:
                 self._bus_faults.append(frame.description)
             else:
                 self._counters["error_frames"] += 1
-                self._notice("controller", f"CAN controller reports: {frame.description}")
+                self._notices.post("controller", f"CAN controller reports: {frame.description}")
         elif isinstance(frame, (FeedbackFrame, LoadCellFrame, StatusFrame)):
             self._meas.update(frame, now)
         else:  # a host frame we did not send: another host drives the legs
             self._counters["rx_foreign_host"] += 1
-            self._notice(
+            self._notices.post(
                 "foreign",
                 f"another host transmits on the leg bus ({type(frame).__name__} "
                 f"0x{msg.arbitration_id:x}): the actuators may follow it",
                 Level.ERROR,
             )
 
-    def _notice(self, key: str, text: str, level: Level = Level.WARN) -> None:
-        if key not in self._notices:
-            self._event(level, text)
-        self._notices[key] = (time.monotonic(), text, level)
-
     def _cycle(self, now: float) -> None:
         self._requests.serve(now)
         execution = None
         if self._mode is Mode.EXECUTING:
             assert self._plan is not None  # EXECUTING is entered with a plan, left without
-            execution = Execution(now - self._t0, self._plan.duration, np.array(self._recent))
+            execution = Execution(now - self._t0, self._plan.duration, self._stream.recent())
         asked = self._asked[0] if len(self._asked) == STALE_CYCLES else -np.inf
         self._conditions = monitor(
             self._meas,
@@ -491,11 +478,7 @@ class LegDriver:
             asked,
         )
         self._bus_faults = []
-        for key, (t, text, level) in list(self._notices.items()):
-            if now - t > NOTICE_HOLD:
-                del self._notices[key]
-            else:
-                self._conditions.append(Condition(level, Action.NONE, text))
+        self._notices.report(now, self._conditions)
         self._react(now)
         target = self._setpoints(now)
         if target is not None:
@@ -524,7 +507,7 @@ class LegDriver:
         if self._latch is None or c.level > self._latch.level:
             self._latch = c
             self._changed()
-            self._event(c.level, c.text)
+            self._events.append(c.level, c.text)
 
     def _fault(self, c: Condition) -> None:
         """Abort, brake to rest and hold (or give up enabling), and latch ``c``."""
@@ -585,11 +568,7 @@ class LegDriver:
                     return self._hold, zero
             return p, v
         if self._mode is Mode.STOPPING:
-            # STOPPING follows EXECUTING, which only starts after a setpoint went out
-            assert self._sent is not None
-            # the guard's cap: no jump after a freeze
-            dt = min(now - self._sent_t, self.config.step_interval_max)
-            p, v = brake(self._sent, self._sent_v, dt, self.config.acceleration_max)
+            p, v = self._stream.brake(now, self.config)
             if not np.any(v):
                 self._hold = p
                 self._set_mode(Mode.HOLD)
@@ -597,19 +576,18 @@ class LegDriver:
         return None
 
     def _send_setpoints(self, p: np.ndarray, v: np.ndarray, now: float) -> None:
-        reason = setpoint_violation(p, self._sent, now - self._sent_t, self.config)
+        reason = self._stream.violation(p, now, self.config)
         if reason is not None:
             self._fault(
                 Condition(Level.ERROR, Action.HOLD, f"setpoint guard refused to send: {reason}")
             )
-            if self._sent is None:
+            if self._stream.last is None:
                 return
-            p, v = self._sent, np.zeros(NUM_LEGS)  # hold what was last sent, which passed
+            p, v = self._stream.last, np.zeros(NUM_LEGS)  # hold what was last sent, which passed
             self._hold = p
             if self._mode is Mode.STOPPING:
                 self._set_mode(Mode.HOLD)
-        self._sent, self._sent_v, self._sent_t, self._sent_stamp = p, v, now, time.time()
-        self._recent.append(p)
+        self._stream.sent(p, v, now)
         for msg in self.protocol.setpoints(p):
             self._send(msg)
 
@@ -633,7 +611,7 @@ class LegDriver:
             return
         self._latch = None
         self._set_mode(Mode.HOLD)
-        self._event(Level.OK, "enabled: holding the measured lengths")
+        self._events.append(Level.OK, "enabled: holding the measured lengths")
         self._commands.answer_enable(outcome)
 
     def _fail_enable(self, reason: str) -> None:
@@ -652,7 +630,7 @@ class LegDriver:
     def _h_reject(self, now: float, reason: str) -> Result:
         self._last_rejection = reason
         self._changed()
-        self._event(Level.WARN, reason)
+        self._events.append(Level.WARN, reason)
         return Result(False, reason)
 
     def _start_mismatch(self, trajectory: Trajectory, measured: np.ndarray) -> str | None:
@@ -750,7 +728,7 @@ class LegDriver:
         elif mode is Mode.QUICK_STOPPED:
             return Result(True, "quick-stopped: the actuators hold")
         self._latch_on(Condition(Level.OK, Action.NONE, reason))
-        speed = float(np.max(np.abs(self._sent_v)))
+        speed = float(np.max(np.abs(self._stream.velocities)))
         return Result(
             True,
             f"{reason}: braking from {speed:.4f} m/s at {self.config.acceleration_max} m/s^2, "
@@ -778,8 +756,8 @@ class LegDriver:
         reason = setpoint_violation(hold, None, 0.0, self.config)
         if reason is not None:
             return Result(False, f"cannot enable: cannot hold the measured lengths: {reason}")
-        self._hold, self._sent = hold, None  # holding where the legs are is never a jump
-        self._recent.clear()
+        self._hold = hold
+        self._stream.restart()  # holding where the legs are is never a jump
         self._commands.enable(fut)
         self._set_mode(Mode.ENABLING)
         return PENDING
@@ -818,7 +796,7 @@ class LegDriver:
 
     def _goal_changed(self, goal: Goal) -> None:
         self._changed()
-        self._event(
+        self._events.append(
             Level.ERROR if goal.state is GoalState.ABORTED else Level.OK,
             f"trajectory {uuid.UUID(bytes=goal.goal_id)}: {goal.state.name.lower()}: {goal.text}",
         )
@@ -826,13 +804,8 @@ class LegDriver:
     def _changed(self) -> None:
         self._revision += 1
 
-    def _event(self, level: Level, text: str) -> None:
-        with self._events_lock:
-            self._event_seq += 1
-            self._events.append((self._event_seq, level, text))
-
     def _make_snapshot(self) -> Snapshot:
-        m = self._meas
+        m, stream = self._meas, self._stream
         return Snapshot(
             mode=self._mode,
             latch=self._latch,
@@ -842,9 +815,9 @@ class LegDriver:
             forces=m.forces.copy(),
             states=m.states.copy(),
             feedback_stamp=float(min(np.min(m.stamps["feedback"]), np.min(m.stamps["load_cell"]))),
-            setpoints=None if self._sent is None else self._sent.copy(),
-            setpoint_velocities=None if self._sent is None else self._sent_v.copy(),
-            setpoint_stamp=self._sent_stamp,
+            setpoints=None if stream.last is None else stream.last.copy(),
+            setpoint_velocities=None if stream.last is None else stream.velocities.copy(),
+            setpoint_stamp=stream.stamp,
             hold=None if self._hold is None else self._hold.copy(),
             goals=self._goals.goals,
             trajectory=None if self._loaded is None else self._loaded[0],
