@@ -51,6 +51,12 @@ from assembler_ros.nodes.conversions import pose_stamped_to_transform
 SERVICE_TIMEOUT = 120.0  # s: a trust-region plan can take a few seconds, a busy machine more
 READY_TIMEOUT = 30.0  # s for every node to come up
 REASON_WAIT = 2.0  # s for the /diagnostics report that explains a result
+TRIGGER_TIMEOUT = 10.0  # s for the leg driver to answer enable/execute/stop (enable waits on CAN)
+ACCEPT_TIMEOUT = 5.0  # s for the leg driver to accept or reject a published trajectory
+ACCEPT_POLL = 0.02  # s between looks at /leg_driver/status for the new goal
+PLATES_TOPIC = "/state/plates"  # measured plate poses (state node)
+PLANNED_PLATES_TOPIC = "/planner/plates"  # latched plate poses of the last plan
+PLANNED_TRAJECTORY_TOPIC = "/planner/joint_trajectory"  # latched leg trajectory of the last plan
 
 
 class StackError(RuntimeError):
@@ -129,11 +135,11 @@ class StackClient:
         self._diag_lock = threading.Lock()
         if state_topics:
             n.create_subscription(JointState, "/joint_states", self.joint_states, STATE_QOS)
-            n.create_subscription(PoseArray, "/state/plates", self.plates, STATE_QOS)
+            n.create_subscription(PoseArray, PLATES_TOPIC, self.plates, STATE_QOS)
             n.create_subscription(PoseStamped, "/state/end_effector", self.end_effector, STATE_QOS)
-        n.create_subscription(PoseArray, "/planner/plates", self.planned_plates, LATCHED_QOS)
+        n.create_subscription(PoseArray, PLANNED_PLATES_TOPIC, self.planned_plates, LATCHED_QOS)
         n.create_subscription(
-            JointTrajectory, "/planner/joint_trajectory", self.planned_trajectory, LATCHED_QOS
+            JointTrajectory, PLANNED_TRAJECTORY_TOPIC, self.planned_trajectory, LATCHED_QOS
         )
         n.create_subscription(
             GoalStatusArray, "/leg_driver/status", self.driver_status, LATCHED_QOS
@@ -206,7 +212,7 @@ class StackClient:
             GetPlan.Request(goal=pose_stamped(goal), start=pose_stamped(start)),
             timeout,
         )
-        return plan, self.planned_trajectory.wait(sent, REASON_WAIT, "/planner/joint_trajectory")
+        return plan, self.planned_trajectory.wait(sent, REASON_WAIT, PLANNED_TRAJECTORY_TOPIC)
 
     def request(
         self, service: str, request: GetPlan.Request, timeout: float = SERVICE_TIMEOUT
@@ -232,18 +238,18 @@ class StackClient:
 
     # -- leg driver --
 
-    def enable(self, on: bool = True, timeout: float = 10.0) -> str:
+    def enable(self, on: bool = True, timeout: float = TRIGGER_TIMEOUT) -> str:
         return self._trigger(
             self._enable, SetBool.Request(data=on), "enable" if on else "disable", timeout
         )
 
-    def execute(self, timeout: float = 10.0) -> str:
+    def execute(self, timeout: float = TRIGGER_TIMEOUT) -> str:
         return self._trigger(self._execute, Trigger.Request(), "execute", timeout)
 
-    def stop(self, timeout: float = 10.0) -> str:
+    def stop(self, timeout: float = TRIGGER_TIMEOUT) -> str:
         return self._trigger(self._stop, Trigger.Request(), "stop", timeout)
 
-    def send_trajectory(self, trajectory: JointTrajectory, timeout: float = 5.0) -> str:
+    def send_trajectory(self, trajectory: JointTrajectory, timeout: float = ACCEPT_TIMEOUT) -> str:
         """Publish to the leg driver and wait until it accepts (a new goal) or rejects it."""
         before = self.driver_status.msg
         known = {_goal_id(s) for s in before.status_list} if before else set()
@@ -258,7 +264,7 @@ class StackClient:
                 return f"accepted as goal {_goal_id(new[-1])}"
             if report.stamp > sent and "rejected" in report.msg.message:
                 raise StackError(f"leg driver: {report.msg.message}")
-            time.sleep(0.02)
+            time.sleep(ACCEPT_POLL)
         raise StackError(
             f"leg driver neither accepted nor rejected the trajectory within {timeout:g} s "
             "(is /leg_driver/trajectory subscribed?)"
@@ -339,7 +345,7 @@ def run(args: argparse.Namespace, client: StackClient) -> None:
         )
     elif args.command == "send":
         trajectory = client.planned_trajectory.wait(
-            -math.inf, args.timeout, "/planner/joint_trajectory"
+            -math.inf, args.timeout, PLANNED_TRAJECTORY_TOPIC
         )
         print(client.send_trajectory(trajectory))
     elif args.command in ("execute", "stop"):

@@ -35,6 +35,8 @@ DRIVER = "leg_driver"
 STOP_ORDER = (DRIVER, "planner", "state")
 EXIT_POLL = 0.02  # s between looks at the stopping processes
 STOP_TIMEOUT = 10.0  # s after SIGINT before SIGTERM, then as long again before SIGKILL
+WATCH_PERIOD = 0.2  # s between looks at the running nodes for one that exited
+RELAY_JOIN = 2.0  # s for an output relay thread to drain a stopped node's last lines
 _PR_SET_PDEATHSIG = 1
 
 
@@ -152,7 +154,7 @@ class Launch:
         that dies is reported and left dead: the driver finishes or holds its motion under
         its own safety monitor, and stopping it would gain nothing."""
         reported: set[str] = set()
-        while not stop_event.wait(0.2):
+        while not stop_event.wait(WATCH_PERIOD):
             gone = self.exited()
             for name in sorted(set(gone) - reported - {DRIVER}):
                 self._say(
@@ -191,7 +193,7 @@ class Launch:
             for name in pending:
                 self._say(f"{name} still running {timeout:g} s after {sig.name}")
         for relay in self._relays:
-            relay.join(2.0)
+            relay.join(RELAY_JOIN)
         return {n: p.returncode for n, p in self.processes.items()}
 
 

@@ -33,7 +33,12 @@ from sensor_msgs.msg import JointState
 
 from assembler_ros import launch
 from assembler_ros.can.legs import LEG_NAMES
-from assembler_ros.client import StackClient, StackError
+from assembler_ros.client import (
+    PLANNED_PLATES_TOPIC,
+    PLATES_TOPIC,
+    StackClient,
+    StackError,
+)
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import load_config
 from assembler_ros.core.methods import Method, values
@@ -47,6 +52,11 @@ POSITION_TOL = 1e-3  # m: final plates vs planned
 ANGLE_TOL = math.radians(0.1)  # rad
 PROGRESS_PERIOD = 1.0  # s between progress lines
 SETTLE = 1.0  # s after the goal is reached, for the state node to publish the final pose
+OVERRUN = 1.1  # x the planned duration an execution may take (the driver slows on a late cycle)
+OVERRUN_MARGIN = 10.0  # s on top of that before the job gives up on the goal
+STATUS_POLL = 0.05  # s between looks at the leg driver status
+STALE_STATUS = 0.2  # s after execute a terminal status may still be the previous goal's
+TOPIC_WAIT = 5.0  # s for the plates of a plan or of the state node to arrive
 ATTEMPTS = (
     3  # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
 )
@@ -122,10 +132,10 @@ def _follow(
     client: StackClient, t0: float, t_plan: np.ndarray, F_plan: np.ndarray, T_goal: np.ndarray
 ) -> str:
     """Print a progress line every PROGRESS_PERIOD until the newest goal ends; its outcome."""
-    deadline = t0 + 1.1 * t_plan[-1] + 10.0
+    deadline = t0 + OVERRUN * t_plan[-1] + OVERRUN_MARGIN
     next_line, outcome = t0, None
     while outcome is None:
-        time.sleep(0.05)
+        time.sleep(STATUS_POLL)
         now = time.monotonic()
         status = client.driver_status.msg
         ours = (
@@ -133,7 +143,7 @@ def _follow(
             if status and status.status_list
             else GoalStatus.STATUS_UNKNOWN
         )
-        if ours in TERMINAL and now - t0 > 0.2:
+        if ours in TERMINAL and now - t0 > STALE_STATUS:
             outcome = TERMINAL[ours]
         elif now > deadline:
             outcome = "TIMED OUT"
@@ -181,9 +191,9 @@ def run_job(
         plan, trajectory = client.plan_trajectory(goal)
         t_plan, L_plan, F_plan = _points(trajectory)
         planned_plates = pose_array_to_plates(
-            client.planned_plates.wait(-math.inf, 5.0, "/planner/plates"),
+            client.planned_plates.wait(-math.inf, TOPIC_WAIT, PLANNED_PLATES_TOPIC),
             num_sps,
-            "/planner/plates",
+            PLANNED_PLATES_TOPIC,
         )
         say(
             f"      plan_trajectory{'' if attempt == 1 else ' from the measured pose'}: "
@@ -212,9 +222,9 @@ def run_job(
 
     time.sleep(SETTLE)
     measured_plates = pose_array_to_plates(
-        client.plates.wait(time.monotonic() - SETTLE, 5.0, "/state/plates"),
+        client.plates.wait(time.monotonic() - SETTLE, TOPIC_WAIT, PLATES_TOPIC),
         num_sps,
-        "/state/plates",
+        PLATES_TOPIC,
     )
     times, lengths, efforts = recorder.arrays()
     predicted = _interp(times, t_plan, F_plan)

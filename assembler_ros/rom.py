@@ -36,6 +36,7 @@ from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import matrix_to_rotvec, rotvec_to_matrix, taa_to_transform
 
+ON_AXIS_TOL = 1e-12  # m off the z axis: no rotation axis to speak of, the nominal orientation
 MIN_SHELL_POINTS = 4  # the innermost shells still get a tetrahedron's worth
 ALPHA_SPACINGS = (
     1.5  # default alpha radius, in sample spacings: joins neighbours, keeps holes wider than that
@@ -143,7 +144,7 @@ def nominal_rotvec(position: np.ndarray) -> np.ndarray:
     p = np.asarray(position, dtype=float)
     axis = np.cross([0.0, 0.0, 1.0], p)
     s = np.linalg.norm(axis)
-    if s < 1e-12:  # on the z axis: straight up (or down, where nothing is reachable)
+    if s < ON_AXIS_TOL:  # on the z axis: straight up (or down, where nothing is reachable)
         return np.zeros(3)
     return axis / s * 2.0 * math.atan2(s, p[2])
 

@@ -35,6 +35,10 @@ from assembler_ros.sim.simulator import Simulator
 SWEEP = 0.01  # m, each leg's back-and-forth amplitude
 JITTER_TARGET = 1e-3  # s, p99 at 100 Hz
 READY_TIMEOUT = 5.0  # s for the first frames of every leg
+READY_POLL = 0.02  # s between looks at the driver for healthy feedback
+SNIFF_PERIOD = 0.05  # s between drains of the bus sniffer
+SPEED_FRACTION = 0.8  # of velocity_max, the sweeps' speed
+TIMING_SPARE = 10  # cycles of the timing window beyond the run's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +83,7 @@ def _healthy(driver: LegDriver, timeout: float = READY_TIMEOUT) -> None:
             and snap.level < Level.ERROR
         ):
             return
-        time.sleep(0.02)
+        time.sleep(READY_POLL)
     raise RuntimeError(
         f"bench: no healthy feedback within {timeout} s: {driver.snapshot().message}"
     )
@@ -101,7 +105,7 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
         config,
         can.Bus(interface="virtual", channel=channel),
         owns_bus=True,
-        timing_window=int(rate_hz * seconds) + 10,
+        timing_window=int(rate_hz * seconds) + TIMING_SPARE,
     ).start()
     try:
         _healthy(driver)
@@ -109,7 +113,7 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
         if not result.ok:
             raise RuntimeError(f"bench: enable failed: {result.message}")
         home, away = _sweep(driver)
-        duration = SWEEP / (0.8 * config.velocity_max)
+        duration = SWEEP / (SPEED_FRACTION * config.velocity_max)
         bits = frames = 0
         driver.reset_timing()  # measure the steady state only
         while sniffer.recv(timeout=0) is not None:  # nor the frames of the warm-up
@@ -144,7 +148,7 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
             while (msg := sniffer.recv(timeout=0)) is not None:
                 frames += 1
                 bits += frame_bits(msg.dlc) if not msg.is_error_frame else 0
-            time.sleep(0.05)
+            time.sleep(SNIFF_PERIOD)
         wall = time.monotonic() - wall0
         cpu = time.process_time() - cpu0
         tcpu = [_thread_cpu(t) - c for t, c in zip(threads, tcpu0)]

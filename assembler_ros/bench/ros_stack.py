@@ -57,6 +57,13 @@ SWEEP = 0.01  # m, each leg's back-and-forth amplitude in the end-to-end part
 MOTION_PERIOD, MOTION_SAMPLES = 4.0, 1000
 STARTUP_TIMEOUT = 90.0  # s for a node process to come up (imports, CasADi) on a loaded machine
 WARMUP, DRAIN = 1.0, 0.5  # s of traffic before a measured window, s after it for the last messages
+WAIT_POLL = 0.01  # s between polls of a wait's predicate
+PLATES_PAUSE = 0.05  # s between JointStates until the state node's first plates
+FIRST_PLATES_WAIT = 10.0  # s for the state node's first /state/plates
+ENABLE_RETRY_PAUSE = 0.2  # s after a refused enable before the next try
+ENABLE_WAIT = 15.0  # s for the actuators to report enabled
+MOVE_WAIT = 10.0  # s for one sweep to end
+SPEED_FRACTION = 0.8  # of velocity_max, each end-to-end sweep's leg speed
 MAX_ABORTS = 10  # sweeps the driver may abort (and be re-enabled) in one end-to-end run
 RUNNING = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING)
 
@@ -120,7 +127,7 @@ class Part:
         predicate: Callable[[], Any],
         timeout: float,
         what: str,
-        step: Callable[[], Any] = lambda: time.sleep(0.01),
+        step: Callable[[], Any] = lambda: time.sleep(WAIT_POLL),
     ) -> Any:
         """Poll ``predicate`` (``step`` between polls) until true; RuntimeError naming ``what``
         after ``timeout`` s or as soon as a node has exited."""
@@ -273,9 +280,9 @@ def bench_state_rates(
 
         def publish_and_pause() -> None:
             publish(time.time())
-            time.sleep(0.05)
+            time.sleep(PLATES_PAUSE)
 
-        part.wait(lambda: plates.rows, 10.0, "first /state/plates", publish_and_pause)
+        part.wait(lambda: plates.rows, FIRST_PLATES_WAIT, "first /state/plates", publish_and_pause)
         for rate in rates:
             print(
                 f"bench ros_stack: {spec.module} at {rate:g} Hz for {seconds:g} s ...",
@@ -329,7 +336,7 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
             client.enable()
             return True
         except StackError:
-            time.sleep(0.2)
+            time.sleep(ENABLE_RETRY_PAUSE)
             return False
 
     def goal_status(goal_id: str) -> int:
@@ -376,7 +383,7 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
         """Send and execute a linear move from the measured lengths to ``goal``; its goal id."""
         start = np.array(client.joint_states.msg.position)
         accepted = client.send_trajectory(
-            linear_leg_move(list(LEG_NAMES), start, goal, 0.8 * velocity_max)
+            linear_leg_move(list(LEG_NAMES), start, goal, SPEED_FRACTION * velocity_max)
         )
         client.execute()
         return accepted.rsplit(" ", 1)[1]  # "accepted as goal <uuid>"
@@ -397,7 +404,7 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
             STARTUP_TIMEOUT,
             "leg driver status and /state/plates from its joint states",
         )
-        part.wait(enabled, 15.0, "actuators enabled")
+        part.wait(enabled, ENABLE_WAIT, "actuators enabled")
         home = np.array(client.joint_states.msg.position)
         away = home + SWEEP * np.where(np.arange(len(home)) % 2, 1.0, -1.0)
         print(f"bench ros_stack: end to end for {seconds:g} s ...", file=sys.stderr, flush=True)
@@ -408,7 +415,7 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
             if w0 is None:
                 w0 = time.time() + 0.1  # the legs are moving
                 w1 = w0 + seconds
-            state = part.wait(functools.partial(ended, goal_id), 10.0, "end of the move")
+            state = part.wait(functools.partial(ended, goal_id), MOVE_WAIT, "end of the move")
             # not succeeded: the driver's safety stopped it; note why, re-arm, go on
             if state != GoalStatus.STATUS_SUCCEEDED:
                 aborts.append(abort_reason(goal_id))
@@ -419,7 +426,7 @@ def bench_end_to_end(log: IO[str], seconds: float) -> dict[str, Any]:
                 )
                 if len(aborts) > MAX_ABORTS:
                     raise RuntimeError(f"bench ros_stack: {len(aborts)} sweeps aborted: {aborts}")
-                part.wait(enabled, 15.0, "actuators re-enabled")
+                part.wait(enabled, ENABLE_WAIT, "actuators re-enabled")
         time.sleep(DRAIN)
         part.check()
         assert w0 is not None and w1 is not None  # set by the first move
@@ -623,7 +630,8 @@ def _document(
         "## 3. End to end: CAN feedback frame to published plate poses",
         "",
         "Leg driver (`simulate:=true`: its simulator process on the ipc bus; rate_hz "
-        f"{e2e['rate_hz']:g}) and state node; the legs sweep +-{1e3 * SWEEP:g} mm at 0.8 x "
+        f"{e2e['rate_hz']:g}) and state node; the legs sweep +-{1e3 * SWEEP:g} mm "
+        f"at {SPEED_FRACTION:g} x "
         f"velocity_max ({e2e['moves']} moves in {e2e['seconds']:.1f} s, "
         f"`StackClient.send_trajectory` + `execute`). {aborts_text} The driver stamps each "
         "JointState with the CAN receive time of its newest feedback frame (epoch; on the ipc "

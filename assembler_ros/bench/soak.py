@@ -85,6 +85,11 @@ HOLD = 0.5  # s of hold after each motion in driver mode (the stack plans meanwh
 POLL = 0.02  # s between driver snapshots in driver mode
 READY = 90.0  # s for the stack to come up on a loaded machine
 ENABLE_TRIES = 3  # enables tried before a motion; a refusal counts as a stop already seen
+ENABLE_RETRY_PAUSE = 0.2  # s between enables, for a refused one's cause to clear
+MOTION_OVERRUN = 1.1  # x a motion's planned duration it may take to end ...
+MOTION_MARGIN = 10.0  # s ... plus this
+FEEDBACK_WAIT = 5.0  # s for every leg's feedback before an enable in driver mode
+BUSY_JOIN = 5.0  # s for the busy thread to exit
 BUSY_LIVE = 20000  # objects the busy thread keeps alive: gc passes walk them, as a real heap's
 CAUSES = ("staleness", "path tolerance", "guard", "other")
 STALENESS = re.compile(
@@ -355,7 +360,7 @@ def _enable(enable: Callable[[], str]) -> None:
     for _ in range(ENABLE_TRIES):
         if not (refused := enable()):
             return
-        time.sleep(0.2)
+        time.sleep(ENABLE_RETRY_PAUSE)
     raise RuntimeError(f"bench soak: enable refused {ENABLE_TRIES} times: {refused}")
 
 
@@ -398,7 +403,8 @@ def stack_motion(
         goal_id = client.send_trajectory(trajectory).rsplit(" ", 1)[1]
         client.execute()
         state = _wait(
-            lambda: (s := _goal_state(client, goal_id)) in TERMINAL and s, 1.1 * duration + 10.0
+            lambda: (s := _goal_state(client, goal_id)) in TERMINAL and s,
+            MOTION_OVERRUN * duration + MOTION_MARGIN,
         )
         status = GoalState(state).name if state else "TIMED OUT"
     except StackError as e:
@@ -497,8 +503,8 @@ class DriverRig:
 
     def enable(self) -> str:
         """ "" once enabled, else why not."""
-        if not _wait(lambda: np.all(np.isfinite(self.driver.snapshot().forces)), 5.0):
-            return "no complete feedback within 5 s"
+        if not _wait(lambda: np.all(np.isfinite(self.driver.snapshot().forces)), FEEDBACK_WAIT):
+            return f"no complete feedback within {FEEDBACK_WAIT:g} s"
         result = self.driver.enable(True)
         return "" if result.ok else result.message
 
@@ -588,7 +594,7 @@ class Load:
     def __exit__(self, *exc) -> None:
         if self.thread is not None:
             self.thread.done.set()
-            self.thread.join(5.0)
+            self.thread.join(BUSY_JOIN)
         if self.process is not None:
             self.process.kill()
             self.process.wait()

@@ -19,13 +19,15 @@ from assembler_ros.can.protocol import Protocol, ProtocolError
 
 DEFAULT_BITRATE = 1_000_000  # bit/s
 DEFAULT_MAX_LOAD = 0.7  # share of the bitrate the driver may plan to use
+FRAME_BITS_FIXED = 55  # bit times of a frame without data, worst-case stuffing (docstring)
+FRAME_BITS_PER_BYTE = 10  # bit times per data byte: 8 bits and worst-case stuffing
 
 
 def frame_bits(dlc: int) -> int:
     """Worst-case bit times of a classic 11-bit-id data frame with ``dlc`` bytes (0..8)."""
     if not 0 <= dlc <= 8:
         raise ValueError(f"classic CAN carries 0..8 data bytes, got {dlc}")
-    return 55 + 10 * dlc
+    return FRAME_BITS_FIXED + FRAME_BITS_PER_BYTE * dlc
 
 
 @dataclasses.dataclass(frozen=True)

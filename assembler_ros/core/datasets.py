@@ -28,6 +28,7 @@ from assembler_ros.core.kinematics import VALIDITY_TOL, kinematic_violations, sp
 from assembler_ros.core.transforms import rotation_angle, transform_to_taa
 
 EXTREME_MIN_ROTATION = math.radians(30.0)
+DRAWS_PER_STACK = 1000  # invalid stack draws allowed per requested stack before giving up
 HOME_TOL = 1e-6  # m and rad: an FK answer this close to rest counts as collapsed to home
 
 
@@ -149,7 +150,7 @@ def generate(
         violations = kinematic_violations(config, plates)
         if violations:
             rejected[f"stack_invalid:{violations[0].constraint}"] += 1
-            if candidates > 1000 * n:
+            if candidates > DRAWS_PER_STACK * n:
                 raise RuntimeError(
                     f"{kind.value}: no valid stack in {candidates} draws; check the config"
                 )

@@ -24,6 +24,8 @@ FK_TOL = 1e-12  # m, largest leg-length residual accepted as converged
 MAX_NEWTON_STEPS = 30
 MAX_STEP_POSITION = 0.05  # m per Newton step: keeps a poor start from jumping branches
 MAX_STEP_ROTATION = 0.2  # rad per Newton step
+LM_TOL = 1e-15  # x, f and gradient tolerance of the fallback: Newton polishes to FK_TOL after
+LM_MAX_EVALUATIONS = 300  # residual evaluations of the fallback before it stops
 
 
 class FKStatus(str, enum.Enum):
@@ -193,7 +195,9 @@ def _least_squares(
         return leg_lengths(sp, make_transform(rotvec_to_matrix(x[3:]), x[:3])) - lengths
 
     x0 = np.concatenate([start[:3, 3], matrix_to_rotvec(start[:3, :3])])
-    sol = least_squares(fun, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=300)
+    sol = least_squares(
+        fun, x0, method="lm", xtol=LM_TOL, ftol=LM_TOL, gtol=LM_TOL, max_nfev=LM_MAX_EVALUATIONS
+    )
     T_ls = make_transform(rotvec_to_matrix(sol.x[3:]), sol.x[:3])
     polished, its2, residuals2 = _newton([sp], lengths[None], T_ls[None])  # polish to FK_TOL
     T2, residual2 = polished[0], float(residuals2[0])

@@ -24,6 +24,7 @@ from assembler_ros.core.transforms import cayley, make_transform
 
 N1_TOL = 1e-9  # m: a least-squares answer this close to the targets reproduces them
 FK_TOL = 1e-14  # IPOPT KKT tolerance: a least-squares fit solved to the last digit
+MAX_ITERATIONS = 200  # IPOPT iterations of one fit before it reports failure
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,7 +56,7 @@ class N1Model:
             "f": ca.sumsqr(length - target),
             "g": g,
         }
-        self.solver = symbolic.ipopt("fk_n1", nlp, 200, tol=FK_TOL)
+        self.solver = symbolic.ipopt("fk_n1", nlp, MAX_ITERATIONS, tol=FK_TOL)
         self.ng = int(g.numel())
 
     def solve(self, sp: SPGeometry, lengths: np.ndarray, T_start: np.ndarray) -> N1Result:

@@ -28,6 +28,9 @@ from assembler_ros.core.transforms import (
     taa_to_transform,
 )
 
+COINCIDENT_TOL = 1e-9  # m: spline points this close share a parameter; use uniform ones
+NO_TRANSLATION_TOL = 1e-18  # m^2 of |p|^2: no translation for the length scale s to act on
+
 
 @dataclasses.dataclass(frozen=True)
 class SIKResult:
@@ -44,7 +47,7 @@ def spline_centres(n: int, height: float, T_base_goal: np.ndarray) -> np.ndarray
     helper = np.array([0.0, 0.0, 2.0 * height / 3.0])
     pts = np.array([np.zeros(3), helper, apply(T_base_goal, -helper), T_base_goal[:3, 3]])
     chord = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    if np.any(chord < 1e-9):  # coincident points: fall back to uniform parameters
+    if np.any(chord < COINCIDENT_TOL):  # coincident points: fall back to uniform parameters
         chord = np.ones(3)
     t = np.concatenate([[0.0], np.cumsum(chord)]) / chord.sum()
     centres = make_interp_spline(t, pts, k=3)(np.arange(n + 1) / n)
@@ -86,7 +89,7 @@ def translation_scale_interval(
     R, p = T_bottom_top[:3, :3], T_bottom_top[:3, 3]
     c = sp.joints_top @ R.T - sp.joints_bottom
     a, b, cc = p @ p, 2 * c @ p, np.einsum("ij,ij->i", c, c)
-    if a < 1e-18:  # no translation to scale: the lengths do not depend on s
+    if a < NO_TRANSLATION_TOL:  # no translation to scale: the lengths do not depend on s
         ok = np.all(cc >= sp.length_min**2) and np.all(cc <= sp.length_max**2)
         return (0.0, np.inf) if ok else None
     lo, hi = 0.0, np.inf  # the translation keeps its direction: s >= 0

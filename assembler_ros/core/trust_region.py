@@ -44,6 +44,7 @@ VIOLATION_WEIGHT = 1000.0  # tau_viol weight (NOTES.md)
 ROTATION_WEIGHT = 0.25  # E_rot / 4 (T5)
 AVG_CULPRIT_MARGIN = 1e-3  # N: stagnation blamed on the average term below f_max_ends - 1 mN
 BRIDGE_MIN_STEP = 1e-6  # m and rad: the smallest trust region a bridge step is given
+STAGNATION_SHARE = 100  # (27): a step under 1/100 of the trust region has stagnated
 WRONG_WAY = 1e-4  # m^2 and squared Frobenius: a step "moves away" from the goal by at least this
 
 
@@ -284,7 +285,10 @@ def algorithm1(
             lam_force /= 2
             continue
         moved_p, moved_r = plate_distance(plates, init)
-        stagnated = moved_p <= settings.eps_pos / 100 and moved_r <= eps_rot_f / 100  # (27)
+        stagnated = (
+            moved_p <= settings.eps_pos / STAGNATION_SHARE
+            and moved_r <= eps_rot_f / STAGNATION_SHARE
+        )  # (27)
         e_pos, e_rot = sp_frame_distance(init, goal_rel)
         e_pos_new, e_rot_new = sp_frame_distance(plates, goal_rel)
         wrong_way = e_pos_new >= e_pos + WRONG_WAY and e_rot_new >= e_rot + WRONG_WAY

@@ -81,6 +81,12 @@ log = logging.getLogger(__name__)
 
 SWITCH_INTERVAL = 0.0005  # s, longest GIL hold another thread gets before yielding to the loop
 DRAIN_LIMIT = 100  # frames handled after a late cycle's deadline (4 cycles of the 25-frame layout)
+CLOSE_TIMEOUT = 2.0  # s for the control thread to finish its cycle and exit
+SAFE_STOP_TIMEOUT = 3.0  # s to brake to rest and see every actuator DISABLED
+REQUEST_CYCLES = 10  # control periods a request may wait for the loop to pick it up ...
+REQUEST_MARGIN = 0.5  # s ... plus this, for a loop stalled by a busy machine
+COMMAND_GRACE = 1.0  # s beyond command_timeout for a running request (enable) to answer
+HEARTBEAT_WRAP = 256  # the HostHeartbeat counter is one byte
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -223,7 +229,7 @@ class LegDriver:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and not self._closing.is_set()
 
-    def close(self, timeout: float = 2.0) -> None:
+    def close(self, timeout: float = CLOSE_TIMEOUT) -> None:
         """Stop the loop thread and close an owned bus.
 
         No safe stop: call :meth:`safe_stop` first.
@@ -311,7 +317,11 @@ class LegDriver:
         """Enable (waits for all 24 actuators to confirm, up to command_timeout) or disable."""
         fut: concurrent.futures.Future = concurrent.futures.Future()
         return self._call(
-            self._h_enable, bool(on), fut, fut=fut, timeout=self.config.command_timeout + 1.0
+            self._h_enable,
+            bool(on),
+            fut,
+            fut=fut,
+            timeout=self.config.command_timeout + COMMAND_GRACE,
         )
 
     def reconfigure(self, config: DriverConfig) -> Result:
@@ -321,7 +331,7 @@ class LegDriver:
         """
         return self._call(self._h_reconfigure, config)
 
-    def safe_stop(self, timeout: float = 3.0) -> str:
+    def safe_stop(self, timeout: float = SAFE_STOP_TIMEOUT) -> str:
         """Brake any motion to rest, then disable the actuators (self-locking, they hold).
 
         Bounded by ``timeout`` s; returns what was done, for the log."""
@@ -360,8 +370,8 @@ class LegDriver:
         return self._requests.call(
             fn,
             args,
-            timeout or 10 * self.config.period + 0.5,
-            self.config.command_timeout + 1.0,
+            timeout or REQUEST_CYCLES * self.config.period + REQUEST_MARGIN,
+            self.config.command_timeout + COMMAND_GRACE,
             fut,
         )
 
@@ -486,7 +496,7 @@ class LegDriver:
         command = self._commands.to_send(self._meas, now)
         if command is not None:
             self._send(self.protocol.command(command))
-        self._heartbeat = (self._heartbeat + 1) % 256
+        self._heartbeat = (self._heartbeat + 1) % HEARTBEAT_WRAP
         self._send(self.protocol.heartbeat(self._heartbeat))
         self._asked.append(time.monotonic())
         self._tx_failed_cycles = self._tx_failed_cycles + 1 if self._tx_failed else 0

@@ -37,6 +37,7 @@ LATCHED_QOS = QoSProfile(
 )
 
 SPIN_PERIOD = 0.1  # s: the longest a BackgroundSpinner takes to notice stop()
+SPIN_STOP_TIMEOUT = 5.0  # s for the spinner thread and executor to wind down
 #: s, the range of a node timer's period: rclpy keeps it in int64 ns (1e12 s overflows and
 #: kills the node), and a Python timer much faster than 100 Hz takes the GIL from the work.
 TIMER_PERIOD_MIN, TIMER_PERIOD_MAX = 0.01, 3600.0
@@ -162,7 +163,7 @@ class BackgroundSpinner:
         except ExternalShutdownException:  # the context went down (Ctrl-C): the process is ending
             pass
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = SPIN_STOP_TIMEOUT) -> None:
         self._stop.set()
         self._thread.join(timeout)
         self.executor.shutdown(timeout_sec=timeout)

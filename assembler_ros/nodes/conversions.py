@@ -47,6 +47,7 @@ from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
 
 BASE_FRAME = "base_link"
+MIN_MOVE_DURATION = 1e-3  # s: a trajectory needs a duration, even one that does not move
 QUATERNION_TOL = (
     1e-6  # | |q| - 1 | accepted: rounding of a unit quaternion, not a different rotation
 )
@@ -188,9 +189,7 @@ def linear_leg_move(
     """A two-point JointTrajectory, positions only (the driver interpolates linearly): ``start``
     (M,) m at t = 0 to ``goal`` (M,) m, the leg moving furthest at ``speed`` m/s > 0."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
-    duration = max(
-        float(np.max(np.abs(goal - start))) / speed, 1e-3
-    )  # a trajectory needs a duration
+    duration = max(float(np.max(np.abs(goal - start))) / speed, MIN_MOVE_DURATION)
     return JointTrajectory(
         joint_names=list(joint_names),
         points=[

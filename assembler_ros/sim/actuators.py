@@ -19,6 +19,8 @@ from assembler_ros.can.protocol import ActuatorState, Command, Fault
 from assembler_ros.core.checks import is_finite_number
 
 SUBSTEP = 1e-3  # s, integration step: 1 um of travel at 1 m/s
+SETTLED_POSITION = 1e-12  # m from the target: the actuator snaps onto it and stops
+SETTLED_VELOCITY = 1e-9  # m/s: ... and is as good as at rest
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,8 +138,8 @@ class ActuatorBank:
                 self.velocities[at_stop] = 0.0
         settled = (
             tracking
-            & (np.abs(self.targets - self.positions) < 1e-12)
-            & (np.abs(self.velocities) < 1e-9)
+            & (np.abs(self.targets - self.positions) < SETTLED_POSITION)
+            & (np.abs(self.velocities) < SETTLED_VELOCITY)
         )
         self.positions[settled] = self.targets[settled]
         self.velocities[settled] = 0.0

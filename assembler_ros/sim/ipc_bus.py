@@ -46,6 +46,9 @@ HEADER = struct.Struct("<2sBdIB")  # magic, flags, timestamp (epoch s), arbitrat
 MAGIC = b"C1"
 DATA_MAX = 64  # bytes, CAN FD
 CLASSIC_MAX = 8  # bytes, classic CAN
+STANDARD_ID_BITS = 11  # arbitration id width, classic frame format
+EXTENDED_ID_BITS = 29  # arbitration id width, extended frame format
+JOIN_POLL = 0.001  # s between tries for the channel's join lock
 PACKET_MAX = HEADER.size + DATA_MAX
 _FLAGS = (
     "is_extended_id",
@@ -71,7 +74,7 @@ def pack(msg: can.Message, timestamp: float) -> bytes:
             f"ipc bus: {n} data bytes exceed the {'CAN FD' if msg.is_fd else 'classic CAN'} "
             f"maximum of {limit}"
         )
-    id_bits = 29 if msg.is_extended_id else 11
+    id_bits = EXTENDED_ID_BITS if msg.is_extended_id else STANDARD_ID_BITS
     if not 0 <= msg.arbitration_id < 1 << id_bits:
         raise ValueError(
             f"ipc bus: arbitration id 0x{msg.arbitration_id:x} does not fit {id_bits} bits"
@@ -155,7 +158,7 @@ class IpcBus(can.BusABC):
                         f"ipc bus {self.channel}: another peer has been joining "
                         f"for {JOIN_TIMEOUT:g} s"
                     )
-                time.sleep(0.001)
+                time.sleep(JOIN_POLL)
             listener = _seqpacket()
             mine = next(
                 (k for k in range(MAX_PEERS) if _bound(listener, slot_name(self.channel, k))), None

@@ -41,6 +41,7 @@ from assembler_ros.sim.actuators import ActuatorBank, ActuatorLimits
 from assembler_ros.sim.load_cells import LoadCellError, LoadCells
 
 IDLE_WAKE = 0.02  # s, longest sleep of the device thread with nothing to do
+CLOSE_TIMEOUT = 2.0  # s for the device thread to finish its step and exit
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -181,9 +182,9 @@ class Simulator:
         """Stop the device thread (bounded wait) and close the bus if it is ours."""
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=CLOSE_TIMEOUT)
             if self._thread.is_alive():
-                raise RuntimeError("simulator thread did not stop within 2 s")
+                raise RuntimeError(f"simulator thread did not stop within {CLOSE_TIMEOUT:g} s")
         if self._owns_bus:
             self.bus.shutdown()
 

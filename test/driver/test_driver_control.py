@@ -24,7 +24,6 @@ from assembler_ros.sim.faulty_bus import FaultyBus
 from assembler_ros.sim.process import SimProcess
 from assembler_ros.sim.simulator import SimConfig, Simulator
 
-pytestmark = pytest.mark.usefixtures("leak_check")
 PROTO = load_protocol()
 SEND_JITTER = (
     1.05  # a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms

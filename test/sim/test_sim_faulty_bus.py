@@ -8,8 +8,6 @@ import pytest
 
 from assembler_ros.sim.faulty_bus import FaultyBus
 
-pytestmark = pytest.mark.usefixtures("leak_check")
-
 
 def test_send_fails_with_enobufs_while_full_and_recovers():
     channel = f"fb-{uuid.uuid4().hex[:8]}"

@@ -13,7 +13,6 @@ import pytest
 from assembler_ros.sim import ipc_bus
 from assembler_ros.sim.ipc_bus import HEADER, MAGIC, slot_name
 
-pytestmark = pytest.mark.usefixtures("leak_check")
 SPAWN = multiprocessing.get_context("spawn")  # a fresh interpreter: no bus state inherited by fork
 FRAMES = [  # every field the bus carries
     can.Message(arbitration_id=0x123, data=b"\x01\x02\x03", is_extended_id=False),

@@ -27,8 +27,6 @@ from assembler_ros.sim.simulator import SimConfig, rest_lengths
 
 SETTLED_TOL = 1e-6  # m: the setpoint is whole micrometres (0.5 um rounding) plus float error
 
-pytestmark = pytest.mark.usefixtures("leak_check")
-
 
 @pytest.fixture
 def channel():

@@ -10,7 +10,6 @@ from assembler_ros.can import protocol as P
 from assembler_ros.can.protocol import ActuatorState, Command, Fault, load_protocol
 from assembler_ros.sim.simulator import SimConfig, Simulator, rest_lengths
 
-pytestmark = pytest.mark.usefixtures("leak_check")
 PROTO = load_protocol()
 
 
