@@ -6,13 +6,15 @@ Schema in msg_docs/trajectory_document.md. Joints are named and ordered as core/
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from assembler_ros.core.joints import joint_names
-from assembler_ros.core.planner import PlanResult
 from assembler_ros.core.pose_document import to_document
+
+if TYPE_CHECKING:  # a plan's layout needs no planner: the FK-only state node imports this
+    from assembler_ros.core.planner import PlanResult
 
 
 @dataclasses.dataclass(frozen=True)

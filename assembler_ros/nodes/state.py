@@ -37,8 +37,8 @@ from visualization_msgs.msg import MarkerArray
 from assembler_ros.core.chain import compose
 from assembler_ros.core.config import AssemblerConfig, ConfigError
 from assembler_ros.core.fk import chain_forward_kinematics
+from assembler_ros.core.joints import joint_names
 from assembler_ros.core.parameters import Param, Table, number
-from assembler_ros.core.plan_document import joint_names
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.nodes.common import (
     STATE_QOS,

@@ -20,8 +20,8 @@ from ros_harness import RosHarness
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
+from assembler_ros.core.joints import joint_names
 from assembler_ros.core.kinematics import chain_leg_lengths
-from assembler_ros.core.plan_document import joint_names
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.nodes.common import STATE_QOS
 from assembler_ros.nodes.parameters import ValidatedParameters

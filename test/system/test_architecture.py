@@ -4,6 +4,8 @@ optimisers) CasADi. Function-level imports count: a lazy import is still a depen
 
 import ast
 import graphlib
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -127,3 +129,14 @@ def test_the_core_is_free_of_can_and_casadi_outside_the_optimisers():
                 if t.split(".")[0] == "casadi" or t == "assembler_ros.core._casadi"
             )
             assert not casadi, f"{module} imports CasADi ({casadi}); only {sorted(OPTIMISERS)} may"
+
+
+def test_the_fk_only_state_node_does_not_load_the_optimisers():
+    # a fresh interpreter: this process has imported everything already
+    code = (
+        "import sys, assembler_ros.nodes.state; "
+        "print(sorted(m for m in sys.modules if 'casadi' in m))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", f"the state node loads CasADi: {out.stdout.strip()}"
