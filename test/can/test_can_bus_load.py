@@ -3,12 +3,7 @@
 import pytest
 
 from assembler_ros.can.bus_load import bus_load, frame_bits
-from assembler_ros.can.protocol import ProtocolError, load_protocol
-
-
-@pytest.fixture(scope="module")
-def proto():
-    return load_protocol()
+from assembler_ros.can.protocol import ProtocolError
 
 
 def test_worst_case_frame_bits():

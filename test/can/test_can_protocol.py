@@ -8,11 +8,6 @@ from assembler_ros.can import protocol as P
 from assembler_ros.can.protocol import ActuatorState, Command, Fault, ProtocolError, load_protocol
 
 
-@pytest.fixture(scope="module")
-def proto():
-    return load_protocol()
-
-
 def received(msg: can.Message, t: float = 12.5) -> can.Message:
     """The frame as a receiver sees it (with a timestamp)."""
     return can.Message(

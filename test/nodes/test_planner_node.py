@@ -16,7 +16,6 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from ros_harness import RosHarness
 from scipy.spatial.transform import Rotation
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
@@ -56,20 +55,16 @@ FIG9_START = GOAL * [
 
 
 @pytest.fixture(scope="module")
-def ros():
-    harness = RosHarness()
-    try:
-        harness.node = harness.add(
-            PlannerNode(
-                context=harness.context,
-                parameter_overrides=[Parameter("diagnostics_period", value=0.1)],
-            )
+def ros(harness):
+    harness.node = harness.add(
+        PlannerNode(
+            context=harness.context,
+            parameter_overrides=[Parameter("diagnostics_period", value=0.1)],
         )
-        harness.diagnostics = harness.inbox(DiagnosticArray, "/diagnostics", STATE_QOS)
-        harness.measured = harness.probe.create_publisher(PoseArray, "/state/plates", STATE_QOS)
-        yield harness
-    finally:
-        harness.close()
+    )
+    harness.diagnostics = harness.inbox(DiagnosticArray, "/diagnostics", STATE_QOS)
+    harness.measured = harness.probe.create_publisher(PoseArray, "/state/plates", STATE_QOS)
+    yield harness
 
 
 def stamped(taa, frame="base_link") -> PoseStamped:

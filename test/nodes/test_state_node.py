@@ -16,7 +16,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.parameter import Parameter
-from ros_harness import RosHarness
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
@@ -41,38 +40,30 @@ _stamps = itertools.count(1)
 
 
 @pytest.fixture(scope="module")
-def ros():
-    harness = RosHarness()
-    try:
-        harness.node = harness.add(
-            StateNode(
-                context=harness.context,
-                parameter_overrides=[
-                    Parameter("diagnostics_period", value=0.0001),  # every message reports
-                    Parameter("force_warn", value=FORCE_WARN),
-                    Parameter("force_error", value=FORCE_ERROR),
-                ],
-            )
+def ros(harness):
+    harness.node = harness.add(
+        StateNode(
+            context=harness.context,
+            parameter_overrides=[
+                Parameter("diagnostics_period", value=0.0001),  # every message reports
+                Parameter("force_warn", value=FORCE_WARN),
+                Parameter("force_error", value=FORCE_ERROR),
+            ],
         )
-        harness.joint_states = harness.probe.create_publisher(
-            JointState, "/joint_states", STATE_QOS
-        )
-        harness.plates = harness.inbox(PoseArray, "/state/plates", STATE_QOS)
-        harness.end_effector = harness.inbox(PoseStamped, "/state/end_effector", STATE_QOS)
-        harness.diagnostics = harness.inbox(DiagnosticArray, "/diagnostics", STATE_QOS)
-        # Publisher and subscriptions matched before the first message goes out.
-        deadline = time.monotonic() + WAIT
-        while (
-            harness.joint_states.get_subscription_count() == 0
-            or harness.node.count_publishers("/joint_states") == 0
-        ):
-            assert time.monotonic() < deadline, (
-                "state node did not match the joint_states publisher"
-            )
-            time.sleep(0.01)
-        yield harness
-    finally:
-        harness.close()
+    )
+    harness.joint_states = harness.probe.create_publisher(JointState, "/joint_states", STATE_QOS)
+    harness.plates = harness.inbox(PoseArray, "/state/plates", STATE_QOS)
+    harness.end_effector = harness.inbox(PoseStamped, "/state/end_effector", STATE_QOS)
+    harness.diagnostics = harness.inbox(DiagnosticArray, "/diagnostics", STATE_QOS)
+    # Publisher and subscriptions matched before the first message goes out.
+    deadline = time.monotonic() + WAIT
+    while (
+        harness.joint_states.get_subscription_count() == 0
+        or harness.node.count_publishers("/joint_states") == 0
+    ):
+        assert time.monotonic() < deadline, "state node did not match the joint_states publisher"
+        time.sleep(0.01)
+    yield harness
 
 
 def joint_state(config, lengths, efforts, rng=None) -> JointState:

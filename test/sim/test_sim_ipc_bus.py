@@ -5,7 +5,6 @@ import os
 import signal
 import socket
 import time
-import uuid
 
 import can
 import pytest
@@ -101,11 +100,6 @@ class Peers:
             if process.is_alive():
                 process.kill()
                 process.join()
-
-
-@pytest.fixture
-def channel():
-    return f"ipc-{uuid.uuid4().hex[:8]}"
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ import signal
 import subprocess
 import sys
 import time
-import uuid
 from pathlib import Path
 
 import can
@@ -26,11 +25,6 @@ from assembler_ros.sim.process import SimProcess, SimProcessError
 from assembler_ros.sim.simulator import SimConfig, rest_lengths
 
 SETTLED_TOL = 1e-6  # m: the setpoint is whole micrometres (0.5 um rounding) plus float error
-
-
-@pytest.fixture
-def channel():
-    return f"simproc-{uuid.uuid4().hex[:8]}"
 
 
 @pytest.fixture
