@@ -57,9 +57,8 @@ OVERRUN_MARGIN = 10.0  # s on top of that before the job gives up on the goal
 STATUS_POLL = 0.05  # s between looks at the leg driver status
 STALE_STATUS = 0.2  # s after execute a terminal status may still be the previous goal's
 TOPIC_WAIT = 5.0  # s for the plates of a plan or of the state node to arrive
-ATTEMPTS = (
-    3  # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
-)
+# motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
+ATTEMPTS = 3
 TERMINAL = {
     GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED",
     GoalStatus.STATUS_CANCELED: "CANCELED",

@@ -38,9 +38,8 @@ from assembler_ros.core.transforms import matrix_to_rotvec, rotvec_to_matrix, ta
 
 ON_AXIS_TOL = 1e-12  # m off the z axis: no rotation axis to speak of, the nominal orientation
 MIN_SHELL_POINTS = 4  # the innermost shells still get a tetrahedron's worth
-ALPHA_SPACINGS = (
-    1.5  # default alpha radius, in sample spacings: joins neighbours, keeps holes wider than that
-)
+# default alpha radius, in sample spacings: joins neighbours, keeps holes wider than that
+ALPHA_SPACINGS = 1.5
 ROWS, SUMMARY_JSON, SUMMARY_MD = "rom.jsonl", "summary.json", "summary.md"
 
 

@@ -26,9 +26,8 @@ class OptOptions:
     """Solver settings (defaults from the paper, 3.4.4)."""
 
     enforce_force_max: bool = False  # M18: t <= f_max as a constraint
-    cosine_margin: float = (
-        0.0  # kept clear of the leg-angle and plate-rotation bounds (trajectories use a little)
-    )
+    # kept clear of the leg-angle and plate-rotation bounds (trajectories use a little)
+    cosine_margin: float = 0.0
     max_iterations: int = 2500
     refine_every: int = 500  # k
     max_retries: int = 5

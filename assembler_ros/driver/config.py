@@ -28,13 +28,11 @@ STALE_CYCLES = 3  # feedback / load-cell data older than this many cycles -> sto
 STATUS_STALE_PERIODS = 3  # actuator status older than this many status periods -> stop and hold
 TIMEOUT_FACTOR = 1.1  # execution running past TIMEOUT_FACTOR * duration + TIMEOUT_MARGIN -> abort
 TIMEOUT_MARGIN = 0.5  # s
-TRAJECTORY_DURATION_CAP = (
-    3600.0  # s: the validation's grid, checked in chunks, stays under 15 M samples
-)
+# s: the validation's grid, checked in chunks, stays under 15 M samples
+TRAJECTORY_DURATION_CAP = 3600.0
 TRAJECTORY_POINTS_CAP = 10_000  # building the curve of this many points holds the GIL about 30 ms
-LIMIT_SLACK = (
-    0.5e-6  # m: half the wire's 1 um step; a length that rounds onto a limit is at the limit
-)
+# m: half the wire's 1 um step; a length that rounds onto a limit is at the limit
+LIMIT_SLACK = 0.5e-6
 
 
 @functools.lru_cache(maxsize=None)

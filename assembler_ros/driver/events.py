@@ -16,9 +16,8 @@ import time
 from assembler_ros.driver.safety import Action, Condition, Level
 
 EVENT_HISTORY = 200  # events kept for a reader that falls behind
-NOTICE_HOLD = (
-    2.0  # s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
-)
+# s a non-fatal bus notice (malformed frame, controller warning) stays in the diagnostics
+NOTICE_HOLD = 2.0
 
 Event = tuple[int, Level, str]  # (sequence number, level, text)
 

@@ -29,9 +29,8 @@ STREAMS = ("feedback", "load_cell", "status")
 # rounding over 20 us is 0.05 m/s. A fit over 8 samples (70 ms at 100 Hz) is not fooled;
 # it lags the motion by half its span.
 VELOCITY_SAMPLES = 8
-VELOCITY_WINDOW = (
-    0.1  # s: older samples are left out (a leg heard again after a silence starts afresh)
-)
+# s: older samples are left out (a leg heard again after a silence starts afresh)
+VELOCITY_WINDOW = 0.1
 UNKNOWN = -1  # state / fault before any status frame
 
 

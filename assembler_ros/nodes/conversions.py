@@ -48,9 +48,8 @@ from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, ch
 
 BASE_FRAME = "base_link"
 MIN_MOVE_DURATION = 1e-3  # s: a trajectory needs a duration, even one that does not move
-QUATERNION_TOL = (
-    1e-6  # | |q| - 1 | accepted: rounding of a unit quaternion, not a different rotation
-)
+# | |q| - 1 | accepted: rounding of a unit quaternion, not a different rotation
+QUATERNION_TOL = 1e-6
 LEG_LINE_WIDTH = 0.01  # m, RViz line width of a leg
 UNKNOWN_FORCE_RGBA = (0.5, 0.5, 0.5, 1.0)  # grey: statics singular, no force to colour by
 

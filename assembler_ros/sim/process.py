@@ -41,9 +41,8 @@ from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.sim.simulator import SimConfig, SimStats, Simulator
 
 IPC_INTERFACE = "ipc"  # sim.ipc_bus, registered with python-can in setup.py
-START_TIMEOUT = (
-    60.0  # s for the child to import, build and start the simulator on a loaded machine
-)
+# s for the child to import, build and start the simulator on a loaded machine
+START_TIMEOUT = 60.0
 CALL_TIMEOUT = 5.0  # s for one forwarded call
 CLOSE_TIMEOUT = 5.0  # s for the child to stop before it is killed
 MESSAGE_MAX = 1 << 16  # bytes of one pickled request or reply

@@ -13,9 +13,8 @@ WARM_TRANSLATION = 0.005  # m: warm start this far (per component, at most) from
 WARM_ROTATION = 0.02  # rad: and rotated by up to this
 OUT_OF_RANGE = 0.05  # m beyond a leg bound: no valid pose has such lengths
 OBJECTIVE_TOL = 1e-9  # m^2: N1's squared residual vs a known valid pose's
-LIFT_SPREAD = (
-    1e-6  # m: the rest legs differ by ~1e-7 (joint tables rounded), so a lift has them this close
-)
+# m: the rest legs differ by ~1e-7 (joint tables rounded), so a lift has them this close
+LIFT_SPREAD = 1e-6
 NEAR_BOUND_TOL = 1e-5  # m: N1's legs end this close to L_max (no worse than the lift)
 
 

@@ -31,9 +31,8 @@ GEODESIC_ROT_TOL = 1e-9  # rad: rotation angle fractions, after a rotvec round t
 ENERGY_RTOL = 1e-12  # relative: motion_energy vs the analytic sum, same arithmetic up to order
 ENERGY_NOISE = 1e-9  # J: "free" motions may cost float noise (1e-16 m length changes x 100 N)
 UNMOVED_TOL = 1e-12  # m: leg length change of an SP whose relative pose did not change
-LIFT_RTOL = (
-    1e-6  # relative: virtual work of a 1 mm lift vs weight x dz (first-order exact; measured 3e-8)
-)
+# relative: virtual work of a 1 mm lift vs weight x dz (first-order exact; measured 3e-8)
+LIFT_RTOL = 1e-6
 SCALE_RTOL = 1e-9  # relative: statics are linear in gravity
 RAISE = 0.001  # m: SP 0's top plate lifted for the energy checks
 N_RANDOM = 3  # random stack pairs

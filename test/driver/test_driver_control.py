@@ -25,9 +25,8 @@ from assembler_ros.sim.process import SimProcess
 from assembler_ros.sim.simulator import SimConfig, Simulator
 
 PROTO = load_protocol()
-SEND_JITTER = (
-    1.05  # a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms
-)
+# a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms
+SEND_JITTER = 1.05
 
 
 class Rig:

@@ -28,9 +28,8 @@ from assembler_ros.nodes.state import PARAMETERS, StateNode
 
 pytestmark = pytest.mark.ros
 
-POSE_TOL = (
-    1e-6  # m and rad: FK of IK lengths gives the stack back (FK converges to 1e-12 m in lengths)
-)
+# m and rad: FK of IK lengths gives the stack back (FK converges to 1e-12 m in lengths)
+POSE_TOL = 1e-6
 WAIT = 5.0  # s for a pose or a diagnostic to arrive
 QUIET = 0.3  # s after a rejection's diagnostic in which no pose may arrive
 FORCE_WARN, FORCE_ERROR = 25.0, 75.0

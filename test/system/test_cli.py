@@ -15,6 +15,18 @@ from assembler_ros.core.config import default_config_path
 REST_GOAL = ["0", "0", "2.0277404", "0", "0", "0"]  # 4 x the rest height 0.5069351 m
 REST_MAX_FORCE = 104.2232  # N, NOTES.md reference for the 4-SP rest stack
 FORCE_TOL = 1e-4  # N, the reference figures' precision
+THREE_GOALS = (
+    [0, 0, 2.0277404, 0, 0, 0],
+    [0.2, 0.1, 1.9, 0.3, -0.2, 0.1],
+    [0.1, 0.0, 1.8, 0.0, 0.4, 0.0],
+)
+
+
+def goals_file(tmp_path: Path) -> Path:
+    """THREE_GOALS as a --goals file (JSON Lines, no trailing newline)."""
+    path = tmp_path / "goals.jsonl"
+    path.write_text("\n".join(json.dumps({"goal": g}) for g in THREE_GOALS))
+    return path
 
 
 def run(capsys, *argv):
@@ -73,17 +85,7 @@ def test_payload_option_changes_forces(capsys, rest_doc):
 
 @pytest.mark.parametrize("method", ["same", "sik"])
 def test_init_goals_file_writes_json_lines(capsys, tmp_path, method):
-    goals = tmp_path / "goals.jsonl"
-    goals.write_text(
-        "\n".join(
-            json.dumps({"goal": g})
-            for g in (
-                [0, 0, 2.0277404, 0, 0, 0],
-                [0.2, 0.1, 1.9, 0.3, -0.2, 0.1],
-                [0.1, 0.0, 1.8, 0.0, 0.4, 0.0],
-            )
-        )
-    )
+    goals = goals_file(tmp_path)
     code, out, _ = run(capsys, "init", "--goals", str(goals), "--method", method)
     docs = lines(out)
     assert code == 0 and len(docs) == 3
@@ -180,17 +182,7 @@ def test_console_script_reports_without_traceback(tmp_path):
 
 
 def test_many_goals_stream_rows_with_their_index(capsys, tmp_path):
-    goals = tmp_path / "goals.jsonl"
-    goals.write_text(
-        "\n".join(
-            json.dumps({"goal": g})
-            for g in (
-                [0, 0, 2.0277404, 0, 0, 0],
-                [0.2, 0.1, 1.9, 0.3, -0.2, 0.1],
-                [0.1, 0.0, 1.8, 0.0, 0.4, 0.0],
-            )
-        )
-    )
+    goals = goals_file(tmp_path)
     for argv in (["pose", "--workers", "1"], ["init", "--method", "sik"]):
         code, out, _ = run(capsys, *argv, "--goals", str(goals))
         rows = lines(out)
