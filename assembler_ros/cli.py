@@ -386,6 +386,31 @@ def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
     )
 
 
+def cmd_bench_report(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.bench import report
+
+    folders = args.folders or report.results_folders(Path("bench/results"))
+    try:
+        return report.main(folders, args.check)
+    except (OSError, ValueError, KeyError) as e:
+        raise UsageError(f"bench report: {e}") from None
+
+
+def cmd_bench_optima(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.bench import local_optima
+
+    if args.starts < 1:
+        raise UsageError(f"--starts: need at least 1, got {args.starts}")
+    command = _command_line("assembler bench optima")
+    return local_optima.main(config, args.out, command, args.starts, args.seed)
+
+
+def cmd_bench_bent_over(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.bench import bent_over
+
+    return bent_over.main(config, args.out, _command_line("assembler bench bent-over"))
+
+
 def _print_report(name: str, report: PoseReport, config: AssemblerConfig, note: str) -> None:
     print(f"\n{name} ({note})")
     print(
@@ -698,6 +723,39 @@ def _parser() -> argparse.ArgumentParser:
             )
         else:
             _batch_options(bp, resume=False)
+    rp = bsub.add_parser(
+        "report",
+        parents=[common],
+        help="rebuild every committed table and figure from its raw rows",
+    )
+    rp.add_argument(
+        "folders",
+        nargs="*",
+        type=Path,
+        metavar="DIR",
+        help="results folders (default: every folder under bench/results with a run.json)",
+    )
+    rp.add_argument(
+        "--check",
+        action="store_true",
+        help="compare each table with its raw rows' rebuild instead of writing; exit 1 if "
+        "any differs",
+    )
+    rp.set_defaults(run=cmd_bench_report)
+    op = bsub.add_parser(
+        "optima", parents=[common], help="Section 2.5 / Figure 4: local optima of a 2-SP stack"
+    )
+    op.add_argument("--starts", type=int, default=100, help="random middle-plate starts")
+    op.add_argument("--seed", type=int, default=1)
+    op.add_argument("--out", metavar="DIR", type=Path, default=Path("bench/results/optima"))
+    op.set_defaults(run=cmd_bench_optima)
+    bo = bsub.add_parser(
+        "bent-over",
+        parents=[common],
+        help="Figure 9: trust region (and naive) from a bent-over pose to the opposite one",
+    )
+    bo.add_argument("--out", metavar="DIR", type=Path, default=Path("bench/results/bent_over"))
+    bo.set_defaults(run=cmd_bench_bent_over)
     # listed for --help; main() hands `bench driver ...` to bench.driver before parsing
     bsub.add_parser(
         "driver",

@@ -1,14 +1,53 @@
-"""Plots of plans (matplotlib, written to PNG): the paper's Figure 9 for one trajectory."""
+"""Plots of plans (matplotlib, written to PNG).
+
+The right panel of the paper's Figure 9 (max |leg force| and max plate distance to the goal
+along a path: :func:`draw_progress`, used by :func:`plot_trajectory` for one plan and by
+``bench.bent_over`` for two), and measured against predicted forces along an execution.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.planner import PlanResult
 from assembler_ros.core.trajectory import plate_distance
+
+
+@dataclasses.dataclass(frozen=True)
+class Progress:
+    """One path's progression, K waypoints: x (K,) the abscissa (s, or a fraction of the
+    motion); force (K,) N, max |leg force|; distance (K,) m, the largest global-frame
+    plate distance to the path's last pose (26); label names the path in the legend ("" for
+    a lone path); ls: its line style."""
+
+    x: np.ndarray
+    force: np.ndarray
+    distance: np.ndarray
+    label: str = ""
+    ls: str = "-"
+
+
+def draw_progress(ax, curves: Sequence[Progress], force_max: float, legend_loc: str):
+    """Max |leg force| (N, left axis, with f_max) and max plate distance to the goal (m, a
+    twin right axis) of each path on ``ax``, one legend for both axes. Returns the twin."""
+    twin = ax.twinx()
+    for c in curves:
+        name = f", {c.label}" if c.label else ""
+        ax.plot(c.x, c.force, color="tab:red", ls=c.ls, label=f"max |leg force|{name}")
+        twin.plot(
+            c.x, c.distance, color="tab:blue", ls=c.ls, label=f"max plate distance to goal{name}"
+        )
+    ax.axhline(force_max, color="tab:red", ls=":", lw=0.8, label="f_max")
+    ax.set_ylabel("force (N)", color="tab:red")
+    twin.set_ylabel("distance (m)", color="tab:blue")
+    lines = ax.get_lines() + twin.get_lines()
+    ax.legend(lines, [str(ln.get_label()) for ln in lines], fontsize=8, loc=legend_loc)
+    return twin
 
 
 def plot_trajectory(
@@ -25,16 +64,11 @@ def plot_trajectory(
     reports = result.path.reports
     x = result.timing.times if result.timing is not None else np.arange(len(reports))
     goal = reports[-1].T_base_plate
-    force = [r.max_force for r in reports]
-    dist = [plate_distance(r.T_base_plate, goal)[0] for r in reports]
+    force = np.array([r.max_force for r in reports])
+    dist = np.array([plate_distance(r.T_base_plate, goal)[0] for r in reports])
     fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(x, force, color="tab:red", label="max |leg force|")
-    ax.axhline(config.force_max, color="tab:red", ls=":", lw=0.8, label="f_max")
+    draw_progress(ax, [Progress(x, force, dist)], config.force_max, "upper center")
     ax.set_xlabel("time (s)" if result.timing is not None else "waypoint")
-    ax.set_ylabel("force (N)", color="tab:red")
-    ax2 = ax.twinx()
-    ax2.plot(x, dist, color="tab:blue", label="max plate distance to goal")
-    ax2.set_ylabel("distance (m)", color="tab:blue")
     m, p = result.metrics, result.planned_metrics
     ax.set_title(
         title
@@ -42,8 +76,48 @@ def plot_trajectory(
         f"{p.behaved} as planned, {m.behaved} along every waypoint",
         fontsize=10,
     )
-    lines = ax.get_lines() + ax2.get_lines()
-    ax.legend(lines, [str(ln.get_label()) for ln in lines], fontsize=8, loc="upper center")
+    return save_figure(fig, path)
+
+
+NARROW_DECADES = 20.0  # a factor axis spanning less than this ratio is labelled densely
+
+
+def draw_factor_share(ax, factors: np.ndarray, label: str, colour: str) -> None:
+    """The share (%) of cases whose improvement factor is at least x, against x."""
+    f = np.sort(factors)
+    ax.plot(f, 100 * (1 - np.arange(len(f)) / len(f)), color=colour, label=f"{label} ({len(f)})")
+
+
+def factor_axes(ax, title: str, xlabel: str, cases: str, reference: float, note: str) -> None:
+    """A panel B of Figures 7, 10 and 11: log factor axis labelled 1, 2, 5, 10, ...; the
+    share of ``cases`` on y; a dotted line at ``reference`` (``note`` in the legend)."""
+    ax.axvline(reference, color="k", ls=":", lw=0.8, label=note)
+    ax.set(xscale="log", ylim=(0, 101), title=title, xlabel=xlabel)
+    ax.set_ylabel(f"% of {cases} with at least this factor")
+    low, high = ax.get_xlim()
+    log_ticks(ax.xaxis, dense=high / low < NARROW_DECADES)
+    ax.legend(fontsize=7)
+
+
+def log_ticks(axis, dense: bool = False) -> None:
+    """A log axis labelled at 1, 2 and 5 times each power of ten (``dense``: at evenly
+    spaced round values, for a range within about a decade), in plain numbers (the default
+    labels only the powers, or crowds the minor ticks)."""
+    import matplotlib.ticker
+
+    axis.set_major_locator(
+        matplotlib.ticker.MaxNLocator(7)
+        if dense
+        else matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0))
+    )
+    axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """``fig`` laid out, written to ``path`` (PNG, 110 dpi) and closed."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)

@@ -10,27 +10,25 @@ plots. Times are wall-clock per solve, measured inside the worker that ran it.
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import json
-import os
-import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from assembler_ros import batch
+from assembler_ros.bench import raw
 from assembler_ros.core import datasets
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.multistart import PoseRequest, best_of, solve
-from assembler_ros.core.opt import OptResult, OptStatus, optimise
+from assembler_ros.core.opt import OptResult, optimise
 from assembler_ros.core.pose_document import plates_from_document
 from assembler_ros.core.same_sp import same_sp_init
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import taa_to_transform
+from assembler_ros.plotting import draw_factor_share, factor_axes, log_ticks
 
 KINDS = ("uniform", "extreme", "repeated")
 #: Paper Table 1 (out of 10,000): (valid, force-valid) per dataset and solver.
@@ -40,6 +38,9 @@ PAPER_TABLE1 = {
     "repeated": {"GEN": (10000, 1479), "SIK": (2191, 187), "OPT": (10000, 8317)},
 }
 #: Paper Table 2: avg % reduced, avg max % reduced, % improved, avg OPT time (s).
+#: The end-effector goal's constraints (kinematics.end_effector_error)
+EE_CONSTRAINTS = {"end_effector_position", "end_effector_rotation"}
+PAPER_N = 10_000  # goals per dataset behind the paper's Tables 1-2
 PAPER_TABLE2 = {
     "uniform": (34.03, 57.4, 100, 1.15),
     "extreme": (33.85, 58.51, 100, 1.18),
@@ -135,17 +136,24 @@ def _report_row(r: PoseReport) -> dict:
         "valid": bool(r.valid),
         "force_valid": bool(r.force_valid),
         "max_force": float(r.max_force),
-        "mean_abs_force": _mean_abs(r),
+        "mean_abs_force": float(np.mean(np.abs(r.leg_forces))),
+        "sp_max_force": np.max(np.abs(r.leg_forces), axis=1).tolist(),
+        "violations": sorted({v.constraint for v in r.violations}),
     }
 
 
 def _opt_row(r: OptResult) -> dict:
-    return {"status": r.status.value, "solve_time": r.solve_time, **_report_row(r.report)}
+    return {
+        "status": r.status.value,
+        "solve_time": r.solve_time,
+        "force_gap": float(r.force_gap) if np.isfinite(r.force_gap) else None,
+        **_report_row(r.report),
+    }
 
 
 def goal_rows(run: DatasetRun) -> list[dict]:
-    """One row per goal: everything Tables 1-2 and Figures 7-8 are computed from (forces N,
-    max and mean of |leg force|; times s)."""
+    """One row per goal: everything Tables 1-2 and Figures 7-8 are computed from (forces N:
+    max, mean and per-SP max of |leg force|; times s)."""
     return [
         {
             "dataset": run.kind,
@@ -170,172 +178,330 @@ def literal_rows(run: DatasetRun) -> list[dict]:
     ]
 
 
+def _by_dataset(rows: list[dict]) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {k: [] for k in KINDS}
+    for r in rows:
+        out[r["dataset"]].append(r)
+    return {k: v for k, v in out.items() if v}
+
+
 # --- tables ------------------------------------------------------------------
 
 
-def _mean_abs(r: PoseReport) -> float:
-    return float(np.mean(np.abs(r.leg_forces)))
+@dataclasses.dataclass(frozen=True)
+class Reduction:
+    """Mean over goals of 100 (1 - OPT / SIK) for one force measure; sd of the per-goal
+    values (for the sampling error); None without a goal where both are valid."""
+
+    mean: float
+    sd: float
+    n: int
+
+    @classmethod
+    def of(cls, values: list[float]) -> "Reduction":
+        a = 100 * np.array(values)
+        return cls(float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0, len(a))
 
 
-def table2_row(run: DatasetRun) -> tuple[float, float, float, np.ndarray]:
-    """(avg % reduced, avg max % reduced, % improved, OPT times s) as the paper defines them.
+@dataclasses.dataclass(frozen=True)
+class Table2Row:
+    """Paper Table 2 for one dataset. Reductions are over goals where SIK and OPT are both
+    valid, of three force measures: ``mean_abs`` the mean |leg force| over the 24 legs (our
+    reading of "Avg % reduced"), ``sp_max`` the mean over the SPs of each SP's max |leg
+    force| (the other reading the text admits), ``max`` the max |leg force|. improved: % of
+    the goals where at least one is valid on which OPT is valid and beats SIK's max force
+    (or SIK is invalid). opt_time: (n,) s, one start."""
 
-    Reductions are over goals where both SIK and OPT are valid: 100 (1 - OPT/SIK) of the
-    mean |leg force| and of the max |leg force|. % improved: of the goals where at least
-    one is valid, those where OPT is valid and beats SIK's max force (or SIK is invalid).
-    """
-    both = [(s, o.report) for s, o in zip(run.sik, run.opt) if s.valid and o.report.valid]
-    avg = (
-        float(100 * np.mean([1 - _mean_abs(o) / _mean_abs(s) for s, o in both]))
-        if both
-        else float("nan")
+    mean_abs: Reduction | None
+    sp_max: Reduction | None
+    max: Reduction | None
+    improved: float
+    opt_time: np.ndarray
+
+
+def table2_row(rows: list[dict]) -> Table2Row:
+    both = [(r["sik"], r["opt"]) for r in rows if r["sik"]["valid"] and r["opt"]["valid"]]
+
+    def reduction(measure) -> Reduction | None:
+        if not both or any(measure(s) is None for s, _ in both):
+            return None
+        return Reduction.of([1 - measure(o) / measure(s) for s, o in both])
+
+    either = [(r["sik"], r["opt"]) for r in rows if r["sik"]["valid"] or r["opt"]["valid"]]
+    better = sum(
+        o["valid"] and (not s["valid"] or o["max_force"] < s["max_force"]) for s, o in either
     )
-    mx = (
-        float(100 * np.mean([1 - o.max_force / s.max_force for s, o in both]))
-        if both
-        else float("nan")
+    return Table2Row(
+        reduction(lambda r: r["mean_abs_force"]),
+        reduction(lambda r: float(np.mean(r["sp_max_force"])) if "sp_max_force" in r else None),
+        reduction(lambda r: r["max_force"]),
+        100 * better / len(either) if either else float("nan"),
+        np.array([r["opt"]["solve_time"] for r in rows]),
     )
-    either = [(s, o.report) for s, o in zip(run.sik, run.opt) if s.valid or o.report.valid]
-    better = sum(o.valid and (not s.valid or o.max_force < s.max_force) for s, o in either)
-    improved = 100 * better / len(either) if either else float("nan")
-    return avg, mx, improved, np.array([o.solve_time for o in run.opt])
 
 
-def format_tables(runs: list[DatasetRun], config: AssemblerConfig, starts: int) -> str:
-    n = len(runs[0].goals)
+def _forgiven(report_row: dict) -> bool:
+    """Valid, or invalid only by missing the end-effector goal (forces aside)."""
+    missed = {x for x in report_row["violations"] if x != "leg_force"}
+    return bool(report_row["valid"]) or missed <= EE_CONSTRAINTS
+
+
+def _reduced(red: Reduction | None, paper: float | None) -> tuple[str, str]:
+    """(value cell, matches-the-paper cell)."""
+    if red is None:
+        return "n/a", "n/a"
+    value = f"{red.mean:.2f}" + (f" ({paper})" if paper is not None else "")
+    if paper is None:
+        return value, ""
+    return value, raw.mean_verdict(red.mean, red.sd, red.n, paper, PAPER_N)
+
+
+def factor_stats(rows: list[dict], base: str) -> tuple[int, float, float, float]:
+    """Figure 7B's statistics: over goals where ``base`` (gen / sik) and OPT are valid, the
+    count, the % with a max-force improvement factor (base / OPT) of at least 2, the
+    median and the largest factor."""
+    f = np.array(
+        [
+            r[base]["max_force"] / r["opt"]["max_force"]
+            for r in rows
+            if r[base]["valid"] and r["opt"]["valid"]
+        ]
+    )
+    if not len(f):
+        return 0, float("nan"), float("nan"), float("nan")
+    return len(f), float(100 * np.mean(f >= 2)), float(np.median(f)), float(f.max())
+
+
+def format_tables(meta: dict, rows: list[dict], literal: list[dict]) -> str:
+    """The whole tables.md, from the run's facts and its raw rows alone."""
+    data = _by_dataset(rows)
+    n = meta["n"]
     lines = [
-        f"Table 1: valid and force-valid poses, out of {n} goals per dataset "
-        f"(paper: out of 10,000; % beside both)",
+        "# assembler bench poses",
         "",
-        "| Dataset | Solver | Valid | Force-valid | Valid % (paper) | Force-valid % (paper) |",
-        "| --- | --- | ---: | ---: | ---: | ---: |",
+        f"Command: `{meta['command']}`",
+        "",
+        f"{meta['machine']} OPT on {meta['where']}; wall time "
+        f"{meta['wall_time_s']:.0f} s; datasets seed {meta['seed']}, payload "
+        f"{meta['payload_kg']:g} kg, f_max {meta['force_max_n']:g} N. Raw rows: goals.jsonl.gz "
+        f"(one per dataset and goal: GEN, SIK, OPT, multi-start), literal.jsonl.gz (reduced vs "
+        f"literal); run.json (this header). Rebuild: `assembler bench report <this folder>`.",
+        "",
+        f"Table 1: valid and force-valid poses, out of {n} goals per dataset (paper: out of "
+        f"10,000; % beside both). 'Matches': the difference from the paper is within the 95 % "
+        f"two-sample binomial interval (n = {n} here, {PAPER_N} there), else the difference "
+        f"in points +- that half-width.",
+        "",
+        "| Dataset | Solver | Valid | Force-valid | Valid % (paper) | matches | "
+        "Force-valid % (paper) | matches |",
+        "| --- | --- | ---: | ---: | ---: | --- | ---: | --- |",
     ]
-    for run in runs:
-        rows = {
-            "GEN": run.gen,
-            "SIK": run.sik,
-            "OPT": [r.report for r in run.opt],
-            f"OPT x{starts} starts": [r.report for r in run.multi],
-        }
-        for solver, reports in rows.items():
-            valid = sum(r.valid for r in reports)
-            fvalid = sum(r.force_valid for r in reports)
-            paper = PAPER_TABLE1[run.kind].get(solver)
-            pv = f" ({paper[0] / 100:.2f})" if paper else ""
-            pf = f" ({paper[1] / 100:.2f})" if paper else ""
+    for kind, rs in data.items():
+        for key, solver in (
+            ("gen", "GEN"),
+            ("sik", "SIK"),
+            ("opt", "OPT"),
+            ("multi", f"OPT x{meta['starts']} starts"),
+        ):
+            valid = sum(r[key]["valid"] for r in rs)
+            fvalid = sum(r[key]["force_valid"] for r in rs)
+            paper = PAPER_TABLE1[kind].get(solver)
+            if paper:
+                pv, pf = paper[0] / 100, paper[1] / 100
+                matches = (
+                    raw.share_verdict(valid, n, pv, PAPER_N),
+                    raw.share_verdict(fvalid, n, pf, PAPER_N),
+                )
+                cells = (
+                    f"{100 * valid / n:.2f} ({pv:.2f}) | {matches[0]} | "
+                    f"{100 * fvalid / n:.2f} ({pf:.2f}) | {matches[1]}"
+                )
+            else:
+                cells = f"{100 * valid / n:.2f} |  | {100 * fvalid / n:.2f} | "
             lines.append(
-                f"| {run.kind.capitalize() if solver == 'GEN' else ''} | {solver} | "
-                f"{valid} | {fvalid} | "
-                f"{100 * valid / n:.2f}{pv} | {100 * fvalid / n:.2f}{pf} |"
+                f"| {kind.capitalize() if key == 'gen' else ''} | {solver} | {valid} | "
+                f"{fvalid} | {cells} |"
+            )
+    if all("violations" in r["sik"] for r in rows):
+        lines += [
+            "",
+            "SIK's invalid poses by violated constraint (a pose can break several), and SIK "
+            "valid if a missed end-effector goal alone were forgiven (the recourse rescales "
+            "legs and 'the end effector position is recalculated accordingly', 3.3.1):",
+            "",
+            "| Dataset | Invalid | by constraint | only the end effector missed | valid if "
+            "forgiven (paper's valid) | matches | Avg % reduced, mean abs, forgiven included "
+            "(paper) | Avg max % reduced, forgiven included (paper) |",
+            "| --- | ---: | --- | ---: | ---: | --- | ---: | ---: |",
+        ]
+        for kind, rs in data.items():
+            invalid = [r["sik"]["violations"] for r in rs if not r["sik"]["valid"]]
+            counts: dict[str, int] = {}
+            for names in invalid:
+                for name in names:
+                    if name != "leg_force":
+                        counts[name] = counts.get(name, 0) + 1
+            forgiven_rows = [{**r, "sik": {**r["sik"], "valid": _forgiven(r["sik"])}} for r in rs]
+            ee_only = sum(r["sik"]["valid"] for r in forgiven_rows) - sum(
+                r["sik"]["valid"] for r in rs
+            )
+            forgiven = sum(r["sik"]["valid"] for r in forgiven_rows)
+            paper_valid = PAPER_TABLE1[kind]["SIK"][0] / 100
+            by = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+            row = table2_row(forgiven_rows)
+            p2 = PAPER_TABLE2[kind]
+            lines.append(
+                f"| {kind.capitalize()} | {len(invalid)} | {by} | {ee_only} | "
+                f"{100 * forgiven / n:.2f} ({paper_valid:.2f}) | "
+                f"{raw.share_verdict(forgiven, n, paper_valid, PAPER_N)} | "
+                f"{_reduced(row.mean_abs, p2[0])[0]} | {_reduced(row.max, p2[1])[0]} |"
             )
     lines += [
         "",
-        "Table 2: OPT against SIK (paper's figures in brackets); OPT time per pose, one start",
+        "Table 2: OPT against SIK (paper's figures in brackets; 'matches' as above, for a mean "
+        "of per-goal values, the paper's sd taken as ours); OPT time per pose, one start. "
+        "'Avg % reduced' read two ways: of the mean |leg force| over the 24 legs (ours), and of "
+        "the mean over the 4 SPs of each SP's max |leg force|.",
         "",
-        "| Dataset | Avg % reduced | Avg max % reduced | % improved | OPT time mean (paper) | "
-        "median | p95 | max |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| Dataset | Avg % reduced, mean abs (paper) | matches | Avg % reduced, per-SP max | "
+        "matches | Avg max % reduced (paper) | matches | % improved (paper) | "
+        "OPT time mean (paper) | median | p95 | max |",
+        "| --- | ---: | --- | ---: | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for run in runs:
-        avg, mx, imp, t = table2_row(run)
-        p = PAPER_TABLE2[run.kind]
+    for kind, rs in data.items():
+        row = table2_row(rs)
+        p = PAPER_TABLE2[kind]
+        t = row.opt_time
+        mean_abs, mean_abs_ok = _reduced(row.mean_abs, p[0])
+        sp_max, sp_max_ok = _reduced(row.sp_max, p[0])
+        mx, mx_ok = _reduced(row.max, p[1])
         lines.append(
-            f"| {run.kind.capitalize()} | {avg:.2f} ({p[0]}) | {mx:.2f} ({p[1]}) | "
-            f"{imp:.1f} ({p[2]}) | "
+            f"| {kind.capitalize()} | {mean_abs} | {mean_abs_ok} | {sp_max.split(' ')[0]} | "
+            f"{sp_max_ok} | {mx} | {mx_ok} | {row.improved:.1f} ({p[2]}) | "
             f"{1e3 * t.mean():.1f} ms ({p[3]} s) | {1e3 * np.median(t):.1f} ms | "
             f"{1e3 * np.percentile(t, 95):.1f} ms | {1e3 * t.max():.1f} ms |"
         )
     lines += [
         "",
-        "Formulations side by side: same goals, same same-SP start, same process, "
-        "one after the other",
+        "Figure 7 panel B: max-force improvement factor of OPT over GEN and SIK (base max "
+        "|leg force| / OPT's), over goals where both are valid. Paper (Section 5.2, of SIK): "
+        '"the forces are at least halved between 70 % and 80 % of the time, with improvement '
+        'factors over 8 in some cases".',
         "",
-        "| Dataset | Goals | Reduced median | Literal median | Ratio of medians | "
-        "Ratio of means | "
-        "Both optimal, same max force (1e-3 N) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| Dataset | Base | Goals | factor >= 2 | median factor | largest factor |",
+        "| --- | --- | ---: | ---: | ---: | ---: |",
     ]
-    for run in runs:
-        if not run.literal_pairs:
-            continue
-        ours = np.array([a.solve_time for a, _ in run.literal_pairs])
-        lit = np.array([b.solve_time for _, b in run.literal_pairs])
+    for kind, rs in data.items():
+        for base in ("gen", "sik"):
+            count, halved, median, largest = factor_stats(rs, base)
+            lines.append(
+                f"| {kind.capitalize() if base == 'gen' else ''} | {base.upper()} | {count} | "
+                f"{halved:.1f} % | {median:.2f} | {largest:.2f} |"
+            )
+    lit = _by_dataset(literal)
+    if lit:
+        lines += [
+            "",
+            "Formulations side by side: same goals, same same-SP start, same process, "
+            "one after the other",
+            "",
+            "| Dataset | Goals | Reduced median | Literal median | Ratio of medians | "
+            "Ratio of means | Both optimal, same max force (1e-3 N) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+    for kind, pairs in lit.items():
+        ours = np.array([p["reduced"]["solve_time"] for p in pairs])
+        lits = np.array([p["literal"]["solve_time"] for p in pairs])
+        optimal = [
+            p for p in pairs if p["reduced"]["status"] == p["literal"]["status"] == "optimal"
+        ]
         agree = sum(
-            a.status is b.status is OptStatus.OPTIMAL and abs(a.max_force - b.max_force) < 1e-3
-            for a, b in run.literal_pairs
+            abs(p["reduced"]["max_force"] - p["literal"]["max_force"]) < 1e-3 for p in optimal
         )
-        both = sum(a.status is b.status is OptStatus.OPTIMAL for a, b in run.literal_pairs)
         lines.append(
-            f"| {run.kind.capitalize()} | {len(ours)} | {1e3 * np.median(ours):.1f} ms | "
-            f"{1e3 * np.median(lit):.1f} ms | {np.median(lit) / np.median(ours):.2f} | "
-            f"{lit.mean() / ours.mean():.2f} | {agree} of {both} |"
+            f"| {kind.capitalize()} | {len(ours)} | {1e3 * np.median(ours):.1f} ms | "
+            f"{1e3 * np.median(lits):.1f} ms | {np.median(lits) / np.median(ours):.2f} | "
+            f"{lits.mean() / ours.mean():.2f} | {agree} of {len(optimal)} |"
         )
-    gaps = np.array([r.force_gap for run in runs for r in run.opt if r.report.valid])
+    gaps = [r["opt"]["force_gap"] for r in rows if r["opt"]["valid"] and "force_gap" in r["opt"]]
     statuses: dict[str, int] = {}
-    for run in runs:
-        for r in run.opt:
-            statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
-    lines += [
-        "",
-        f"Numpy re-check: every OPT answer is the numpy core's evaluation of its plates; "
-        f"max |IPOPT leg force - numpy statics| over valid answers = {np.nanmax(gaps):.2e} N.",
-        f"OPT statuses (one start, all datasets): {statuses}.",
-    ]
-    return "\n".join(lines)
+    for r in rows:
+        statuses[r["opt"]["status"]] = statuses.get(r["opt"]["status"], 0) + 1
+    lines.append("")
+    if gaps:
+        lines.append(
+            "Numpy re-check: every OPT answer is the numpy core's evaluation of its plates; "
+            f"max |IPOPT leg force - numpy statics| over valid answers = "
+            f"{max(g for g in gaps if g is not None):.2e} N."
+        )
+    lines.append(f"OPT statuses (one start, all datasets): {statuses}.")
+    return "\n".join(lines) + "\n"
 
 
 # --- plots ---------------------------------------------------------------------
 
 
-def plot(runs: list[DatasetRun], config: AssemblerConfig, out_dir: Path) -> list[Path]:
+def plot(rows: list[dict], force_max: float, out_dir: Path) -> list[Path]:
+    """Figure 7 (A: OPT max force against GEN and SIK; B: the improvement factor) and
+    Figure 8 (OPT time per pose), from the goal rows."""
     import matplotlib
-    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fmax = config.force_max
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.6), squeeze=False)
-    for ax, run in zip(axes[0], runs):
-        for base, label, colour in ((run.gen, "GEN", "tab:grey"), (run.sik, "SIK", "tab:orange")):
+    data = _by_dataset(rows)
+    fig, axes = plt.subplots(2, len(data), figsize=(5 * len(data), 9), squeeze=False)
+    for col, (kind, rs) in enumerate(data.items()):
+        ax, bx = axes[0, col], axes[1, col]
+        for base, colour in (("gen", "tab:grey"), ("sik", "tab:orange")):
             pts = np.array(
                 [
-                    (b.max_force, o.report.max_force)
-                    for b, o in zip(base, run.opt)
-                    if b.valid and o.report.valid
+                    (r[base]["max_force"], r["opt"]["max_force"])
+                    for r in rs
+                    if r[base]["valid"] and r["opt"]["valid"]
                 ]
             )
-            if len(pts):
-                ax.scatter(
-                    pts[:, 0],
-                    pts[:, 1],
-                    s=4,
-                    alpha=0.5,
-                    label=f"{label} ({len(pts)})",
-                    color=colour,
-                )
+            if not len(pts):
+                continue
+            ax.scatter(
+                pts[:, 0],
+                pts[:, 1],
+                s=4,
+                alpha=0.5,
+                label=f"{base.upper()} ({len(pts)})",
+                color=colour,
+            )
+            draw_factor_share(bx, pts[:, 0] / pts[:, 1], f"OPT over {base.upper()}", colour)
         top = max(ax.get_xlim()[1], ax.get_ylim()[1])
         ax.plot([0, top], [0, top], "k:", lw=0.8, label="equal")
-        ax.axhline(fmax, color="tab:green", lw=0.8, label="f_max")
-        ax.axvline(fmax, color="tab:green", lw=0.8)
+        ax.axhline(force_max, color="tab:green", lw=0.8, label="f_max")
+        ax.axvline(force_max, color="tab:green", lw=0.8)
         ax.set(
             xscale="log",
             yscale="log",
-            title=f"{run.kind}: max |leg force|",
+            title=f"(A) {kind}: max |leg force|",
             xlabel="GEN / SIK max force (N)",
             ylabel="OPT max force (N)",
         )
-        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # log minor labels overlap
-        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        log_ticks(ax.xaxis)
+        log_ticks(ax.yaxis)
         ax.legend(fontsize=7, markerscale=3)
+        factor_axes(
+            bx,
+            f"(B) {kind}: improvement factor of OPT",
+            "base max force / OPT max force",
+            "goals",
+            2.0,
+            "factor 2 (forces halved)",
+        )
     fig.tight_layout()
     fig7 = out_dir / "fig7_max_force.png"
     fig.savefig(fig7, dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3.8), squeeze=False)
-    for ax, run in zip(axes[0], runs):
-        t = np.array([o.solve_time for o in run.opt]) * 1e3
+    fig, axes = plt.subplots(1, len(data), figsize=(5 * len(data), 3.8), squeeze=False)
+    for ax, (kind, rs) in zip(axes[0], data.items()):
+        t = np.array([r["opt"]["solve_time"] for r in rs]) * 1e3
         ax.hist(t, bins=np.geomspace(max(t.min(), 1.0), t.max() * 1.01, 40), color="tab:blue")
         ax.axvline(np.median(t), color="k", ls="--", lw=0.8, label=f"median {np.median(t):.1f} ms")
         ax.axvline(
@@ -345,13 +511,27 @@ def plot(runs: list[DatasetRun], config: AssemblerConfig, out_dir: Path) -> list
             lw=0.8,
             label=f"p95 {np.percentile(t, 95):.1f} ms",
         )
-        ax.set(xscale="log", title=f"{run.kind}: OPT time per pose", xlabel="ms", ylabel="poses")
+        ax.set(xscale="log", title=f"{kind}: OPT time per pose", xlabel="ms", ylabel="poses")
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig8 = out_dir / "fig8_opt_time.png"
     fig.savefig(fig8, dpi=110)
     plt.close(fig)
     return [fig7, fig8]
+
+
+GOALS_FILE = "goals.jsonl.gz"
+TABLES_FILE = "tables.md"
+LITERAL_FILE = "literal.jsonl.gz"
+
+
+def report(out_dir: Path, figures_dir: Path) -> tuple[str, list[Path]]:
+    """Rebuild: tables.md's text from run.json, goals.jsonl.gz and literal.jsonl.gz alone;
+    Figures 7 and 8 drawn into ``figures_dir``."""
+    meta = raw.open_results(out_dir, figures_dir)
+    rows = raw.read_rows(out_dir / GOALS_FILE)
+    literal = raw.read_rows(out_dir / LITERAL_FILE) if (out_dir / LITERAL_FILE).is_file() else []
+    return format_tables(meta, rows, literal), plot(rows, meta["force_max_n"], figures_dir)
 
 
 def main(
@@ -368,30 +548,24 @@ def main(
 ) -> int:
     where = batch.parse_scheduler(scheduler, workers)
     out_dir.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    start = raw.started()
     runs = []
     # one pool for every dataset: models built once per process
     with batch.connect(where) as cluster:
         for kind in KINDS:
             print(f"[bench] {kind}: {n} goals", file=sys.stderr)
             runs.append(run_dataset(config, kind, n, seed, starts, cluster, literal_n, data_dir))
-    text = format_tables(runs, config, starts)
-    header = (
-        f"# assembler bench poses\n\nCommand: `{command}`\n\n"
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}; "
-        f"OPT on {where.describe()}; wall time {time.perf_counter() - t0:.0f} s; "
-        f"datasets seed {seed}, payload {config.payload_mass:g} kg, "
-        f"f_max {config.force_max:g} N. Raw rows: "
-        f"goals.jsonl.gz (one per dataset and goal: GEN, SIK, OPT, multi-start), literal.jsonl.gz "
-        f"(reduced vs literal).\n"
+    meta = raw.run_meta(
+        "poses", command, where.describe(), start, config, n=n, seed=seed, starts=starts
     )
-    report = header + "\n" + text + "\n"
-    print(report)
-    (out_dir / "tables.md").write_text(report)
-    for name, rows_of in (("goals.jsonl.gz", goal_rows), ("literal.jsonl.gz", literal_rows)):
-        with gzip.open(out_dir / name, "wt") as f:
-            f.writelines(json.dumps(row) + "\n" for run in runs for row in rows_of(run))
-    for path in plot(runs, config, out_dir):
-        print(f"[bench] wrote {path}", file=sys.stderr)
+    rows = [row for run in runs for row in goal_rows(run)]
+    literal = [row for run in runs for row in literal_rows(run)]
+    raw.write_meta(out_dir, meta)
+    raw.write_rows(out_dir / GOALS_FILE, rows)
+    raw.write_rows(out_dir / LITERAL_FILE, literal)
+    raw.write_table(
+        out_dir / TABLES_FILE,
+        format_tables(meta, rows, literal),
+        plot(rows, config.force_max, out_dir),
+    )
     return 0

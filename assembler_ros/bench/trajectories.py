@@ -12,16 +12,14 @@ numpy core here, independently of the planner.
 from __future__ import annotations
 
 import dataclasses
-import os
-import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from assembler_ros import batch
+from assembler_ros.bench import raw
 from assembler_ros.bench.poses import KINDS, load_or_generate
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.kinematics import kinematic_violations
@@ -31,6 +29,7 @@ from assembler_ros.core.opt import OptOptions
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
 from assembler_ros.core.trajectory import PathMetrics
 from assembler_ros.core.transforms import taa_to_transform
+from assembler_ros.plotting import draw_factor_share, factor_axes, log_ticks
 
 #: Paper Table 3 (1,000 pairs): % behaved, % force-valid, avg time (s).
 PAPER_TABLE3 = {
@@ -39,6 +38,7 @@ PAPER_TABLE3 = {
     "repeated": {"trust": (99.8, 100, 22.20), "naive": (0.3, 19.7, 9.08)},
 }
 METHODS = (Method.TRUST.value, Method.NAIVE.value)
+PAPER_N = 1000  # pairs per dataset behind the paper's Table 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,7 +47,7 @@ class PairOutcome:
 
     status: str
     reason: str
-    time: float  # s, planning + both endpoints' OPT
+    time: float  # s, planning (the row adds both endpoints' OPT)
     planned: PathMetrics | None  # over the planner's poses (the paper's counting)
     executed: PathMetrics | None  # over every waypoint
     waypoints: int
@@ -88,6 +88,25 @@ def _plan_pair(
     )
 
 
+def _row(kind: str, a: int, b: int, method: str, o: PairOutcome, ends_time: float) -> dict:
+    """One plan's raw row (times s, forces N, energy J)."""
+    return {
+        "dataset": kind,
+        "start": a,
+        "goal": b,
+        "method": method,
+        "status": o.status,
+        "reason": o.reason,
+        "time": o.time + ends_time,
+        "planning_time": o.time,
+        "waypoints": o.waypoints,
+        "mislabelled": o.mislabelled,
+        "duration": o.duration,
+        "planned": None if o.planned is None else dataclasses.asdict(o.planned),
+        "executed": None if o.executed is None else dataclasses.asdict(o.executed),
+    }
+
+
 def run_dataset(
     config: AssemblerConfig,
     kind: str,
@@ -95,7 +114,8 @@ def run_dataset(
     seed: int,
     cluster: batch.Cluster,
     data_dir: Path | None,
-):
+) -> list[dict]:
+    """The raw rows of one dataset: one per pair and method."""
     goals, _ = load_or_generate(config, kind, n, seed, data_dir)
     settings = PlanSettings()
     requests = [
@@ -115,12 +135,17 @@ def run_dataset(
             [(goals[b], stacks[a], stacks[b], m) for a, b, m in jobs],
             bar,
         )
-    by_method: dict[str, list[PairOutcome]] = {}
-    for (a, b, m), o in zip(jobs, outcomes):
-        by_method.setdefault(m, []).append(
-            dataclasses.replace(o, time=o.time + opt_time[a] + opt_time[b])
-        )
-    return by_method
+    return [
+        _row(kind, a, b, m, o, float(opt_time[a] + opt_time[b]))
+        for (a, b, m), o in zip(jobs, outcomes)
+    ]
+
+
+def _grouped(rows: list[dict]) -> dict[str, dict[str, list[dict]]]:
+    out: dict[str, dict[str, list[dict]]] = {}
+    for r in rows:
+        out.setdefault(r["dataset"], {m: [] for m in METHODS})[r["method"]].append(r)
+    return {k: out[k] for k in KINDS if k in out}
 
 
 def _pct(flags) -> float:
@@ -128,84 +153,165 @@ def _pct(flags) -> float:
     return 100.0 * sum(flags) / len(flags)
 
 
-def format_table(results: dict[str, dict[str, list[PairOutcome]]]) -> str:
+def _flag(r: dict, counted: str, name: str) -> bool:
+    """``name`` (behaved / force_valid) of an ok plan, counted over ``counted``
+    (planned / executed); a failed plan has neither."""
+    return r["status"] == "ok" and r[counted] is not None and bool(r[counted][name])
+
+
+def _ok_pairs(by_method: dict[str, list[dict]]) -> list[tuple[dict, dict]]:
+    """(trust, naive) rows of the pairs both methods planned."""
+    return [
+        (t, n)
+        for t, n in zip(by_method["trust"], by_method["naive"])
+        if t["status"] == "ok" and n["status"] == "ok"
+    ]
+
+
+def _median_max(a: np.ndarray) -> str:
+    """'median | max' cells, n/a without a value."""
+    return f"{np.median(a):.2f} | {a.max():.2f}" if len(a) else "n/a | n/a"
+
+
+def format_table(meta: dict, rows: list[dict]) -> str:
+    """The whole table3.md, from the run's facts and its raw rows alone."""
+    n = meta["n"]
     lines = [
-        "Table 3: trust region vs naive, % of all pairs (paper's figures in brackets); "
-        "'planned' counts the planner's poses as the paper does, 'every waypoint' the dense path",
+        "# assembler bench trajectories",
         "",
-        "| Dataset | Method | Pairs | OK | % behaved, planned (paper) | "
-        "% force-valid, planned (paper) | % behaved, every waypoint | "
+        f"Command: `{meta['command']}`",
+        "",
+        f"{meta['machine']} {meta['where']}; wall time {meta['wall_time_s']:.0f} s; datasets "
+        f"seed {meta['seed']}, payload {meta['payload_kg']:g} kg, f_max {meta['force_max_n']:g} "
+        f"N; trust region {meta['trust']}. Raw rows: pairs.jsonl.gz (one per dataset, pair "
+        f"and method); run.json (this header). Rebuild: `assembler bench report <this folder>`.",
+        "",
+        "Table 3: trust region vs naive, % of all pairs (paper's figures in brackets; 'matches': "
+        f"within the 95 % two-sample binomial interval, n = {n} here and {PAPER_N} there, else "
+        "the difference in points +- that half-width); 'planned' counts the planner's poses "
+        "as the paper does, 'every waypoint' the dense path; 'per leg' reads 5.3's 'maximum "
+        "leg forces mid-motion do not exceed' those at the ends per leg, not as the max over "
+        "all legs",
+        "",
+        "| Dataset | Method | Pairs | OK | % behaved, planned (paper) | matches | "
+        "% force-valid, planned (paper) | matches | % behaved per leg, planned | matches | "
+        "% force-valid per leg, planned | matches | % behaved, every waypoint | "
         "% force-valid, every waypoint | time mean (paper) | median | p95 | "
         "mislabelled waypoints |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| --- | --- | ---: | ---: | ---: | --- | ---: | --- | ---: | --- | ---: | --- | ---: | "
+        "---: | ---: | ---: | ---: | ---: |",
     ]
-    for kind, by_method in results.items():
+    grouped = _grouped(rows)
+    for kind, by_method in grouped.items():
         for method in METHODS:
-            outs = by_method[method]
-            ok = [o for o in outs if o.status == "ok"]
-            t = np.array([o.time for o in outs])
+            rs = by_method[method]
+            t = np.array([r["time"] for r in rs])
             paper = PAPER_TABLE3[kind][method]
-            planned_behaved = _pct(
-                o.status == "ok" and o.planned is not None and o.planned.behaved for o in outs
-            )
-            planned_force_valid = _pct(
-                o.status == "ok" and o.planned is not None and o.planned.force_valid for o in outs
-            )
-            executed_behaved = _pct(
-                o.status == "ok" and o.executed is not None and o.executed.behaved for o in outs
-            )
-            executed_force_valid = _pct(
-                o.status == "ok" and o.executed is not None and o.executed.force_valid
-                for o in outs
-            )
+            cells = []
+            for name, p in (
+                ("behaved", paper[0]),
+                ("force_valid", paper[1]),
+                ("behaved_per_leg", paper[0]),
+                ("force_valid_per_leg", paper[1]),
+            ):
+                k = sum(_flag(r, "planned", name) for r in rs)
+                cells.append(
+                    f"{100 * k / len(rs):.1f}{f' ({p})' if '_per_leg' not in name else ''} | "
+                    f"{raw.share_verdict(k, len(rs), p, PAPER_N)}"
+                )
             lines.append(
                 f"| {kind.capitalize() if method == 'trust' else ''} | {method} | "
-                f"{len(outs)} | {len(ok)} | "
-                f"{planned_behaved:.1f} ({paper[0]}) | {planned_force_valid:.1f} ({paper[1]}) | "
-                f"{executed_behaved:.1f} | {executed_force_valid:.1f} | "
+                f"{len(rs)} | {sum(r['status'] == 'ok' for r in rs)} | {' | '.join(cells)} | "
+                f"{_pct(_flag(r, 'executed', 'behaved') for r in rs):.1f} | "
+                f"{_pct(_flag(r, 'executed', 'force_valid') for r in rs):.1f} | "
                 f"{t.mean():.2f} s ({paper[2]} s) | {np.median(t):.2f} s | "
-                f"{np.percentile(t, 95):.2f} s | "
-                f"{sum(o.mislabelled for o in outs)} |"
+                f"{np.percentile(t, 95):.2f} s | {sum(r['mislabelled'] for r in rs)} |"
             )
+    lines += [
+        "",
+        "Times: trust / naive, the ratio of the means (paper: 'the naive approach solves "
+        "roughly twice as quickly'; its Table 3 ratio is 1.93 / 1.84 / 2.44):",
+        "",
+    ]
+    for kind, by_method in grouped.items():
+        trust, naive = (np.mean([r["time"] for r in by_method[m]]) for m in METHODS)
+        plan_t, plan_n = (np.mean([r["planning_time"] for r in by_method[m]]) for m in METHODS)
+        ends = np.mean([r["time"] - r["planning_time"] for r in by_method["naive"]])
+        lines.append(
+            f"- {kind}: {trust / naive:.2f} (means: both endpoints' OPT {ends:.3f} s; planning "
+            f"{plan_t:.3f} s trust, {plan_n:.3f} s naive)"
+        )
+    lines += [
+        "",
+        "Figures 10 and 11, panel B (over pairs both methods planned, every waypoint): the "
+        "max-force improvement factor naive / trust and the extra-energy factor trust / naive. "
+        "Paper: 'maximum-force improvements as high as a factor of 5', energies 'exceeding the "
+        "more direct motions by as much as a factor of 7', trust's max force above its "
+        "endpoints' 'in 0.1 % of cases'.",
+        "",
+        "| Dataset | Pairs | force factor median | largest | energy factor median | largest | "
+        "trust mid-path above its endpoints, planned | every waypoint |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for kind, by_method in grouped.items():
+        pairs = _ok_pairs(by_method)
+        force = np.array(
+            [n["executed"]["max_force"] / t["executed"]["max_force"] for t, n in pairs]
+        )
+        energy = np.array(
+            [
+                t["executed"]["energy"] / n["executed"]["energy"]
+                for t, n in pairs
+                if n["executed"]["energy"] > 0
+            ]
+        )
+        above = [
+            _pct(
+                r["status"] == "ok" and not _flag(r, counted, "behaved")
+                for r in by_method["trust"]
+            )
+            for counted in ("planned", "executed")
+        ]
+        lines.append(
+            f"| {kind.capitalize()} | {len(pairs)} | {_median_max(force)} | "
+            f"{_median_max(energy)} | {above[0]:.1f} % | {above[1]:.1f} % |"
+        )
     lines += ["", "Failures by status, and the paths:", ""]
-    for kind, by_method in results.items():
+    for kind, by_method in grouped.items():
         for method in METHODS:
-            outs = by_method[method]
+            rs = by_method[method]
             statuses: dict[str, int] = {}
-            for o in outs:
-                statuses[o.status] = statuses.get(o.status, 0) + 1
-            ok = [o for o in outs if o.status == "ok"]
-            wp = np.array([o.waypoints for o in ok]) if ok else np.zeros(1)
-            dur = np.array([o.duration for o in ok]) if ok else np.zeros(1)
+            for r in rs:
+                statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+            ok = [r for r in rs if r["status"] == "ok"]
+            wp = np.array([r["waypoints"] for r in ok]) if ok else np.zeros(1)
+            dur = np.array([r["duration"] for r in ok]) if ok else np.zeros(1)
             lines.append(
                 f"- {kind} {method}: {statuses}; waypoints median {np.median(wp):.0f} "
                 f"(max {wp.max():.0f}); timed duration median {np.median(dur):.1f} s"
             )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n"
 
 
-def plot(
-    results: dict[str, dict[str, list[PairOutcome]]], config: AssemblerConfig, out_dir: Path
-) -> list[Path]:
+def plot(rows: list[dict], force_max: float, out_dir: Path) -> list[Path]:
+    """Figures 10 (max force) and 11 (motion energy): A, trust against naive per pair;
+    B, the share of pairs whose factor is at least x."""
     import matplotlib
-    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    grouped = _grouped(rows)
     paths = []
-    for name, field, label in (
-        ("fig10_max_force.png", "max_force", "max |leg force| (N)"),
-        ("fig11_energy.png", "energy", "motion energy (J)"),
+    for name, field, label, factor_label in (
+        ("fig10_max_force.png", "max_force", "max |leg force| (N)", "naive / trust max force"),
+        ("fig11_energy.png", "energy", "motion energy (J)", "trust / naive energy"),
     ):
-        fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 4.6), squeeze=False)
-        for ax, (kind, by_method) in zip(axes[0], results.items()):
+        fig, axes = plt.subplots(2, len(grouped), figsize=(5 * len(grouped), 9), squeeze=False)
+        for col, (kind, by_method) in enumerate(grouped.items()):
+            ax, bx = axes[0, col], axes[1, col]
             pts = np.array(
-                [
-                    (getattr(n.executed, field), getattr(t.executed, field))
-                    for t, n in zip(by_method["trust"], by_method["naive"])
-                    if t.status == "ok" and n.status == "ok"
-                ]
+                [(n["executed"][field], t["executed"][field]) for t, n in _ok_pairs(by_method)]
             )
             if len(pts):
                 ax.scatter(
@@ -219,25 +325,45 @@ def plot(
                 top = pts.max() * 1.05
                 ax.plot([0, top], [0, top], "k:", lw=0.8, label="equal")
             if field == "max_force":
-                ax.axhline(config.force_max, color="tab:green", lw=0.8, label="f_max")
-                ax.axvline(config.force_max, color="tab:green", lw=0.8)
+                ax.axhline(force_max, color="tab:green", lw=0.8, label="f_max")
+                ax.axvline(force_max, color="tab:green", lw=0.8)
             scale = "log" if len(pts) and np.all(pts > 0) else "linear"  # a zero energy has no log
             ax.set(
                 xscale=scale,
                 yscale=scale,
-                title=f"{kind}: {label}",
+                title=f"(A) {kind}: {label}",
                 xlabel=f"naive {label}",
                 ylabel=f"trust region {label}",
             )
-            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-            ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            if scale == "log":
+                log_ticks(ax.xaxis)
+                log_ticks(ax.yaxis)
             ax.legend(fontsize=7, markerscale=3)
+            both = pts[np.all(pts > 0, axis=1)] if len(pts) else pts
+            if len(both):
+                f = both[:, 0] / both[:, 1] if field == "max_force" else both[:, 1] / both[:, 0]
+                draw_factor_share(bx, f, "pairs", "tab:purple")
+            factor_axes(
+                bx, f"(B) {kind}: {factor_label}", factor_label, "pairs", 1.0, "factor 1 (equal)"
+            )
         fig.tight_layout()
         out = out_dir / name
         fig.savefig(out, dpi=110)
         plt.close(fig)
         paths.append(out)
     return paths
+
+
+PAIRS_FILE = "pairs.jsonl.gz"
+TABLE_FILE = "table3.md"
+
+
+def report(out_dir: Path, figures_dir: Path) -> tuple[str, list[Path]]:
+    """Rebuild: table3.md's text from run.json and pairs.jsonl.gz alone; Figures 10 and 11
+    drawn into ``figures_dir``."""
+    meta = raw.open_results(out_dir, figures_dir)
+    rows = raw.read_rows(out_dir / PAIRS_FILE)
+    return format_table(meta, rows), plot(rows, meta["force_max_n"], figures_dir)
 
 
 def main(
@@ -252,24 +378,26 @@ def main(
 ) -> int:
     where = batch.parse_scheduler(scheduler, workers)
     out_dir.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    results = {}
+    start = raw.started()
+    rows = []
     # one pool for every dataset: models built once per process
     with batch.connect(where) as cluster:
         for kind in KINDS:
             print(f"[bench] {kind}: {n} pairs x {len(METHODS)} methods", file=sys.stderr)
-            results[kind] = run_dataset(config, kind, n, seed, cluster, data_dir)
-    header = (
-        f"# assembler bench trajectories\n\nCommand: `{command}`\n\n"
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}; "
-        f"{where.describe()}; wall time {time.perf_counter() - t0:.0f} s; datasets seed {seed}, "
-        f"payload {config.payload_mass:g} kg, f_max {config.force_max:g} N; trust region "
-        f"{PlanSettings().trust}.\n"
+            rows += run_dataset(config, kind, n, seed, cluster, data_dir)
+    meta = raw.run_meta(
+        "trajectories",
+        command,
+        where.describe(),
+        start,
+        config,
+        n=n,
+        seed=seed,
+        trust=str(PlanSettings().trust),
     )
-    report = header + "\n" + format_table(results) + "\n"
-    print(report)
-    (out_dir / "table3.md").write_text(report)
-    for path in plot(results, config, out_dir):
-        print(f"[bench] wrote {path}", file=sys.stderr)
+    raw.write_meta(out_dir, meta)
+    raw.write_rows(out_dir / PAIRS_FILE, rows)
+    raw.write_table(
+        out_dir / TABLE_FILE, format_table(meta, rows), plot(rows, config.force_max, out_dir)
+    )
     return 0

@@ -65,7 +65,9 @@ class PathMetrics:
     max_force_mid: N over the interior waypoints (0 with none); behaved: mid <= ends;
     force_valid: every waypoint <= f_max, or behaved with an endpoint over f_max (5.3);
     energy: J, the work the legs must put in (extending under compression, contracting
-    under tension; the other two are free); valid: every waypoint kinematically valid."""
+    under tension; the other two are free); valid: every waypoint kinematically valid.
+    behaved_per_leg / force_valid_per_leg: the same with 5.3's "maximum leg forces" read per
+    leg: no leg's mid-path |force| exceeds that leg's larger endpoint |force|."""
 
     max_force: float
     max_force_ends: float
@@ -74,6 +76,8 @@ class PathMetrics:
     force_valid: bool
     energy: float
     valid: bool
+    behaved_per_leg: bool
+    force_valid_per_leg: bool
 
 
 def path_metrics(config: AssemblerConfig, path: WaypointPath) -> PathMetrics:
@@ -82,7 +86,10 @@ def path_metrics(config: AssemblerConfig, path: WaypointPath) -> PathMetrics:
     ends = float(max(peaks[0], peaks[-1]))
     mid = float(peaks[1:-1].max()) if len(peaks) > 2 else 0.0
     behaved = mid <= ends + BEHAVED_TOL
-    force_valid = bool(np.all(peaks <= config.force_max)) or (behaved and ends > config.force_max)
+    under = bool(np.all(peaks <= config.force_max))
+    force_valid = under or (behaved and ends > config.force_max)
+    legs = np.abs([r.leg_forces for r in path.reports])  # (W, N, 6) N
+    per_leg = bool(np.all(legs[1:-1] <= np.maximum(legs[0], legs[-1]) + BEHAVED_TOL))
     return PathMetrics(
         float(peaks.max()),
         ends,
@@ -91,6 +98,8 @@ def path_metrics(config: AssemblerConfig, path: WaypointPath) -> PathMetrics:
         force_valid and path.valid,
         motion_energy(path),
         path.valid,
+        per_leg,
+        (under or (per_leg and ends > config.force_max)) and path.valid,
     )
 
 

@@ -3,8 +3,6 @@
 import gzip
 import json
 
-import numpy as np
-
 from assembler_ros.bench import poses
 from assembler_ros.core.evaluation import evaluate
 
@@ -47,16 +45,19 @@ def test_small_run_writes_tables_and_plots(config, tmp_path):
     ]
     literal = [json.loads(line) for line in gzip.open(tmp_path / "literal.jsonl.gz", "rt")]
     assert [(r["dataset"], r["index"]) for r in literal] == [(k, 0) for k in poses.KINDS]
+    rebuilt, figures = poses.report(tmp_path, tmp_path / "figures")
+    assert rebuilt == text  # the tables follow from the raw rows alone
+    assert [p.read_bytes()[:8] for p in figures] == [PNG_MAGIC] * 2
 
 
 def test_table2_definitions(config):
-    """OPT halving every force of a valid SIK pose is a 50 % reduction and an improvement."""
+    """OPT halving every force of a valid SIK pose is a 50 % reduction, by every reading of
+    the average, and an improvement."""
     rest = config.rest_plates()
-    sik = evaluate(config, rest)
+    sik = poses._report_row(evaluate(config, rest))
     # Same plates with half the gravity: every leg force exactly halves (forces are linear in g).
-    opt_report = evaluate(config.replace(gravity=config.gravity * 0.5), rest)
-    fake_opt = type("R", (), {"report": opt_report, "solve_time": 0.01})()
-    run = poses.DatasetRun("uniform", [np.zeros(6)], [sik], [sik], [fake_opt], [fake_opt], [])
-    avg, mx, improved, times = poses.table2_row(run)
-    assert abs(avg - 50.0) < 1e-9 and abs(mx - 50.0) < 1e-9
-    assert improved == 100.0 and times.tolist() == [0.01]
+    opt = poses._report_row(evaluate(config.replace(gravity=config.gravity * 0.5), rest))
+    row = poses.table2_row([{"sik": sik, "opt": {**opt, "solve_time": 0.01}}])
+    for reduction in (row.mean_abs, row.sp_max, row.max):
+        assert reduction is not None and abs(reduction.mean - 50.0) < 1e-9
+    assert row.improved == 100.0 and row.opt_time.tolist() == [0.01]

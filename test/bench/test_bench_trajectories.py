@@ -19,3 +19,6 @@ def test_small_run_writes_table_and_plots(config, tmp_path):
         assert cells[-1] == "0"  # no waypoint of an ok plan fails the independent re-check
     for name in ("fig10_max_force.png", "fig11_energy.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
+    text, figures = trajectories.report(tmp_path, tmp_path / "figures")
+    assert text == (tmp_path / "table3.md").read_text()  # the table follows from its raw rows
+    assert [p.read_bytes()[:8] for p in figures] == [PNG_MAGIC] * 2

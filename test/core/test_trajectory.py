@@ -289,6 +289,26 @@ def test_path_metrics_behaved_and_force_valid(config, gravity_reports):
     assert m.max_force_mid == 0.0 and m.behaved and m.force_valid
 
 
+def test_path_metrics_per_leg_reading(config, gravity_reports):
+    """One leg rising mid-path above its own endpoint forces, the max force unchanged:
+    behaved as the max force reads it, not per leg; gravity-scaled dips are both."""
+    reports, f1 = gravity_reports
+    end = reports[1.0]
+    forces = np.abs(end.leg_forces)
+    i, j = np.unravel_index(np.argmin(forces), forces.shape)  # the least-loaded leg
+    raised = end.leg_forces.copy()
+    raised[i, j] = np.sign(raised[i, j]) * 0.5 * (forces[i, j] + f1)  # still below f1
+    mid = dataclasses.replace(end, leg_forces=raised)
+    m = path_metrics(config, WaypointPath((end, mid, end)))
+    assert m.behaved and m.force_valid
+    assert not m.behaved_per_leg and m.force_valid_per_leg  # under f_max everywhere
+    tiny = config.replace(force_max=0.25 * f1)
+    m = path_metrics(tiny, WaypointPath((end, mid, end)))
+    assert m.force_valid and not m.force_valid_per_leg  # excessive ends: needs behaved
+    m = path_metrics(tiny, make_path(reports, (3.0, 1.0, 2.0)))
+    assert m.behaved_per_leg and m.force_valid_per_leg
+
+
 def test_path_metrics_behaved_tolerance(config, gravity_reports):
     reports, f1 = gravity_reports
     end = reports[1.0]

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SOURCES = ["assembler_ros", "test", "launch", "setup.py"]
+SOURCES = ["assembler_ros", "test", "launch", "bench/experiments", "setup.py"]
 TIMEOUT = 600  # s: mypy from a cold cache on a busy 2-core machine
 
 
