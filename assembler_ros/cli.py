@@ -480,6 +480,25 @@ def cmd_demo(args: argparse.Namespace, config: AssemblerConfig) -> int:
     return 0
 
 
+def cmd_warmup(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.core import compiled  # casadi: loaded only by the commands that optimise
+    from assembler_ros.core.warmup import warmup
+
+    why = compiled.unavailable()
+    if why is not None:
+        print(
+            f"warmup: nothing to build, the solvers run on the interpreter: {why}", file=sys.stderr
+        )
+        return 0 if not compiled.enabled() else 1
+    for path in warmup(config):
+        print(path)
+    failed = compiled.failures()
+    for reason in failed.values():
+        print(f"warmup: not built, its solver runs on the interpreter: {reason}", file=sys.stderr)
+    print(f"warmup: cache {compiled.cache_dir()}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 # --- parser ------------------------------------------------------------------
 
 
@@ -772,6 +791,14 @@ def _parser() -> argparse.ArgumentParser:
         "demo", parents=[common], help="the main job: rest and bent-over stacks, checked"
     )
     m.set_defaults(run=cmd_demo)
+
+    w = sub.add_parser(
+        "warmup",
+        parents=[common],
+        help="compile every NLP library the solvers need into the cache "
+        "($ASSEMBLER_CACHE_DIR, default ~/.cache/assembler_ros/casadi)",
+    )
+    w.set_defaults(run=cmd_warmup)
     return p
 
 

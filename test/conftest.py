@@ -8,8 +8,15 @@
 - ``leg_motion``: a linear two-point leg trajectory between two (24,) length sets.
 """
 
+import os
+
 import numpy as np
 import pytest
+
+# The suite solves on CasADi's interpreter: compiled libraries would be built (10-20 s
+# each) for every robot description a test makes up. test/core/test_compiled.py turns
+# compiling on for its own tests; subprocesses (nodes, the CLI) inherit the setting.
+os.environ.setdefault("ASSEMBLER_CASADI_COMPILE", "0")
 
 from assembler_ros.core.chain import compose
 from assembler_ros.core.config import load_config

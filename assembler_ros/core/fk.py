@@ -13,7 +13,6 @@ import enum
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import SPGeometry
@@ -189,6 +188,9 @@ def _least_squares(
 ) -> FKResult:
     """The fallback where Newton from ``start`` did not converge: damped least squares
     (Levenberg-Marquardt) from the same start, polished by Newton to FK_TOL."""
+    # imported here: scipy.optimize is half a second of start-up that only a fallback needs
+    from scipy.optimize import least_squares
+
     T, its, residual = newton
 
     def fun(x: np.ndarray) -> np.ndarray:

@@ -123,7 +123,9 @@ def refine(
         solve_once: (plates, max_iter) -> Step; it must re-initialise every auxiliary
             quantity from the plates it is given (and put the end effector at the goal).
     Returns:
-        (last usable step, iterations used, converged).
+        (last usable step, iterations used, converged). A step without forces is no
+        solver answer: its plates are the stack the last run started from (``plates``
+        itself, status "Not_Started", when no run was made).
     """
     remaining, k, retries, infeasible_streak, used = (
         options.max_iterations,

@@ -16,7 +16,7 @@ import numpy as np
 
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.config import AssemblerConfig
-from assembler_ros.core.opt import OptOptions, OptResult, optimise
+from assembler_ros.core.opt import OptOptions, OptResult, OptStatus, optimise
 from assembler_ros.core.same_sp import same_sp_init, same_sp_tries
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import make_transform, rotvec_to_matrix
@@ -71,8 +71,9 @@ def perturb(plates: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def best_of(results: list[OptResult]) -> OptResult:
-    """Lowest max |force| among valid results; else the first result."""
-    valid = [r for r in results if r.report.valid]
+    """Lowest max |force| among valid solved results (an unsolved start's stack is no
+    answer, however valid); else the first result."""
+    valid = [r for r in results if r.report.valid and r.status is not OptStatus.SOLVER_FAILURE]
     return min(valid, key=lambda r: r.max_force) if valid else results[0]
 
 

@@ -57,7 +57,9 @@ class OptStatus(str, enum.Enum):
     OPTIMAL = "optimal"  # valid and max |force| <= f_max
     OVER_FORCE_MAX = "valid_over_force_max"  # valid, but the best found exceeds f_max
     INFEASIBLE = "infeasible"  # no valid pose found from this start: the goal may be unreachable
-    SOLVER_FAILURE = "solver_failure"  # IPOPT kept failing; the pose is not valid
+    # IPOPT kept failing (the pose is not valid), or never reached a usable point (the pose
+    # is the unsolved start, valid or not: binding says "unsolved: ...")
+    SOLVER_FAILURE = "solver_failure"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,8 +69,9 @@ class OptResult:
     report: the numpy evaluation of the returned plates against the goal.
     iterations: IPOPT iterations over all runs; solve_time: s, wall clock.
     start: which initial stack this came from (e.g. "same", "sik").
-    solver_status: IPOPT's last return status. binding: for an infeasible goal, the
-    constraints violated at the best point found (or why it was rejected up front).
+    solver_status: IPOPT's last return status ("Not_Started" when no run was made).
+    binding: for an infeasible goal, the constraints violated at the best point found (or
+    why it was rejected up front); for an unsolved start, why ("unsolved: ...").
     force_gap: N, max |solver's leg force - numpy statics| at the answer (NaN if unsolved).
     """
 
@@ -252,6 +255,19 @@ def optimise(
     step, iterations, converged = refine(solve_once, plates, options)
     report = evaluate(config, step.plates, T_goal)
     elapsed = time.perf_counter() - t0
+    if step.forces is None and step.status not in INFEASIBLE:
+        # No IPOPT run left a usable point (none ran, or each ended in a solver error, whose
+        # iterates refine drops): the plates are where the runs started, not an answer,
+        # however valid that start stack is.
+        return OptResult(
+            OptStatus.SOLVER_FAILURE,
+            report,
+            iterations,
+            elapsed,
+            start,
+            step.status,
+            (f"unsolved: no IPOPT run reached a usable point ({step.status})",),
+        )
     gap = (
         float("nan")
         if step.forces is None

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 
+from assembler_ros.core import compiled
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.config import AssemblerConfig, SPGeometry
 from assembler_ros.core.kinematics import ROTATION_CONSTRAINTS, leg_up_implied
@@ -198,7 +199,9 @@ def ipopt(
     constraint_tol: float = CONSTRAINT_TOL,
     mu_init: float = IPOPT_MU_INIT,
 ) -> ca.Function:
-    """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``)."""
+    """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``), on the NLP's
+    compiled functions when a C compiler is at hand and ``ASSEMBLER_CASADI_COMPILE`` is not
+    0, else on CasADi's interpreter (:mod:`compiled`)."""
     opts: dict[str, bool | int | float | str] = {
         "print_time": False,
         "ipopt.print_level": 0,
@@ -208,4 +211,4 @@ def ipopt(
         "ipopt.constr_viol_tol": constraint_tol,
         "ipopt.mu_init": mu_init,
     }
-    return ca.nlpsol(name, "ipopt", nlp, opts)
+    return compiled.nlpsol(name, nlp, opts)

@@ -22,14 +22,13 @@ Run (repo root, venv): python bench/experiments/dataset_variants.py \
 
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
+from _cli import arguments
 
 from assembler_ros.core import datasets
 from assembler_ros.core.chain import compose
@@ -129,12 +128,7 @@ def run(construction: str, kind: str, n: int, seed: int, pool: ProcessPoolExecut
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("-n", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args = arguments(__doc__, n=1000)
     with ProcessPoolExecutor(2) as pool, args.out.open("w") as f:
         for construction in CONSTRUCTIONS:
             for kind in ("uniform", "extreme", "repeated"):

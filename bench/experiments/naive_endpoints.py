@@ -18,12 +18,11 @@ Run (repo root, venv): python bench/experiments/naive_endpoints.py -n 200 \
 
 from __future__ import annotations
 
-import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
+from _cli import arguments
 
 from assembler_ros.core import datasets
 from assembler_ros.core.config import load_config
@@ -82,12 +81,7 @@ def naive(job) -> dict | None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("-n", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args = arguments(__doc__, n=200)
     n = args.n
     with ProcessPoolExecutor(2) as pool, args.out.open("w") as f:
         for kind in ("uniform", "extreme", "repeated"):

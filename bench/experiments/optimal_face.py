@@ -15,13 +15,12 @@ Run (repo root, venv): python bench/experiments/optimal_face.py -n 300 \
 
 from __future__ import annotations
 
-import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from _cli import arguments
 
 from assembler_ros.core import datasets
 from assembler_ros.core.config import load_config
@@ -73,12 +72,7 @@ def one(goal: np.ndarray) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("-n", type=int, default=300)
-    ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args = arguments(__doc__, n=300)
     with ProcessPoolExecutor(2) as pool, args.out.open("w") as f:
         for kind in ("uniform", "extreme", "repeated"):
             goals = [g for g, _ in datasets.generate(CONFIG, kind, args.n, args.seed)[0]]

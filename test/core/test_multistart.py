@@ -10,7 +10,7 @@ from assembler_ros.core import datasets, multistart
 from assembler_ros.core.chain import decompose
 from assembler_ros.core.kinematics import end_effector_error
 from assembler_ros.core.multistart import PoseRequest, best_of, initial_stacks, perturb, solve
-from assembler_ros.core.opt import optimise
+from assembler_ros.core.opt import OptStatus, optimise
 from assembler_ros.core.same_sp import same_sp_init
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import rotation_angle, taa_to_transform
@@ -145,6 +145,13 @@ def test_best_of_lowest_valid(real_result):
         fake(real_result, "d", True, 400.0),
     ]
     assert best_of(results).start == "c"  # "b" is lower but invalid
+
+
+def test_best_of_passes_over_an_unsolved_start(real_result):
+    unsolved = dataclasses.replace(
+        fake(real_result, "a", True, 10.0), status=OptStatus.SOLVER_FAILURE
+    )  # its start stack is valid and low, but no solver answer
+    assert best_of([unsolved, fake(real_result, "b", True, 300.0)]).start == "b"
 
 
 def test_best_of_falls_back_to_first(real_result):

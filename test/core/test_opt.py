@@ -170,6 +170,47 @@ def test_short_goal_within_reach_is_infeasible(config, formulation):
     assert "leg_length_min" in result.binding
 
 
+# --- a solver that did not run ---------------------------------------------------------
+
+
+class _SolverWithoutIterate:
+    """IPOPT failing before its first iterate, every time: no usable point, 0 iterations."""
+
+    def __init__(self, nx):
+        self.nx = nx
+
+    def __call__(self, **_):
+        return {"x": np.full(self.nx, np.nan)}
+
+    def stats(self):
+        return {"return_status": "Invalid_Number_Detected", "iter_count": 0}
+
+
+def check_unsolved(config, result, status):
+    """The start stack came back unsolved: a failure, however valid and light it is."""
+    assert result.report.valid and result.max_force <= config.force_max  # it used to pass
+    assert result.status is OptStatus.SOLVER_FAILURE
+    assert result.solver_status == status
+    assert result.iterations == 0
+    assert len(result.binding) == 1 and result.binding[0].startswith("unsolved: ")
+    np.testing.assert_array_equal(result.report.T_base_plate[:-1], config.rest_plates()[:-1])
+
+
+def test_no_ipopt_run_is_a_solver_failure(config):
+    goal = rest_goal(config)
+    result = optimise(config, goal, config.rest_plates(), OptOptions(max_iterations=0))
+    check_unsolved(config, result, "Not_Started")
+    assert result.to_document(goal)["status"] == "solver_failure"
+
+
+def test_ipopt_failing_at_once_every_run_is_a_solver_failure(config, monkeypatch):
+    monkeypatch.setattr(
+        opt.ReducedModel, "solver", lambda self, max_iter: _SolverWithoutIterate(self.nx)
+    )
+    result = optimise(config, rest_goal(config), config.rest_plates())
+    check_unsolved(config, result, "Invalid_Number_Detected")
+
+
 # --- bad input -------------------------------------------------------------------------
 
 

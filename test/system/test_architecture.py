@@ -64,6 +64,7 @@ OPTIMISERS = {
     "multistart",
     "fk_n1",
     "trust_region",
+    "compiled",  # generates and loads the optimisers' compiled NLP libraries (symbolic.ipopt)
 }
 
 
