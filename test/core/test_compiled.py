@@ -39,10 +39,17 @@ def fresh_models(cache, monkeypatch):
     opt.reduced_model.cache_clear()
 
 
+# the tests that build a library need a C compiler; the fallback test makes its own absence
+needs_compiler = pytest.mark.skipif(
+    compiled.compiler() is None, reason="no C compiler (gcc, cc) on PATH: nothing to compile"
+)
+
+
 def libraries_since(count):
     return compiled.libraries()[count:]
 
 
+@needs_compiler
 @pytest.mark.slow  # compiles OPT's reduced model (~20 s) unless cached
 def test_compiled_gives_the_interpreters_answers(config, cache, monkeypatch):
     goals = [goal for goal, _ in datasets.generate(config, "uniform", N_GOALS, DATASET_SEED)[0]]
@@ -67,6 +74,7 @@ def test_compiled_gives_the_interpreters_answers(config, cache, monkeypatch):
         )
 
 
+@needs_compiler
 @pytest.mark.slow  # compiles OPT's reduced model (~20 s) unless cached
 def test_a_cached_library_is_loaded_not_rebuilt(config, cache, monkeypatch):
     opt.ReducedModel(config).solver(500)  # built here unless the test above did
@@ -82,6 +90,7 @@ def test_a_cached_library_is_loaded_not_rebuilt(config, cache, monkeypatch):
     assert {path: path.stat().st_mtime_ns for path in cache.glob("*.so")} == before
 
 
+@needs_compiler
 @pytest.mark.slow  # compiles OPT's reduced model (~20 s) unless cached
 def test_another_description_gets_its_own_library(config, cache):
     base = opt.ReducedModel(config)
