@@ -46,8 +46,13 @@ def initial_stacks(config: AssemblerConfig, request: PoseRequest) -> list[tuple[
     candidates += [
         ("same_reflected" if t.reflected else "same_first", t.T_base_plate) for t in other
     ]
-    sik = ("sik", sik_init(config, request.goal).T_base_plate)
-    ordered = [sik] + candidates if request.init == "sik" else candidates + [sik]
+    # SIK only where it is one of the starts taken (its spline costs a scipy import)
+    if request.init == "sik":
+        ordered = [("sik", sik_init(config, request.goal).T_base_plate)] + candidates
+    elif request.starts > len(candidates):
+        ordered = candidates + [("sik", sik_init(config, request.goal).T_base_plate)]
+    else:
+        ordered = candidates
     rng = np.random.default_rng(request.seed)
     k = 0
     while len(ordered) < request.starts:

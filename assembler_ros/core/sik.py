@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
 from assembler_ros.core.config import AssemblerConfig, SPGeometry
 from assembler_ros.core.kinematics import leg_lengths
@@ -50,6 +49,9 @@ def spline_centres(n: int, height: float, T_base_goal: np.ndarray) -> np.ndarray
     if np.any(chord < COINCIDENT_TOL):  # coincident points: fall back to uniform parameters
         chord = np.ones(3)
     t = np.concatenate([[0.0], np.cumsum(chord)]) / chord.sum()
+    # imported here: scipy.interpolate is ~0.5 s of start-up that only SIK's spline needs
+    from scipy.interpolate import make_interp_spline
+
     centres = make_interp_spline(t, pts, k=3)(np.arange(n + 1) / n)
     centres[0], centres[-1] = pts[0], pts[-1]
     return centres

@@ -188,6 +188,7 @@ def equilibrium_rows(
 
 IPOPT_TOL = 1e-8  # scaled KKT tolerance
 IPOPT_MU_INIT = 1e-2  # monotone barrier from a small start: fewest iterations in our measurements
+WARM_PUSH = 1e-9  # how far a warm start is pushed inside its bounds (IPOPT's default: 1e-3)
 CONSTRAINT_TOL = 1e-10  # m / cosine / scaled N: keeps solver forces within 1e-6 N of numpy
 
 
@@ -198,6 +199,7 @@ def ipopt(
     tol: float = IPOPT_TOL,
     constraint_tol: float = CONSTRAINT_TOL,
     mu_init: float = IPOPT_MU_INIT,
+    warm_start: bool = False,
 ) -> ca.Function:
     """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``), on the NLP's
     compiled functions when a C compiler is at hand and ``ASSEMBLER_CASADI_COMPILE`` is not
@@ -211,4 +213,13 @@ def ipopt(
         "ipopt.constr_viol_tol": constraint_tol,
         "ipopt.mu_init": mu_init,
     }
+    if warm_start:  # start from the given primal and multipliers (lam_x0, lam_g0), barely pushed
+        opts.update(
+            {
+                "ipopt.warm_start_init_point": "yes",
+                "ipopt.warm_start_bound_push": WARM_PUSH,
+                "ipopt.warm_start_slack_bound_push": WARM_PUSH,
+                "ipopt.warm_start_mult_bound_push": WARM_PUSH,
+            }
+        )
     return compiled.nlpsol(name, nlp, opts)

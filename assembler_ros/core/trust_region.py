@@ -46,6 +46,7 @@ AVG_CULPRIT_MARGIN = 1e-3  # N: stagnation blamed on the average term below f_ma
 BRIDGE_MIN_STEP = 1e-6  # m and rad: the smallest trust region a bridge step is given
 STAGNATION_SHARE = 100  # (27): a step under 1/100 of the trust region has stagnated
 WRONG_WAY = 1e-4  # m^2 and squared Frobenius: a step "moves away" from the goal by at least this
+WARM_MU_INIT = 1e-6  # barrier of a warm-started step: the last step's point is near-optimal
 
 
 def frobenius_of_angle(angle: float) -> float:
@@ -77,6 +78,8 @@ class TrustRegionSettings:
     # the OPT endpoints, so interpolating between two poses does not bulge past a curved
     # bound that both touch.
     cosine_margin: float = 1e-3  # ~0.1 deg at the 55 deg limit
+    # each step starts IPOPT from the last accepted step's multipliers (and a small barrier)
+    warm_start: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +92,15 @@ class TrustRegionPath:
     iterations: int
     reason: str
     mid_force: float  # N, max |force| over the interior iterates
+
+
+@dataclasses.dataclass(frozen=True)
+class Multipliers:
+    """A step's IPOPT multipliers: of the variable bounds (nx,) and of the constraints
+    (ng,), in the solver's scaling; the next step starts from them."""
+
+    lam_x: np.ndarray
+    lam_g: np.ndarray
 
 
 class StepModel:
@@ -163,8 +175,10 @@ class StepModel:
             payload_point,
         )
         g = ca.vertcat(rows.g, *limits, balance, epigraphs)
-        self.solver = symbolic.ipopt(
-            "trust_step", {"x": x, "p": params, "f": objective, "g": g}, 500
+        nlp = {"x": x, "p": params, "f": objective, "g": g}
+        self.solver = symbolic.ipopt("trust_step", nlp, 500)
+        self.warm_solver = symbolic.ipopt(
+            "trust_step", nlp, 500, mu_init=WARM_MU_INIT, warm_start=True
         )
         self.rows = rows
         self._tail = (
@@ -187,8 +201,10 @@ class StepModel:
         lam_avg: float,
         f_ends: float,
         settings: TrustRegionSettings,
-    ) -> tuple[np.ndarray, float, bool]:
-        """One step from ``init`` (N + 1, 4, 4). Returns (plates, tau_max N, success)."""
+        multipliers: Multipliers | None = None,
+    ) -> tuple[np.ndarray, float, bool, Multipliers]:
+        """One step from ``init`` (N + 1, 4, 4), warm-started from ``multipliers`` (another
+        step's) when given. Returns (plates, tau_max N, success, this step's multipliers)."""
         c, n = self.config, self.config.num_sps
         try:
             f0 = leg_forces(c, init).ravel() / FORCE_SCALE
@@ -221,9 +237,22 @@ class StepModel:
         )
         lbg = np.concatenate([self.rows.lower(settings.cosine_margin), self._tail[0]])
         ubg = np.concatenate([self.rows.ub, self._tail[1]])
-        sol = self.solver(x0=x0, p=p, lbx=self.lbx, lbg=lbg, ubg=ubg)
+        if multipliers is None:
+            solver, sol = self.solver, self.solver(x0=x0, p=p, lbx=self.lbx, lbg=lbg, ubg=ubg)
+        else:
+            solver = self.warm_solver
+            sol = solver(
+                x0=x0,
+                p=p,
+                lbx=self.lbx,
+                lbg=lbg,
+                ubg=ubg,
+                lam_x0=multipliers.lam_x,
+                lam_g0=multipliers.lam_g,
+            )
         x = np.asarray(sol["x"]).ravel()
-        ok = bool(self.solver.stats()["success"]) and bool(np.all(np.isfinite(x)))
+        ok = bool(solver.stats()["success"]) and bool(np.all(np.isfinite(x)))
+        found = Multipliers(np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
         plates = [np.eye(4)]
         for k in range(n):
             plates.append(
@@ -231,7 +260,7 @@ class StepModel:
                     init[k + 1][:3, :3] @ cayley(x[6 * k + 3 : 6 * k + 6]), x[6 * k : 6 * k + 3]
                 )
             )
-        return np.array(plates), float(x[-3]) * FORCE_SCALE, ok
+        return np.array(plates), float(x[-3]) * FORCE_SCALE, ok, found
 
 
 @functools.lru_cache(maxsize=4)
@@ -271,6 +300,7 @@ def algorithm1(
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
     lam_avg = settings.lambda_avg
     poses = [T_start]
+    warm: Multipliers | None = None  # the last accepted step's, with settings.warm_start
     prev_ends = 0.0  # tau_ends of the last accepted pose
     n_stag = solved = 0
     while n_stag < settings.max_stagnations and len(poses) <= settings.max_steps:
@@ -278,7 +308,9 @@ def algorithm1(
         dp, dr = plate_distance(init, T_goal)
         if dp <= settings.eps_pos and dr <= eps_rot_f:  # (26): the goal is one step away
             return poses + [T_goal], True, solved, f"converged in {len(poses)} steps"
-        plates, tau_max, ok = model.step(init, goal_rel, lam_force, lam_avg, f_ends, settings)
+        plates, tau_max, ok, found = model.step(
+            init, goal_rel, lam_force, lam_avg, f_ends, settings, warm
+        )
         solved += 1
         if not ok:
             n_stag += 1
@@ -301,6 +333,8 @@ def algorithm1(
             continue
         poses.append(plates)
         prev_ends = max(0.0, tau_max - f_ends)
+        if settings.warm_start:
+            warm = found
     why = "stagnated" if n_stag >= settings.max_stagnations else "step budget spent"
     return poses, False, solved, f"{why} after {len(poses) - 1} steps"
 
@@ -324,7 +358,7 @@ def bridge(
         eps_rot=max(angle_of_frobenius(dr / 2), BRIDGE_MIN_STEP),
     )
     goal_rel = decompose(T_to)
-    plates, _, ok = step_model(config).step(
+    plates, _, ok, _ = step_model(config).step(
         T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half
     )
     return plates if ok else None

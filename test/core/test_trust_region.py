@@ -53,6 +53,10 @@ SETTINGS = {
 }
 
 
+WARM_SAME_POSE = 1e-6  # m: warm and cold solutions of one step problem agree to this
+WARM_SAME_FORCE = 1e-3  # N
+
+
 def max_force(config, plates):
     return float(np.max(np.abs(leg_forces(config, plates))))
 
@@ -190,7 +194,7 @@ def test_step_toward_itself_stagnates(config, random_valid_stack):
     model = step_model(config)
     rng = np.random.default_rng(62)
     for init in [config.rest_plates()] + [random_valid_stack(rng) for _ in range(3)]:
-        plates, tau_max, ok = model.step(
+        plates, tau_max, ok, _ = model.step(
             init, goal_rel(init), settings.lambda_force, 0.0, max_force(config, init), settings
         )
         assert ok
@@ -199,6 +203,23 @@ def test_step_toward_itself_stagnates(config, random_valid_stack):
         assert moved_r <= frobenius_of_angle(settings.eps_rot) / 100
         assert tau_max <= max_force(config, init) + BEHAVED_TOL
         assert kinematic_violations(config, plates) == []
+
+
+def test_a_warm_started_step_finds_the_cold_steps_answer(config):
+    """Started from a step's own multipliers, the same step problem returns the same pose
+    (to WARM_SAME_POSE m) and max force (to WARM_SAME_FORCE N) as when solved cold."""
+    settings = TrustRegionSettings()
+    model = step_model(config)
+    init = config.rest_plates()
+    goal = compose(np.repeat(taa_to_transform([0.02, -0.01, 0.47, 0.1, 0.05, 0.0])[None], 4, 0))
+    args = (init, decompose(goal), settings.lambda_force, settings.lambda_avg)
+    f_ends = max(max_force(config, init), max_force(config, goal))
+    cold, tau_cold, ok, found = model.step(*args, f_ends, settings)
+    assert ok
+    warm, tau_warm, ok, _ = model.step(*args, f_ends, settings, found)
+    assert ok
+    assert plate_distance(warm, cold)[0] <= WARM_SAME_POSE
+    assert abs(tau_warm - tau_cold) <= WARM_SAME_FORCE
 
 
 def test_start_at_goal_converges_at_once(config, random_valid_stack):
