@@ -200,6 +200,7 @@ def ipopt(
     constraint_tol: float = CONSTRAINT_TOL,
     mu_init: float = IPOPT_MU_INIT,
     warm_start: bool = False,
+    extra: dict[str, bool | int | float | str] | None = None,
 ) -> ca.Function:
     """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``), on the NLP's
     compiled functions when a C compiler is at hand and ``ASSEMBLER_CASADI_COMPILE`` is not
@@ -212,6 +213,9 @@ def ipopt(
         "ipopt.tol": tol,
         "ipopt.constr_viol_tol": constraint_tol,
         "ipopt.mu_init": mu_init,
+        # no iterative refinement of the linear solves: 0.88x OPT time, the same optimum on
+        # 600 of 600 dataset goals (bench/experiments/ipopt_options.py)
+        "ipopt.fast_step_computation": "yes",
     }
     if warm_start:  # start from the given primal and multipliers (lam_x0, lam_g0), barely pushed
         opts.update(
@@ -222,4 +226,5 @@ def ipopt(
                 "ipopt.warm_start_mult_bound_push": WARM_PUSH,
             }
         )
+    opts.update(extra or {})  # e.g. options under trial
     return compiled.nlpsol(name, nlp, opts)
