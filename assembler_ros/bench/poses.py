@@ -246,14 +246,16 @@ def _forgiven(report_row: dict) -> bool:
     return bool(report_row["valid"]) or missed <= EE_CONSTRAINTS
 
 
-def _reduced(red: Reduction | None, paper: float | None) -> tuple[str, str]:
-    """(value cell, matches-the-paper cell)."""
+def _reduced(red: Reduction | None, paper: float) -> tuple[str, str]:
+    """(value cell, matches-the-paper cell); n/a for both without a goal to compare."""
     if red is None:
         return "n/a", "n/a"
-    value = f"{red.mean:.2f}" + (f" ({paper})" if paper is not None else "")
-    if paper is None:
-        return value, ""
-    return value, raw.mean_verdict(red.mean, red.sd, red.n, paper, PAPER_N)
+    return f"{red.mean:.2f}", raw.mean_verdict(red.mean, red.sd, red.n, paper, PAPER_N)
+
+
+def _beside(value: str, paper: float) -> str:
+    """A value cell with the paper's figure in brackets (none beside n/a)."""
+    return value if value == "n/a" else f"{value} ({paper})"
 
 
 def factor_stats(rows: list[dict], base: str) -> tuple[int, float, float, float]:
@@ -354,7 +356,8 @@ def format_tables(meta: dict, rows: list[dict], literal: list[dict]) -> str:
                 f"| {kind.capitalize()} | {len(invalid)} | {by} | {ee_only} | "
                 f"{100 * forgiven / n:.2f} ({paper_valid:.2f}) | "
                 f"{raw.share_verdict(forgiven, n, paper_valid, PAPER_N)} | "
-                f"{_reduced(row.mean_abs, p2[0])[0]} | {_reduced(row.max, p2[1])[0]} |"
+                f"{_beside(_reduced(row.mean_abs, p2[0])[0], p2[0])} | "
+                f"{_beside(_reduced(row.max, p2[1])[0], p2[1])} |"
             )
     lines += [
         "",
@@ -376,8 +379,8 @@ def format_tables(meta: dict, rows: list[dict], literal: list[dict]) -> str:
         sp_max, sp_max_ok = _reduced(row.sp_max, p[0])
         mx, mx_ok = _reduced(row.max, p[1])
         lines.append(
-            f"| {kind.capitalize()} | {mean_abs} | {mean_abs_ok} | {sp_max.split(' ')[0]} | "
-            f"{sp_max_ok} | {mx} | {mx_ok} | {row.improved:.1f} ({p[2]}) | "
+            f"| {kind.capitalize()} | {_beside(mean_abs, p[0])} | {mean_abs_ok} | {sp_max} | "
+            f"{sp_max_ok} | {_beside(mx, p[1])} | {mx_ok} | {row.improved:.1f} ({p[2]}) | "
             f"{1e3 * t.mean():.1f} ms ({p[3]} s) | {1e3 * np.median(t):.1f} ms | "
             f"{1e3 * np.percentile(t, 95):.1f} ms | {1e3 * t.max():.1f} ms |"
         )

@@ -175,11 +175,8 @@ class StepModel:
             payload_point,
         )
         g = ca.vertcat(rows.g, *limits, balance, epigraphs)
-        nlp = {"x": x, "p": params, "f": objective, "g": g}
-        self.solver = symbolic.ipopt("trust_step", nlp, 500)
-        self.warm_solver = symbolic.ipopt(
-            "trust_step", nlp, 500, mu_init=WARM_MU_INIT, warm_start=True
-        )
+        self.nlp = {"x": x, "p": params, "f": objective, "g": g}
+        self.solver = symbolic.ipopt("trust_step", self.nlp, 500)
         self.rows = rows
         self._tail = (
             np.concatenate(
@@ -192,6 +189,11 @@ class StepModel:
         self.nx = int(x.numel())
         self.lbx = np.full(self.nx, -np.inf)
         self.lbx[-3:] = 0.0  # t, t_viol, t_ends >= 0
+
+    @functools.cached_property
+    def warm_solver(self) -> ca.Function:
+        """The same NLP started from given multipliers: built on the first warm step."""
+        return symbolic.ipopt("trust_step", self.nlp, 500, mu_init=WARM_MU_INIT, warm_start=True)
 
     def step(
         self,

@@ -238,6 +238,21 @@ def impossible_lengths():
     return lengths
 
 
+def assert_batched_equals_alone(sps, lengths, starts):
+    """The batched FK of the SPs, each result bit for bit the SP's FK alone."""
+    batched = chain_forward_kinematics(sps, lengths, starts)
+    assert len(batched) == len(sps)
+    for sp, lj, start, b in zip(sps, lengths, starts, batched):
+        alone = forward_kinematics(sp, lj, start)
+        assert (b.status, b.iterations, b.residual) == (
+            alone.status,
+            alone.iterations,
+            alone.residual,
+        )
+        np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
+    return batched
+
+
 def test_chain_fk_equals_fk_sp_by_sp(config):
     """Batching changes nothing: each SP gets the status, steps, residual and pose it gets
     alone, also with SPs in the batch that need the fallback or fail."""
@@ -256,16 +271,8 @@ def test_chain_fk_equals_fk_sp_by_sp(config):
             )
         if c % 3 == 2:
             lengths[2] = impossible_lengths()
-        batched = chain_forward_kinematics(sps, lengths, starts)
-        assert len(batched) == len(sps)
+        batched = assert_batched_equals_alone(sps, lengths, starts)
         for sp, lj, start, b in zip(sps, lengths, starts, batched):
-            alone = forward_kinematics(sp, lj, start)
-            assert (b.status, b.iterations, b.residual) == (
-                alone.status,
-                alone.iterations,
-                alone.residual,
-            )
-            np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
             check_honest_result(sp, b, lj, start)
             statuses.add(b.status)
     assert statuses == set(FKStatus), statuses
@@ -311,15 +318,7 @@ def test_chain_fk_with_a_singular_sp_in_the_batch_equals_sp_by_sp(config):
             perturb(targets[1], rng, 0.01, 0.05),
         ]
     )
-    batched = chain_forward_kinematics(sps, lengths, starts)
-    for sp, lj, start, b in zip(sps, lengths, starts, batched):
-        alone = forward_kinematics(sp, lj, start)
-        assert (b.status, b.iterations, b.residual) == (
-            alone.status,
-            alone.iterations,
-            alone.residual,
-        )
-        np.testing.assert_array_equal(b.T_bottom_top, alone.T_bottom_top)
+    batched = assert_batched_equals_alone(sps, lengths, starts)
     assert batched[0].status is FKStatus.CONVERGED and batched[2].status is FKStatus.CONVERGED
     _, steps, _ = fk._newton(sps, lengths, starts)
     assert steps[1] == 0  # stopped at its singular start
