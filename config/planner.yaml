@@ -19,6 +19,8 @@ planner:
       lambda_force: 0.04          # force weight, (0, 1]
       lambda_avg: 0.05            # average-force weight, >= 0
       max_steps: 100              # step problems per attempt
+      path_force_tol: 1.0         # N: every dense waypoint within the endpoints' max |force| + this
+      step_headroom: 5.0          # N: each step's max |force| held this far below the endpoints' max
     waypoint_spacing: 0.005       # m, largest leg motion between waypoints
     measured_pose_timeout: 0.5    # s: an older state/plates message is not the current pose
     diagnostics_period: 1.0       # s between status reports on /diagnostics

@@ -39,6 +39,12 @@ PAPER_TABLE3 = {
 }
 METHODS = (Method.TRUST.value, Method.NAIVE.value)
 PAPER_N = 1000  # pairs per dataset behind the paper's Table 3
+#: Targets of the executed-path bound: % of pairs within it, planned-pose behaved % of the
+#: committed run before the bound (per dataset), trust-region time p50 (s).
+TARGET_BOUNDED = 95.0
+TARGET_PLANNED = {"uniform": 100.0, "extreme": 99.8, "repeated": 99.4}
+TARGET_SOURCE = "commit 9390589"
+TARGET_TIME = 0.4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -276,6 +282,8 @@ def format_table(meta: dict, rows: list[dict]) -> str:
             f"| {kind.capitalize()} | {len(pairs)} | {_median_max(force)} | "
             f"{_median_max(energy)} | {above[0]:.1f} % | {above[1]:.1f} % |"
         )
+    if meta.get("path_force_tol") is not None:
+        lines += _bound_section(meta, grouped)
     lines += ["", "Failures by status, and the paths:", ""]
     for kind, by_method in grouped.items():
         for method in METHODS:
@@ -291,6 +299,60 @@ def format_table(meta: dict, rows: list[dict]) -> str:
                 f"(max {wp.max():.0f}); timed duration median {np.median(dur):.1f} s"
             )
     return "\n".join(lines) + "\n"
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
+def _bound_section(meta: dict, grouped: dict[str, dict[str, list[dict]]]) -> list[str]:
+    """The trust region's dense-path force bound against its targets, per dataset."""
+    tol = meta["path_force_tol"]
+    lines = [
+        "",
+        f"The executed path (trust region, every dense waypoint) against the bound: max "
+        f"|force| within the endpoints' max + {tol:g} N. Targets: that for >= "
+        f"{TARGET_BOUNDED:g} % of pairs; force-valid at every waypoint wherever both endpoints "
+        f"are; planned-pose behaved no lower than before the bound ({TARGET_SOURCE}); "
+        f"time p50 <= {TARGET_TIME:g} s (endpoints' OPT included). Over: mid-path max minus "
+        "the endpoints' max, over the ok plans; fallback: plans where no path within the bound "
+        "was found and the unbounded Algorithm 1 path was returned.",
+        "",
+        "| Dataset | Pairs | % within the bound | target | force-valid where both ends are | "
+        "target | % behaved, planned (before) | target | time p50 | target | over median | "
+        "p90 | max | fallback |",
+        "| --- | ---: | ---: | --- | ---: | --- | ---: | --- | ---: | --- | ---: | ---: | "
+        "---: | ---: |",
+    ]
+    for kind, by_method in grouped.items():
+        rs = by_method[Method.TRUST.value]
+        ok = [r for r in rs if r["status"] == "ok" and r["executed"] is not None]
+        over = np.array(
+            [r["executed"]["max_force_mid"] - r["executed"]["max_force_ends"] for r in ok]
+        )
+        within = 100.0 * sum(o <= tol for o in over) / len(rs)
+        both = [
+            r
+            for r in rs
+            if r["executed"] is not None and r["executed"]["max_force_ends"] <= meta["force_max_n"]
+        ]
+        valid = sum(_flag(r, "executed", "force_valid") for r in both)
+        planned = _pct(_flag(r, "planned", "behaved") for r in rs)
+        p50 = float(np.median([r["time"] for r in rs]))
+        q = (
+            f"{np.median(over):.2f} | {np.percentile(over, 90):.2f} | {over.max():.2f}"
+            if len(over)
+            else "n/a | n/a | n/a"
+        )
+        lines.append(
+            f"| {kind.capitalize()} | {len(rs)} | {within:.1f} | "
+            f"{_met(within >= TARGET_BOUNDED)} | {valid} / {len(both)} | "
+            f"{_met(valid == len(both))} | {planned:.1f} ({TARGET_PLANNED[kind]}) | "
+            f"{_met(planned >= TARGET_PLANNED[kind])} | {p50:.3f} s | "
+            f"{_met(p50 <= TARGET_TIME)} | {q} | "
+            f"{sum('no path within' in r['reason'] for r in rs)} |"
+        )
+    return lines
 
 
 def plot(rows: list[dict], force_max: float, out_dir: Path) -> list[Path]:
@@ -394,6 +456,7 @@ def main(
         n=n,
         seed=seed,
         trust=str(PlanSettings().trust),
+        path_force_tol=PlanSettings().trust.path_force_tol,
     )
     raw.write_meta(out_dir, meta)
     raw.write_rows(out_dir / PAIRS_FILE, rows)

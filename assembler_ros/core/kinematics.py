@@ -132,6 +132,8 @@ def kinematic_violations(
             out.append(Violation(None, None, name, -err))
     for i, T in enumerate(decompose(T_base_plate)):
         for name, margins in sp_margins(config.sp(i), T).items():
+            if margins.min() >= -tol:  # the common case, without the index search
+                continue
             per_leg = name in LEG_CONSTRAINTS
             for j in np.flatnonzero(margins < -tol):
                 out.append(Violation(i, int(j) if per_leg else None, name, float(margins[j])))

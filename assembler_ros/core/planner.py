@@ -34,12 +34,17 @@ from assembler_ros.core.trajectory import (
     PathMetrics,
     WaypointPath,
     interpolate_legs,
-    interpolate_sp_poses,
     path_metrics,
     path_through,
 )
 from assembler_ros.core.transforms import taa_to_transform
-from assembler_ros.core.trust_region import TrustRegionSettings, bridge, trust_region_path
+from assembler_ros.core.trust_region import (
+    TRUST_INTERPOLATORS,
+    TrustRegionPath,
+    TrustRegionSettings,
+    bridge,
+    trust_region_path,
+)
 
 METHODS = values(Method)
 
@@ -180,13 +185,26 @@ def plan(
     return result
 
 
+def _checked_path(config: AssemblerConfig, tr: TrustRegionPath, T_goal_ee: np.ndarray):
+    """path_through's answer from the dense segments the trust region checked as it
+    planned (the same interpolation), the last waypoint checked against the goal."""
+    assert tr.segments is not None
+    reports = [evaluate(config, tr.poses[0])]
+    for seg in tr.segments:
+        reports += seg.reports
+    reports[-1] = evaluate(config, reports[-1].T_base_plate, T_goal_ee)
+    fallbacks = sum(seg.fallbacks for seg in tr.segments)
+    return WaypointPath(tuple(reports)), fallbacks, None, list(tr.poses)
+
+
 def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t0) -> PlanResult:
     iterations = 0
     interpolators: tuple[Callable[..., Interpolation], ...]
     if method is Method.NAIVE:
         planned_poses, interpolators, join = [T_start, T_goal], (interpolate_legs,), None
+        checked = None
     else:
-        tr = trust_region_path(config, T_start, T_goal, settings.trust)
+        tr = trust_region_path(config, T_start, T_goal, settings.trust, settings.spacing)
         iterations = tr.iterations
         if not tr.converged:
             return PlanResult(
@@ -200,13 +218,17 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
                 time.perf_counter() - t0,
                 iterations,
             )
+        planned_poses, interpolators = tr.poses, TRUST_INTERPOLATORS
+        checked = tr if tr.segments is not None else None
         # iterates no interpolation joins validly get a half step between them
-        planned_poses, interpolators = tr.poses, (interpolate_legs, interpolate_sp_poses)
         f_ends = max(evaluate(config, T_start).max_force, evaluate(config, T_goal).max_force)
         join = functools.partial(bridge, config, f_ends=f_ends, settings=settings.trust)
-    path, fallbacks, broken, poses = path_through(
-        config, planned_poses, T_goal_ee, settings.spacing, interpolators, join
-    )
+    if checked is not None:
+        path, fallbacks, broken, poses = _checked_path(config, checked, T_goal_ee)
+    else:
+        path, fallbacks, broken, poses = path_through(
+            config, planned_poses, T_goal_ee, settings.spacing, interpolators, join
+        )
     bridges = len(poses) - len(planned_poses)
     metrics = path_metrics(config, path)
     planned = (

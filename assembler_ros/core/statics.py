@@ -59,40 +59,51 @@ def sp_wrenches(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray
     Returns:
         (N, 6) wrenches [moment; force] on each SP's top plate from everything above.
     """
-    g = config.gravity
-    bottom, top = leg_joints(config, T_base_plate)
+    return _sp_wrenches(config, T_base_plate, *leg_joints(config, T_base_plate))
+
+
+def _sp_wrenches(
+    config: AssemblerConfig, T_base_plate: np.ndarray, bottom: np.ndarray, top: np.ndarray
+) -> np.ndarray:
+    """sp_wrenches from the leg joints (N, 6, 3): every body's gravity wrench at once, then
+    W_i as the sum over levels i..N-1 (level k: plate k + 1, SP k's shafts, SP k + 1's
+    motors), a reversed cumulative sum."""
+    n = config.num_sps
     u = top - bottom
     u /= np.linalg.norm(u, axis=2, keepdims=True)
-    motors = bottom + config.motor_cog * u
-    shafts = top - config.shaft_cog * u
-    n = config.num_sps
-    W = np.empty((n, 6))
-    payload_at = apply(T_base_plate[n], config.payload_point)
-    acc = gravity_wrench(config.payload_mass, payload_at, g)
     # Six equal masses at c_j weigh as one of 6 m at their centroid:
     # sum_j c_j x m g = (sum_j c_j) x m g.
-    shaft_sets = 6 * config.shaft_mass, shafts.mean(axis=1)
-    motor_sets = 6 * config.motor_mass, motors.mean(axis=1)
-    for i in range(n - 1, -1, -1):
-        acc = acc + gravity_wrench(config.plate_masses[i + 1], T_base_plate[i + 1][:3, 3], g)
-        acc = acc + gravity_wrench(shaft_sets[0], shaft_sets[1][i], g)
-        if i + 1 < n:
-            acc = acc + gravity_wrench(motor_sets[0], motor_sets[1][i + 1], g)
-        W[i] = acc
-    return W
+    shafts = (top - config.shaft_cog * u).mean(axis=1)
+    motors = (bottom + config.motor_cog * u).mean(axis=1)
+    masses = np.concatenate(
+        [
+            config.plate_masses[1:],
+            np.full(n, 6 * config.shaft_mass),
+            np.full(n - 1, 6 * config.motor_mass),
+        ]
+    )
+    G = gravity_wrench(
+        masses, np.concatenate([T_base_plate[1:, :3, 3], shafts, motors[1:]]), config.gravity
+    )
+    level = G[:n] + G[n : 2 * n]
+    level[: n - 1] += G[2 * n :]
+    payload = gravity_wrench(
+        config.payload_mass, apply(T_base_plate[n], config.payload_point), config.gravity
+    )
+    return np.cumsum(level[::-1], axis=0)[::-1] + payload
 
 
 def leg_jacobian(bottom: np.ndarray, top: np.ndarray) -> np.ndarray:
     """Jt: column j is [b_j x u_j; u_j], the unit wrench of leg j's force (eq. M15).
 
     Args:
-        bottom, top: (6, 3) m, joint positions in the base frame.
+        bottom, top: (..., 6, 3) m, joint positions in the base frame.
     Returns:
-        (6, 6) maps leg forces (N, compression > 0) to the wrench on the top plate.
+        (..., 6, 6) maps leg forces (N, compression > 0) to the wrench on the top plate.
     """
     u = top - bottom
-    u = u / np.linalg.norm(u, axis=1, keepdims=True)
-    return np.concatenate([cross(bottom, u), u], axis=1).T
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    return np.swapaxes(np.concatenate([cross(bottom, u), u], axis=-1), -1, -2)
 
 
 def leg_forces(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray:
@@ -104,7 +115,6 @@ def leg_forces(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray:
         (N, 6) N, compression positive. Singular leg geometry raises
         numpy.linalg.LinAlgError.
     """
-    W = sp_wrenches(config, T_base_plate)
     bottom, top = leg_joints(config, T_base_plate)
-    Jt = np.array([leg_jacobian(b, t) for b, t in zip(bottom, top)])
-    return np.linalg.solve(Jt, -W[..., None])[..., 0]
+    W = _sp_wrenches(config, T_base_plate, bottom, top)
+    return np.linalg.solve(leg_jacobian(bottom, top), -W[..., None])[..., 0]

@@ -223,7 +223,7 @@ def path_through(
     fallbacks = 0
     for k in range(1, len(poses)):
         goal = T_goal if k == len(poses) - 1 else None
-        seg = _join(
+        seg = join(
             config, reports[-1], poses[k], goal, spacing, interpolators, bridge, bridge_depth
         )
         reports += seg.reports
@@ -235,7 +235,7 @@ def path_through(
 
 
 @dataclasses.dataclass(frozen=True)
-class _Joined:
+class Joined:
     """One pair joined: the waypoint reports after its start, the planned poses reached
     after it (bridges, then the pair's end), N1 fallbacks; ``reached`` False if an FK
     failure cut it short, ``valid`` if every waypoint is valid."""
@@ -246,8 +246,8 @@ class _Joined:
     reached: bool
     valid: bool
 
-    def __add__(self, other: "_Joined") -> "_Joined":
-        return _Joined(
+    def __add__(self, other: "Joined") -> "Joined":
+        return Joined(
             self.reports + other.reports,
             self.poses + other.poses,
             self.fallbacks + other.fallbacks,
@@ -255,13 +255,25 @@ class _Joined:
             self.valid and other.valid,
         )
 
+    @property
+    def max_force(self) -> float:
+        """N: the largest |leg force| over the waypoints (0 with none)."""
+        return max((r.max_force for r in self.reports), default=0.0)
 
-def _join(
-    config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolators, bridge, depth
-) -> _Joined:
+
+def join(
+    config: AssemblerConfig,
+    start: PoseReport,
+    T_to: np.ndarray,
+    goal: np.ndarray | None,
+    spacing: float,
+    interpolators,
+    bridge: Bridge | None = None,
+    depth: int = 0,
+) -> Joined:
     """Join ``start`` to ``T_to``: the first interpolator valid throughout, else a bridge
     and both halves joined again (``depth`` levels), else the first interpolator's try."""
-    first: _Joined | None = None
+    first: Joined | None = None
     for interpolate in interpolators:
         seg = interpolate(config, start.T_base_plate, T_to, spacing)
         seg_reports = [evaluate(config, p) for p in seg.plates[:-1]] + [
@@ -270,7 +282,7 @@ def _join(
         reached = seg.failed_at is None
         if not reached:
             seg_reports = seg_reports[:-1]  # the copied endpoint was never reached
-        joined = _Joined(
+        joined = Joined(
             seg_reports,
             [seg.plates[-1]] if reached else [],
             seg.fallbacks,
@@ -283,9 +295,9 @@ def _join(
     if bridge is not None and depth > 0:
         mid = bridge(start.T_base_plate, T_to)
         if mid is not None and evaluate(config, mid).valid:
-            head = _join(config, start, mid, None, spacing, interpolators, bridge, depth - 1)
+            head = join(config, start, mid, None, spacing, interpolators, bridge, depth - 1)
             if head.valid:
-                both = head + _join(
+                both = head + join(
                     config, head.reports[-1], T_to, goal, spacing, interpolators, bridge, depth - 1
                 )
                 if both.valid:

@@ -21,6 +21,13 @@ paper's rationale ("the position-related terms in the objective function have
 worsened"), where its global max-distance measure (26) would reject the detours a chain
 must make (swinging from one bent-over pose to the other it first rises, away from
 both). Convergence uses (26) as the paper does.
+
+Beyond the paper: the path the driver executes, not only the iterates, keeps to the
+endpoints' max force. By default (``path_force_tol``) each step's max |force| is a hard
+bound ``step_headroom`` below the endpoints' max, and a step is accepted only when its
+dense segment (the waypoints the planner will return) is valid and within the endpoints'
+max + ``path_force_tol``; otherwise the trust region shrinks for that step. Where no
+such path is found, the paper's Algorithm 1 path is returned with the reason.
 """
 
 from __future__ import annotations
@@ -35,9 +42,16 @@ from assembler_ros.core import symbolic
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.chain import decompose
 from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.formulation import FORCE_SCALE
 from assembler_ros.core.statics import leg_forces
-from assembler_ros.core.trajectory import plate_distance
+from assembler_ros.core.trajectory import (
+    WAYPOINT_SPACING,
+    Joined,
+    interpolate_legs,
+    interpolate_sp_poses,
+    plate_distance,
+)
 from assembler_ros.core.transforms import cayley, make_transform
 
 VIOLATION_WEIGHT = 1000.0  # tau_viol weight (NOTES.md)
@@ -47,6 +61,10 @@ BRIDGE_MIN_STEP = 1e-6  # m and rad: the smallest trust region a bridge step is 
 STAGNATION_SHARE = 100  # (27): a step under 1/100 of the trust region has stagnated
 WRONG_WAY = 1e-4  # m^2 and squared Frobenius: a step "moves away" from the goal by at least this
 WARM_MU_INIT = 1e-6  # barrier of a warm-started step: the last step's point is near-optimal
+# leg interpolation first (the naive motion), the plates' own motion where it leaves the valid set
+TRUST_INTERPOLATORS = (interpolate_legs, interpolate_sp_poses)
+PATH_FORCE_TOL = 1.0  # N: a dense waypoint may exceed the endpoints' max force by this
+MIN_STEP_SCALE = 1 / 32  # a step whose dense segment breaks the bound is halved down to this
 
 
 def frobenius_of_angle(angle: float) -> float:
@@ -80,6 +98,14 @@ class TrustRegionSettings:
     cosine_margin: float = 1e-3  # ~0.1 deg at the 55 deg limit
     # each step starts IPOPT from the last accepted step's multipliers (and a small barrier)
     warm_start: bool = True
+    # N: every dense waypoint of the path (what the driver executes) stays within the
+    # endpoints' max |force| plus this; the iterates are held to the endpoints' max itself.
+    # None: the paper's Algorithm 1, whose force terms are soft and which counts only
+    # its iterates.
+    path_force_tol: float | None = PATH_FORCE_TOL
+    # N: with path_force_tol, each step is held this far below the endpoints' max, since
+    # the dense path bulges over the line between two iterates that both ride the bound
+    step_headroom: float = 5.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +118,9 @@ class TrustRegionPath:
     iterations: int
     reason: str
     mid_force: float  # N, max |force| over the interior iterates
+    # the dense path between consecutive poses, each segment checked against the force
+    # bound as it was planned; None where no bound was kept (the paper's Algorithm 1)
+    segments: tuple[Joined, ...] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,9 +233,11 @@ class StepModel:
         f_ends: float,
         settings: TrustRegionSettings,
         multipliers: Multipliers | None = None,
+        cap: float | None = None,
     ) -> tuple[np.ndarray, float, bool, Multipliers]:
         """One step from ``init`` (N + 1, 4, 4), warm-started from ``multipliers`` (another
-        step's) when given. Returns (plates, tau_max N, success, this step's multipliers)."""
+        step's) when given; ``cap``: N, a hard bound on the step's max |force| (None: the
+        force terms only). Returns (plates, tau_max N, success, this step's multipliers)."""
         c, n = self.config, self.config.num_sps
         try:
             f0 = leg_forces(c, init).ravel() / FORCE_SCALE
@@ -239,19 +270,16 @@ class StepModel:
         )
         lbg = np.concatenate([self.rows.lower(settings.cosine_margin), self._tail[0]])
         ubg = np.concatenate([self.rows.ub, self._tail[1]])
+        ubx = np.full(self.nx, np.inf)
+        if cap is not None:
+            ubx[-3] = cap / FORCE_SCALE  # t >= every |tau|
+            x0[-3] = min(x0[-3], ubx[-3])
+        bounds = {"x0": x0, "p": p, "lbx": self.lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if multipliers is None:
-            solver, sol = self.solver, self.solver(x0=x0, p=p, lbx=self.lbx, lbg=lbg, ubg=ubg)
+            solver, sol = self.solver, self.solver(**bounds)
         else:
             solver = self.warm_solver
-            sol = solver(
-                x0=x0,
-                p=p,
-                lbx=self.lbx,
-                lbg=lbg,
-                ubg=ubg,
-                lam_x0=multipliers.lam_x,
-                lam_g0=multipliers.lam_g,
-            )
+            sol = solver(**bounds, lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g)
         x = np.asarray(sol["x"]).ravel()
         ok = bool(solver.stats()["success"]) and bool(np.all(np.isfinite(x)))
         found = Multipliers(np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
@@ -288,30 +316,81 @@ def _max_force(config: AssemblerConfig, plates: np.ndarray) -> float:
         return float("inf")
 
 
+@dataclasses.dataclass(frozen=True)
+class _Bound:
+    """The dense-path force bound of one run: ``limit`` N over every waypoint, checked
+    segment by segment as the iterates are accepted."""
+
+    config: AssemblerConfig
+    limit: float
+    spacing: float
+
+    def segment(self, start: PoseReport, T_to: np.ndarray) -> Joined | None:
+        """The dense segment from ``start`` to ``T_to`` by the first of
+        TRUST_INTERPOLATORS whose waypoints are all valid and within the limit, or None."""
+        for interpolate in TRUST_INTERPOLATORS:
+            seg = interpolate(self.config, start.T_base_plate, T_to, self.spacing)
+            if seg.failed_at is not None:
+                continue
+            reports = []
+            for plates in seg.plates:  # stop at the first waypoint out of bounds
+                report = evaluate(self.config, plates)
+                if not report.valid or report.max_force > self.limit:
+                    break
+                reports.append(report)
+            else:
+                return Joined(reports, [seg.plates[-1]], seg.fallbacks, True, True)
+        return None
+
+
 def algorithm1(
     config: AssemblerConfig,
     T_start: np.ndarray,
     T_goal: np.ndarray,
     lam_force: float,
     settings: TrustRegionSettings,
-) -> tuple[list[np.ndarray], bool, int, str]:
-    """Algorithm 1 from one lambda_force. Returns (poses, converged, steps solved, reason)."""
+    spacing: float = WAYPOINT_SPACING,
+) -> tuple[list[np.ndarray], bool, int, str, list[Joined]]:
+    """Algorithm 1 from one lambda_force. Returns (poses, converged, steps solved, reason,
+    the checked dense segments between the poses: empty when no bound is kept).
+
+    With ``settings.path_force_tol``, every step's max |force| is held (a hard bound)
+    ``step_headroom`` below the endpoints' max f_ends, and the step is accepted only when
+    its dense segment stays valid and within f_ends + ``path_force_tol``; else it is
+    retried with half the trust region, down to ``MIN_STEP_SCALE`` (where a failure counts
+    as a stagnation). The trust region grows back by 2 with each accepted step."""
     model = step_model(config)
     goal_rel = decompose(T_goal)
     f_ends = max(_max_force(config, T_start), _max_force(config, T_goal))
+    tol = settings.path_force_tol
+    bound = None if tol is None else _Bound(config, f_ends + tol, spacing)
+    # |force| <= 0 is as out of reach as a negative bound, and keeps the NLP well posed
+    cap = None if tol is None else max(0.0, f_ends - settings.step_headroom)
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
     lam_avg = settings.lambda_avg
     poses = [T_start]
+    segments: list[Joined] = []
+    last = evaluate(config, T_start)
     warm: Multipliers | None = None  # the last accepted step's, with settings.warm_start
     prev_ends = 0.0  # tau_ends of the last accepted pose
     n_stag = solved = 0
+    scale = 1.0  # of the trust region, below 1 after a step's segment broke the bound
     while n_stag < settings.max_stagnations and len(poses) <= settings.max_steps:
         init = poses[-1]
         dp, dr = plate_distance(init, T_goal)
         if dp <= settings.eps_pos and dr <= eps_rot_f:  # (26): the goal is one step away
-            return poses + [T_goal], True, solved, f"converged in {len(poses)} steps"
+            last_seg = None if bound is None else bound.segment(last, T_goal)
+            if bound is None or last_seg is not None:
+                if last_seg is not None:
+                    segments.append(last_seg)
+                return poses + [T_goal], True, solved, f"converged in {len(poses)} steps", segments
+        region = settings
+        if scale < 1.0:
+            region = dataclasses.replace(
+                settings, eps_pos=settings.eps_pos * scale, eps_rot=settings.eps_rot * scale
+            )
         plates, tau_max, ok, found = model.step(
-            init, goal_rel, lam_force, lam_avg, f_ends, settings, warm
+            init, goal_rel, lam_force, lam_avg, f_ends, region, warm, cap
         )
         solved += 1
         if not ok:
@@ -333,12 +412,23 @@ def algorithm1(
                 lam_force /= 2
             n_stag += 1
             continue
+        if bound is not None:
+            seg = bound.segment(last, plates)
+            if seg is None:
+                if scale <= MIN_STEP_SCALE:
+                    n_stag += 1
+                scale = max(scale / 2, MIN_STEP_SCALE)
+                continue
+            plates = seg.poses[-1]
+            segments.append(seg)
+            last = seg.reports[-1]
+            scale = min(1.0, 2 * scale)
         poses.append(plates)
         prev_ends = max(0.0, tau_max - f_ends)
         if settings.warm_start:
             warm = found
     why = "stagnated" if n_stag >= settings.max_stagnations else "step budget spent"
-    return poses, False, solved, f"{why} after {len(poses) - 1} steps"
+    return poses, False, solved, f"{why} after {len(poses) - 1} steps", segments
 
 
 def bridge(
@@ -371,24 +461,43 @@ def trust_region_path(
     T_start: np.ndarray,
     T_goal: np.ndarray,
     settings: TrustRegionSettings = TrustRegionSettings(),
+    spacing: float = WAYPOINT_SPACING,
 ) -> TrustRegionPath:
-    """Algorithm 1 with the backtracking restarts and the reversed try of 4.2.4."""
+    """Algorithm 1 with the backtracking restarts and the reversed try of 4.2.4.
+
+    With ``settings.path_force_tol`` and no path found within that bound, the paper's
+    Algorithm 1 (no bound) is run and its path returned, the reason saying so.
+    ``spacing``: m, the largest leg change between the dense waypoints checked."""
     lam = settings.lambda_force
     total = 0
     for _ in range(settings.restarts + 1):
-        poses, converged, solved, reason = algorithm1(config, T_start, T_goal, lam, settings)
+        poses, converged, solved, reason, segments = algorithm1(
+            config, T_start, T_goal, lam, settings, spacing
+        )
         total += solved
         if converged:
             break
         lam /= 4
+    if not converged and settings.path_force_tol is not None:
+        free = trust_region_path(
+            config, T_start, T_goal, dataclasses.replace(settings, path_force_tol=None), spacing
+        )
+        return dataclasses.replace(
+            free,
+            iterations=total + free.iterations,
+            reason=f"no path within the endpoints' max force + {settings.path_force_tol:g} N "
+            f"({reason}); the unbounded Algorithm 1: {free.reason}",
+        )
     if not converged:
         return TrustRegionPath(
             poses, False, total, f"{reason}; {settings.restarts} restarts", float("nan")
         )
     mid = max((_max_force(config, p) for p in poses[1:-1]), default=0.0)
+    if settings.path_force_tol is not None:  # no iterate exceeds the ends: none to reverse
+        return TrustRegionPath(poses, True, total, reason, mid, tuple(segments))
     ends = max(_max_force(config, T_start), _max_force(config, T_goal))
     if settings.try_reverse and mid > ends:
-        back, ok, solved, _ = algorithm1(config, T_goal, T_start, lam, settings)
+        back, ok, solved, _, _ = algorithm1(config, T_goal, T_start, lam, settings, spacing)
         total += solved
         back_mid = max((_max_force(config, p) for p in back[1:-1]), default=0.0)
         if ok and back_mid < mid:

@@ -152,6 +152,22 @@ PARAMETERS = Table(
         integer("must be an integer > 0", 1),
     ),
     Param(
+        "trust.path_force_tol",
+        "double",
+        _TRUST.path_force_tol,
+        "N",
+        "every dense waypoint within the endpoints' max |force| plus this",
+        number("must be a finite number > 0 (N)", above=0),
+    ),
+    Param(
+        "trust.step_headroom",
+        "double",
+        _TRUST.step_headroom,
+        "N",
+        "each step's max |force| held this far below the endpoints' max",
+        number("must be a finite number >= 0 (N)", low=0),
+    ),
+    Param(
         "waypoint_spacing",
         "double",
         WAYPOINT_SPACING,
@@ -210,6 +226,8 @@ def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> Planner
         lambda_force=float(values["trust.lambda_force"]),
         lambda_avg=float(values["trust.lambda_avg"]),
         max_steps=values["trust.max_steps"],
+        path_force_tol=float(values["trust.path_force_tol"]),
+        step_headroom=float(values["trust.step_headroom"]),
     )
     return PlannerSettings(
         config=config,

@@ -13,7 +13,9 @@ from assembler_ros.core.kinematics import VALIDITY_TOL, end_effector_error
 from assembler_ros.core.opt import OptStatus
 from assembler_ros.core.planner import PlanStatus
 from assembler_ros.core.same_sp import BENT_OVER_GOAL
+from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.transforms import make_transform, rot_z, taa_to_transform
+from assembler_ros.core.trust_region import PATH_FORCE_TOL
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"  # the 8 bytes every PNG file starts with
 MIN_PNG_BYTES = 10_000  # a drawn figure, not just a header
@@ -65,6 +67,15 @@ def test_every_trust_region_waypoint_is_valid_and_the_last_reaches_the_goal(resu
     np.testing.assert_array_equal(
         trust.path.reports[0].T_base_plate, result.start.report.T_base_plate
     )
+
+
+def test_trust_region_dense_path_stays_within_the_endpoints_max(config, result):
+    """What the driver executes: every dense waypoint of the Figure 9 motion, re-checked
+    here, within the endpoints' max |force| plus PATH_FORCE_TOL."""
+    trust = result.plans["trust"]
+    ends = max(result.start.report.max_force, result.end.report.max_force)
+    for k, report in enumerate(trust.path.reports):
+        assert np.abs(leg_forces(config, report.T_base_plate)).max() <= ends + PATH_FORCE_TOL, k
 
 
 def test_naive_plan_joins_the_same_endpoints(result):

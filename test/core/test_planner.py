@@ -27,6 +27,7 @@ from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.trajectory import WAYPOINT_SPACING
 from assembler_ros.core.transforms import taa_to_transform
+from assembler_ros.core.trust_region import PATH_FORCE_TOL, TrustRegionSettings
 
 GOAL_TOL = 1e-6  # m and rad: the last waypoint reaches the goal (NOTES.md validity tolerance)
 FORCE_TOL = 1e-9  # N: reported waypoint forces vs numpy statics at the same plates
@@ -355,17 +356,27 @@ UNJOINED_PAIR = (
 )
 
 
-@pytest.mark.slow
-def test_trust_iterates_no_interpolation_joins_are_bridged(config):
-    margin = PlanSettings().trust.cosine_margin  # the endpoints as bench trajectories makes them
-    start, goal = (
+@pytest.fixture(scope="module")
+def unjoined_endpoints(config):
+    """OPT at both UNJOINED_PAIR goals, as bench trajectories makes its endpoints."""
+    margin = PlanSettings().trust.cosine_margin
+    return tuple(
         solve(
             config, PoseRequest(np.array(g), options=OptOptions(cosine_margin=margin))
         ).report.T_base_plate
         for g in UNJOINED_PAIR
     )
+
+
+@pytest.mark.slow
+def test_trust_iterates_no_interpolation_joins_are_bridged(config, unjoined_endpoints):
+    start, goal = unjoined_endpoints
     result = plan(
-        config, np.array(UNJOINED_PAIR[1]), start, PlanSettings(method="trust"), goal_plates=goal
+        config,
+        np.array(UNJOINED_PAIR[1]),
+        start,
+        PlanSettings(method="trust", trust=TrustRegionSettings(path_force_tol=None)),
+        goal_plates=goal,
     )
     assert result.status is PlanStatus.OK, result.reason
     assert "bridging steps" in result.reason
@@ -376,3 +387,24 @@ def test_trust_iterates_no_interpolation_joins_are_bridged(config):
         assert (
             kinematic_violations(config, report.T_base_plate, T_goal if k == last else None) == []
         )
+
+
+@pytest.mark.slow
+def test_trust_plan_keeps_every_waypoint_within_the_endpoints_max(config, unjoined_endpoints):
+    """The planner's default trust region: the same pair needs no bridge, and every dense
+    waypoint it returns (re-checked here) is valid and within the endpoints' max force
+    plus PATH_FORCE_TOL."""
+    start, goal = unjoined_endpoints
+    result = plan(
+        config, np.array(UNJOINED_PAIR[1]), start, PlanSettings(method="trust"), goal_plates=goal
+    )
+    assert result.status is PlanStatus.OK, result.reason
+    assert "bridging" not in result.reason
+    ends = max(np.abs(leg_forces(config, p)).max() for p in (start, goal))
+    T_goal = taa_to_transform(np.array(UNJOINED_PAIR[1]))
+    last = len(result.path.reports) - 1
+    for k, report in enumerate(result.path.reports):
+        plates = report.T_base_plate
+        assert kinematic_violations(config, plates, T_goal if k == last else None) == []
+        assert np.abs(leg_forces(config, plates)).max() <= ends + PATH_FORCE_TOL, k
+    assert result.metrics.max_force_mid <= result.metrics.max_force_ends + PATH_FORCE_TOL

@@ -1,24 +1,28 @@
 """Trust-region trajectory planning (assembler_ros.core.trust_region), Section 4.2.
 
 The Figure 9 case (one bent-over pose to the opposite one) is run once per settings
-and its iterates re-checked with the numpy core: the trust region (T1), validity with
-the cosine margin, the convergence rule (26) and behaved forces.
+(the planner's, the paper's Figure 9 ones, and the paper's Algorithm 1 without the
+dense-path force bound) and its iterates re-checked with the numpy core: the trust
+region (T1), validity with the cosine margin, the convergence rule (26) and behaved
+forces; with the bound, every dense waypoint too.
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from assembler_ros.core.chain import compose, decompose
-from assembler_ros.core.kinematics import kinematic_violations, sp_margins
+from assembler_ros.core.kinematics import chain_leg_lengths, kinematic_violations, sp_margins
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions
 from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.statics import leg_forces
-from assembler_ros.core.trajectory import plate_distance
+from assembler_ros.core.trajectory import WAYPOINT_SPACING, plate_distance
 from assembler_ros.core.transforms import inverse, rotvec_to_matrix, taa_to_transform
 from assembler_ros.core.trust_region import (
+    PATH_FORCE_TOL,
     TrustRegionSettings,
     angle_of_frobenius,
     bridge,
@@ -44,15 +48,19 @@ COSINE_CONSTRAINTS = (
 
 FIG9_GOAL = np.array(BENT_OVER_GOAL)
 FIG9_START = FIG9_GOAL * [-1, -1, 1, 1, 1, 1]  # the opposite bent-over pose
-#: The planner's (the paper's Table 3) settings, and the paper's Figure 9 ones.
+#: The planner's (the paper's Table 3) settings, the paper's Figure 9 ones, and the
+#: paper's Algorithm 1 as it stands (no bound on the dense path).
 SETTINGS = {
     "table3": TrustRegionSettings(),
     "figure9": TrustRegionSettings(
         eps_pos=0.2, eps_rot=math.pi / 3, lambda_force=0.04, lambda_avg=0.05
     ),
+    "table3_unbounded": TrustRegionSettings(path_force_tol=None),
 }
+LEG_STEP_TOL = 1e-9  # m: consecutive dense waypoints are at most the spacing apart in leg length
 
 
+NEARBY_SP_POSE = [0.02, -0.01, 0.47, 0.1, 0.05, 0.0]  # TAA in the SP frame, near the rest pose
 WARM_SAME_POSE = 1e-6  # m: warm and cold solutions of one step problem agree to this
 WARM_SAME_FORCE = 1e-3  # N
 
@@ -183,6 +191,55 @@ def test_fig9_behaved(config, fig9):
     assert ends <= config.force_max  # so behaved is also force-valid
 
 
+def test_fig9_dense_path_within_the_endpoints_max_plus_the_tolerance(config, fig9):
+    settings, T_start, T_goal, tr = fig9
+    if settings.path_force_tol is None:
+        assert tr.segments is None
+        return
+    ends = max(max_force(config, T_start), max_force(config, T_goal))
+    assert tr.segments is not None and len(tr.segments) == len(tr.poses) - 1
+    previous = T_start
+    for k, (seg, pose) in enumerate(zip(tr.segments, tr.poses[1:])):
+        np.testing.assert_array_equal(seg.reports[-1].T_base_plate, pose)  # ends on its iterate
+        for report in seg.reports:
+            assert report.valid, f"segment {k}"
+            assert max_force(config, report.T_base_plate) <= ends + settings.path_force_tol
+            step = np.abs(
+                chain_leg_lengths(config, report.T_base_plate)
+                - chain_leg_lengths(config, previous)
+            )
+            assert step.max() <= WAYPOINT_SPACING + LEG_STEP_TOL, f"segment {k}"
+            previous = report.T_base_plate
+
+
+def test_fig9_bounded_iterates_are_held_below_the_ends_by_the_headroom(config, fig9):
+    settings, T_start, T_goal, tr = fig9
+    if settings.path_force_tol is None:
+        return
+    ends = max(max_force(config, T_start), max_force(config, T_goal))
+    for k, plates in enumerate(tr.poses[1:-1], start=1):
+        assert max_force(config, plates) <= ends - settings.step_headroom + BEHAVED_TOL, k
+
+
+def test_no_path_within_the_bound_falls_back_to_the_unbounded_path(config):
+    """A headroom no step can meet: the bounded run fails, and the paper's Algorithm 1
+    path is returned with the reason (its dense path unchecked: no segments)."""
+    T_start = config.rest_plates()
+    T_goal = compose(np.repeat(taa_to_transform(NEARBY_SP_POSE)[None], config.num_sps, 0))
+    assert kinematic_violations(config, T_goal) == []
+    settings = TrustRegionSettings(step_headroom=1e4)
+    tr = trust_region_path(config, T_start, T_goal, settings)
+    assert tr.converged, tr.reason
+    assert tr.reason.startswith(f"no path within the endpoints' max force + {PATH_FORCE_TOL:g} N")
+    assert tr.segments is None
+    alone = trust_region_path(
+        config, T_start, T_goal, dataclasses.replace(settings, path_force_tol=None)
+    )
+    assert len(tr.poses) == len(alone.poses) >= 3
+    for mine, theirs in zip(tr.poses, alone.poses):
+        np.testing.assert_allclose(mine, theirs, atol=WARM_SAME_POSE)
+
+
 # --- steps and trivial paths -----------------------------------------------------------
 
 
@@ -211,7 +268,7 @@ def test_a_warm_started_step_finds_the_cold_steps_answer(config):
     settings = TrustRegionSettings()
     model = step_model(config)
     init = config.rest_plates()
-    goal = compose(np.repeat(taa_to_transform([0.02, -0.01, 0.47, 0.1, 0.05, 0.0])[None], 4, 0))
+    goal = compose(np.repeat(taa_to_transform(NEARBY_SP_POSE)[None], 4, 0))
     args = (init, decompose(goal), settings.lambda_force, settings.lambda_avg)
     f_ends = max(max_force(config, init), max_force(config, goal))
     cold, tau_cold, ok, found = model.step(*args, f_ends, settings)
