@@ -362,6 +362,7 @@ def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
             data_dir,
             command,
             args.scheduler,
+            not args.no_interpreter,
         )
     if args.bench == "batch":
         from assembler_ros.bench import batch as batch_bench
@@ -728,6 +729,12 @@ def _parser() -> argparse.ArgumentParser:
                 type=int,
                 default=100,
                 help="goals per dataset solved with both formulations",
+            )
+            bp.add_argument(
+                "--no-interpreter",
+                action="store_true",
+                help="skip the one-start OPT on the interpreter-only build (CasADi's "
+                "interpreter instead of the compiled NLP library) beside the compiled one",
             )
         if name == "batch":
             bp.add_argument(

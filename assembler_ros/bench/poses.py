@@ -5,12 +5,20 @@ SIK, and OPT from the same-SP start (one start), then multi-start OPT on the goa
 one start left over f_max; the paper-literal formulation side by side with ours on the
 first goals; tables printed in the paper's layout beside the paper's numbers, and PNG
 plots. Times are wall-clock per solve, measured inside the worker that ran it.
+
+The one-start OPT also runs on an interpreter-only build (CasADi's SX virtual machine in
+place of the compiled NLP library, :mod:`compiled`) in the same worker, right before or
+after the compiled solve of the same goal: how much the library saves, and whether the
+compiled build meets issue 13's time targets.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -19,7 +27,7 @@ from tqdm import tqdm
 
 from assembler_ros import batch
 from assembler_ros.bench import raw
-from assembler_ros.core import datasets
+from assembler_ros.core import compiled, datasets
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.multistart import PoseRequest, best_of, solve
@@ -46,6 +54,11 @@ PAPER_TABLE2 = {
     "extreme": (33.85, 58.51, 100, 1.18),
     "repeated": (37.81, 64.67, 100, 1.19),
 }
+SAME_OPTIMUM = 1e-3  # N: two builds' answers agree with equal statuses and max forces to this
+TARGET_P50 = 0.010  # s: OPT time targets for the compiled build, per dataset
+TARGET_P95 = 0.020
+#: one-start OPT force-valid % per dataset that the speed work must keep (our 10,000-goal run)
+TARGET_FORCE_VALID = {"uniform": 99.7, "extreme": 99.0, "repeated": 84.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +70,9 @@ class DatasetRun:
     opt: list[OptResult]
     multi: list[OptResult]  # best of the single start and the extra starts
     literal_pairs: list[tuple[OptResult, OptResult]]  # (ours, literal) on the same goals
+    # the one-start OPT on the interpreter-only build, and whether opt's ran on the library
+    # (None: not run)
+    interpreter: list[tuple[OptResult, bool]] | None = None
 
 
 def _bar(total: int, desc: str):
@@ -89,6 +105,50 @@ def _solve_all(
         bar.close()
 
 
+@functools.lru_cache(maxsize=4)
+def _interpreter_twin(config: AssemblerConfig) -> AssemblerConfig:
+    """A copy of ``config``: models and solvers of its own (configs hash by identity)."""
+    return config.replace()
+
+
+@contextlib.contextmanager
+def _interpreted():
+    """Every solver built inside runs on CasADi's interpreter. The twin's solvers are built
+    lazily (one per iteration limit the refinement asks for), so its solves run inside."""
+    before = os.environ.get(compiled.COMPILE_ENV)
+    os.environ[compiled.COMPILE_ENV] = "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ[compiled.COMPILE_ENV]
+        else:
+            os.environ[compiled.COMPILE_ENV] = before
+
+
+def solve_both(
+    config: AssemblerConfig, item: tuple[PoseRequest, bool]
+) -> tuple[OptResult, OptResult, bool]:
+    """A batch task: (compiled, interpreter-only, whether the compiled one ran on the
+    library) OPT results of one request, solved one after the other in this process,
+    the interpreter first when ``item[1]``."""
+    request, interpreter_first = item
+    twin = _interpreter_twin(config)
+
+    def on_interpreter() -> OptResult:
+        with _interpreted():
+            return solve(twin, request)
+
+    if interpreter_first:
+        slow = on_interpreter()
+        fast = solve(config, request)
+    else:
+        fast = solve(config, request)
+        slow = on_interpreter()
+    # a library that failed to build or load falls back to the interpreter, with a warning
+    return fast, slow, compiled.unavailable() is None and not compiled.failures()
+
+
 def run_dataset(
     config: AssemblerConfig,
     kind: str,
@@ -98,12 +158,24 @@ def run_dataset(
     cluster: batch.Cluster,
     literal_n: int,
     data_dir: Path | None,
+    interpreter: bool = True,
 ) -> DatasetRun:
     goals, gen = load_or_generate(config, kind, n, seed, data_dir)
     sik = []
     for g in tqdm(goals, desc=f"{kind} SIK", file=sys.stderr, leave=False):
         sik.append(evaluate(config, sik_init(config, g).T_base_plate, taa_to_transform(g)))
-    opt = _solve_all(cluster, config, [PoseRequest(g) for g in goals], f"{kind} OPT")
+    interpreted = None
+    if interpreter:  # compiled first on even goals, the interpreter first on odd ones
+        items = [(PoseRequest(g), k % 2 == 1) for k, g in enumerate(goals)]
+        bar = _bar(len(items), f"{kind} OPT, compiled and interpreter")
+        try:
+            both = batch.run_ordered(cluster, solve_both, config, items, bar)
+        finally:
+            bar.close()
+        opt = [fast for fast, _, _ in both]
+        interpreted = [(slow, library) for _, slow, library in both]
+    else:
+        opt = _solve_all(cluster, config, [PoseRequest(g) for g in goals], f"{kind} OPT")
     retry = [k for k, r in enumerate(opt) if not r.report.force_valid]
     multi = list(opt)
     extra = _solve_all(
@@ -125,7 +197,7 @@ def run_dataset(
                 optimise(config, g, init, start="same", formulation="literal"),
             )
         )
-    return DatasetRun(kind, goals, gen, sik, opt, multi, pairs)
+    return DatasetRun(kind, goals, gen, sik, opt, multi, pairs, interpreted)
 
 
 # --- raw rows ----------------------------------------------------------------
@@ -151,10 +223,24 @@ def _opt_row(r: OptResult) -> dict:
     }
 
 
+def _same_optimum(a: OptResult, b: OptResult) -> bool:
+    return a.status == b.status and abs(a.max_force - b.max_force) <= SAME_OPTIMUM
+
+
+def _interpreter_row(compiled_result: OptResult, r: OptResult, library: bool) -> dict:
+    return {
+        "status": r.status.value,
+        "solve_time": r.solve_time,
+        "max_force": float(r.max_force),
+        "same_optimum": bool(_same_optimum(compiled_result, r)),
+        "compiled_library": bool(library),  # the compiled arm ran on the library
+    }
+
+
 def goal_rows(run: DatasetRun) -> list[dict]:
     """One row per goal: everything Tables 1-2 and Figures 7-8 are computed from (forces N:
-    max, mean and per-SP max of |leg force|; times s)."""
-    return [
+    max, mean and per-SP max of |leg force|; times s), and the interpreter-only OPT."""
+    rows = [
         {
             "dataset": run.kind,
             "index": k,
@@ -168,6 +254,10 @@ def goal_rows(run: DatasetRun) -> list[dict]:
             zip(run.goals, run.gen, run.sik, run.opt, run.multi)
         )
     ]
+    if run.interpreter is not None:
+        for row, opt, (slow, library) in zip(rows, run.opt, run.interpreter):
+            row["opt_interpreter"] = _interpreter_row(opt, slow, library)
+    return rows
 
 
 def literal_rows(run: DatasetRun) -> list[dict]:
@@ -272,6 +362,50 @@ def factor_stats(rows: list[dict], base: str) -> tuple[int, float, float, float]
     if not len(f):
         return 0, float("nan"), float("nan"), float("nan")
     return len(f), float(100 * np.mean(f >= 2)), float(np.median(f)), float(f.max())
+
+
+def _target(value: float, target: float) -> str:
+    return "met" if value <= target else "MISSED"
+
+
+def interpreter_lines(rows: list[dict]) -> list[str]:
+    """The compiled-vs-interpreter section of tables.md; none for rows without the
+    interpreter arm (older runs)."""
+    if not rows or not all("opt_interpreter" in r for r in rows):
+        return []
+    lines = [
+        "",
+        "OPT on the compiled NLP library against CasADi's interpreter "
+        f"({compiled.COMPILE_ENV}=0): same goals, same same-SP start, one start, same worker "
+        "process, one build right after the other (compiled first on even goals, the "
+        "interpreter first on odd ones); times as in Table 2. Targets for the compiled build "
+        f": p50 <= {1e3 * TARGET_P50:g} ms, p95 <= {1e3 * TARGET_P95:g} ms, keeping one-start "
+        "OPT force-valid at least where it was before the speed work (in brackets). Same "
+        f"optimum: equal statuses and max |leg force| within {SAME_OPTIMUM:g} N.",
+        "",
+        "| Dataset | Goals | Compiled p50 | Compiled p95 | Interpreter p50 | Interpreter p95 | "
+        f"Ratio of p50s (compiled / interpreter) | p50 <= {1e3 * TARGET_P50:g} ms | "
+        f"p95 <= {1e3 * TARGET_P95:g} ms | OPT force-valid % (before) | kept | Same optimum | "
+        "Compiled arm on the library |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: | --- | ---: | ---: |",
+    ]
+    for kind, rs in _by_dataset(rows).items():
+        fast = np.array([r["opt"]["solve_time"] for r in rs])
+        slow = np.array([r["opt_interpreter"]["solve_time"] for r in rs])
+        p50, p95 = float(np.median(fast)), float(np.percentile(fast, 95))
+        same = sum(r["opt_interpreter"]["same_optimum"] for r in rs)
+        library = sum(r["opt_interpreter"]["compiled_library"] for r in rs)
+        valid = 100.0 * sum(r["opt"]["force_valid"] for r in rs) / len(rs)
+        before = TARGET_FORCE_VALID[kind]
+        lines.append(
+            f"| {kind.capitalize()} | {len(rs)} | {1e3 * p50:.1f} ms | {1e3 * p95:.1f} ms | "
+            f"{1e3 * np.median(slow):.1f} ms | {1e3 * np.percentile(slow, 95):.1f} ms | "
+            f"{p50 / np.median(slow):.2f} | {_target(p50, TARGET_P50)} | "
+            f"{_target(p95, TARGET_P95)} | {valid:.1f} ({before:g}) | "
+            f"{'yes' if valid >= before else 'NO'} | {same} of {len(rs)} | "
+            f"{library} of {len(rs)} |"
+        )
+    return lines
 
 
 def format_tables(meta: dict, rows: list[dict], literal: list[dict]) -> str:
@@ -384,6 +518,7 @@ def format_tables(meta: dict, rows: list[dict], literal: list[dict]) -> str:
             f"{1e3 * t.mean():.1f} ms ({p[3]} s) | {1e3 * np.median(t):.1f} ms | "
             f"{1e3 * np.percentile(t, 95):.1f} ms | {1e3 * t.max():.1f} ms |"
         )
+    lines += interpreter_lines(rows)
     lines += [
         "",
         "Figure 7 panel B: max-force improvement factor of OPT over GEN and SIK (base max "
@@ -548,6 +683,7 @@ def main(
     data_dir: Path | None,
     command: str,
     scheduler: str | None = None,
+    interpreter: bool = True,
 ) -> int:
     where = batch.parse_scheduler(scheduler, workers)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -557,7 +693,11 @@ def main(
     with batch.connect(where) as cluster:
         for kind in KINDS:
             print(f"[bench] {kind}: {n} goals", file=sys.stderr)
-            runs.append(run_dataset(config, kind, n, seed, starts, cluster, literal_n, data_dir))
+            runs.append(
+                run_dataset(
+                    config, kind, n, seed, starts, cluster, literal_n, data_dir, interpreter
+                )
+            )
     meta = raw.run_meta(
         "poses", command, where.describe(), start, config, n=n, seed=seed, starts=starts
     )

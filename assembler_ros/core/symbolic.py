@@ -200,11 +200,13 @@ def ipopt(
     constraint_tol: float = CONSTRAINT_TOL,
     mu_init: float = IPOPT_MU_INIT,
     warm_start: bool = False,
+    plain_mumps: bool = False,
     extra: dict[str, bool | int | float | str] | None = None,
 ) -> ca.Function:
     """A quiet IPOPT solver for an NLP dict (monotone barrier from ``mu_init``), on the NLP's
     compiled functions when a C compiler is at hand and ``ASSEMBLER_CASADI_COMPILE`` is not
-    0, else on CasADi's interpreter (:mod:`compiled`)."""
+    0, else on CasADi's interpreter (:mod:`compiled`). ``plain_mumps``: MUMPS without its
+    automatic scalings and choice of ordering, for an NLP measured to keep its optima so."""
     opts: dict[str, bool | int | float | str] = {
         "print_time": False,
         "ipopt.print_level": 0,
@@ -217,6 +219,14 @@ def ipopt(
         # 600 of 600 dataset goals (bench/experiments/ipopt_options.py)
         "ipopt.fast_step_computation": "yes",
     }
+    if plain_mumps:  # no row/column or permutation scaling (redone at every factorization), AMD
+        opts.update(
+            {
+                "ipopt.mumps_scaling": 0,
+                "ipopt.mumps_permuting_scaling": 0,
+                "ipopt.mumps_pivot_order": 0,
+            }
+        )
     if warm_start:  # start from the given primal and multipliers (lam_x0, lam_g0), barely pushed
         opts.update(
             {
