@@ -17,13 +17,10 @@ import dataclasses
 import json
 
 import numpy as np
-from _cli import arguments
+from _cli import arguments, plan_variants
 
-from assembler_ros.core import datasets
 from assembler_ros.core.config import load_config
-from assembler_ros.core.multistart import PoseRequest, solve
-from assembler_ros.core.opt import OptOptions
-from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
+from assembler_ros.core.planner import PlanSettings, PlanStatus
 
 SETTINGS = {"cold": False, "warm": True}
 
@@ -32,37 +29,20 @@ def main() -> None:
     args = arguments(__doc__, n=100)
     config = load_config()
     base = PlanSettings()
-    margin = OptOptions(cosine_margin=base.trust.cosine_margin)
-    rows = []
-    for kind in ("uniform", "extreme", "repeated"):
-        goals = [g for g, _ in datasets.generate(config, kind, args.n + 1, args.seed)[0]]
-        ends = [solve(config, PoseRequest(g, options=margin)).report for g in goals]
-        for k in range(args.n):
-            if not (ends[k].valid and ends[k + 1].valid):
-                continue
-            order = list(SETTINGS) if k % 2 == 0 else list(reversed(SETTINGS))
-            row: dict = {"dataset": kind, "pair": k}
-            for name in order:
-                settings = dataclasses.replace(
-                    base, trust=dataclasses.replace(base.trust, warm_start=SETTINGS[name])
-                )
-                r = plan(
-                    config,
-                    goals[k + 1],
-                    ends[k].T_base_plate,
-                    settings,
-                    goal_plates=ends[k + 1].T_base_plate,
-                )
-                ok = r.status is PlanStatus.OK
-                row[name] = {
-                    "status": r.status.value,
-                    "planning_time": r.planning_time,
-                    "steps_solved": r.trust_iterations,
-                    "planned_max_force": r.planned_metrics.max_force if ok else None,
-                    "max_force": r.metrics.max_force if ok else None,
-                    "planned_behaved": bool(r.planned_metrics.behaved) if ok else None,
-                }
-            rows.append(row)
+    variants = {
+        name: dataclasses.replace(base, trust=dataclasses.replace(base.trust, warm_start=warm))
+        for name, warm in SETTINGS.items()
+    }
+
+    def record(r) -> dict:
+        ok = r.status is PlanStatus.OK
+        return {
+            "planned_max_force": r.planned_metrics.max_force if ok else None,
+            "max_force": r.metrics.max_force if ok else None,
+            "planned_behaved": bool(r.planned_metrics.behaved) if ok else None,
+        }
+
+    rows = plan_variants(config, variants, args.n, args.seed, record)
     args.out.write_text("".join(json.dumps(r) + "\n" for r in rows))
     both = [r for r in rows if r["cold"]["status"] == r["warm"]["status"] == "ok"]
     cold = np.array([r["cold"]["planning_time"] for r in rows])
