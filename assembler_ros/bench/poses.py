@@ -378,8 +378,8 @@ def interpreter_lines(rows: list[dict]) -> list[str]:
         "OPT on the compiled NLP library against CasADi's interpreter "
         f"({compiled.COMPILE_ENV}=0): same goals, same same-SP start, one start, same worker "
         "process, one build right after the other (compiled first on even goals, the "
-        "interpreter first on odd ones); times as in Table 2. Targets for the compiled build "
-        f": p50 <= {1e3 * TARGET_P50:g} ms, p95 <= {1e3 * TARGET_P95:g} ms, keeping one-start "
+        "interpreter first on odd ones); times as in Table 2. Targets for the compiled build: "
+        f"p50 <= {1e3 * TARGET_P50:g} ms, p95 <= {1e3 * TARGET_P95:g} ms, keeping one-start "
         "OPT force-valid at least where it was before the speed work (in brackets). Same "
         f"optimum: equal statuses and max |leg force| within {SAME_OPTIMUM:g} N.",
         "",
