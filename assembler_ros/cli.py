@@ -8,6 +8,7 @@ summaries go to stderr. Bad input exits with status 2 and a one-line error.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -21,6 +22,8 @@ from assembler_ros import batch
 from assembler_ros.core import datasets
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.core.evaluation import PoseReport, evaluate
+from assembler_ros.core.kinematics import chain_leg_lengths
+from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.methods import Formulation, Initialiser, Method, values
 from assembler_ros.core.pose_document import (
     DocumentError,
@@ -239,6 +242,40 @@ def cmd_dataset(args: argparse.Namespace, config: AssemblerConfig) -> int:
     return 0
 
 
+def lock_lengths(items: list[str] | None) -> dict[str, float | None]:
+    """--lock NAME[=LENGTH] values: joint name -> length (m), None where none was given;
+    UsageError for a repeated name or a length that is not a number."""
+    held: dict[str, float | None] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if name in held:
+            raise UsageError(f"--lock {name}: given more than once")
+        try:
+            held[name] = float(value) if sep else None
+        except ValueError:
+            raise UsageError(f"--lock {item}: the length must be a number (m)") from None
+    return held
+
+
+def leg_locks(
+    config: AssemblerConfig, lengths: dict[str, float | None], default: np.ndarray
+) -> LegLocks:
+    """The locks, a leg without a length held at its length in ``default`` ((N, 6) m);
+    UsageError for a bad name or a length outside the stroke."""
+    from assembler_ros.core.joints import joint_index
+
+    try:
+        resolved = {
+            name: float(default.ravel()[joint_index(name, config.num_sps)])
+            if length is None
+            else length
+            for name, length in lengths.items()
+        }
+        return LegLocks.of(config, resolved)
+    except (KeyError, ValueError) as e:
+        raise UsageError(f"--lock: {e.args[0]}") from None
+
+
 def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
     from assembler_ros.core import multistart  # casadi: loaded only by the commands that optimise
     from assembler_ros.core.opt import OptOptions
@@ -248,7 +285,12 @@ def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
     if args.workers < 1:
         raise UsageError(f"--workers: need at least 1, got {args.workers}")
     goals = _goals_from_args(args)
-    options = OptOptions(enforce_force_max=args.enforce_force_max)
+    locks = leg_locks(  # a leg without a length keeps its rest length
+        config, lock_lengths(args.lock), chain_leg_lengths(config, config.rest_plates())
+    )
+    if locks and args.formulation != Formulation.REDUCED.value:
+        raise UsageError("--lock: locked legs need --formulation reduced")
+    options = OptOptions(enforce_force_max=args.enforce_force_max, locks=locks)
     requests = [
         multistart.PoseRequest(g, args.init, args.starts, args.formulation, options, seed=k)
         for k, g in enumerate(goals)
@@ -276,6 +318,8 @@ def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
 
 
 def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.core import multistart
+    from assembler_ros.core.opt import OptOptions
     from assembler_ros.core.plan_document import to_trajectory_document
     from assembler_ros.core.planner import PlanSettings, plan
 
@@ -284,7 +328,15 @@ def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
         goal = parse_goal(list(args.goal), "--goal")
     except DocumentError as e:
         raise UsageError(str(e)) from None
-    result = plan(config, goal, start, PlanSettings(method=args.method))
+    settings = PlanSettings(method=args.method)
+    lengths = lock_lengths(args.lock)
+    if lengths:  # a leg without a length keeps its length in the (unlocked) OPT start pose
+        options = OptOptions(cosine_margin=settings.trust.cosine_margin)
+        free_start = multistart.solve(config, multistart.PoseRequest(start, options=options))
+        locks = leg_locks(config, lengths, free_start.report.leg_lengths)
+        settings = dataclasses.replace(settings, locks=locks)
+        print(f"locked legs: {locks.describe(config.num_sps)}", file=sys.stderr)
+    result = plan(config, goal, start, settings)  # the start re-optimised with the locks
     doc = to_trajectory_document(result, start, goal)
     out = _open_out(args.output)
     try:
@@ -503,6 +555,16 @@ def cmd_warmup(args: argparse.Namespace, config: AssemblerConfig) -> int:
 # --- parser ------------------------------------------------------------------
 
 
+def _lock_option(parser: argparse.ArgumentParser, default: str) -> None:
+    parser.add_argument(
+        "--lock",
+        action="append",
+        metavar="NAME[=LENGTH]",
+        help=f"hold leg NAME (sp<i>_leg<j>, 0-based) at LENGTH m, or at {default} without "
+        "one; repeat for more legs",
+    )
+
+
 def _goal_options(parser: argparse.ArgumentParser) -> None:
     g = parser.add_mutually_exclusive_group(required=True)
     g.add_argument("--goal", nargs=6, type=float, metavar=("X", "Y", "Z", "RX", "RY", "RZ"))
@@ -594,6 +656,7 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument(
         "--enforce-force-max", action="store_true", help="constrain max |force| <= f_max (M18)"
     )
+    _lock_option(o, "its rest length")
     o.add_argument(
         "--workers",
         type=int,
@@ -614,6 +677,7 @@ def _parser() -> argparse.ArgumentParser:
         "--goal", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ")
     )
     t.add_argument("--method", choices=values(Method), default=Method.AUTO.value)
+    _lock_option(t, "its length in the start pose")
     t.add_argument(
         "--plot", metavar="FILE.png", help="max leg force and distance to the goal along the path"
     )

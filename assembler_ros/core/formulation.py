@@ -16,6 +16,7 @@ import numpy as np
 
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.statics import leg_forces
 
 FORCE_SCALE = 100.0  # N per solver unit: forces enter IPOPT as O(1) numbers
@@ -31,6 +32,7 @@ class OptOptions:
     max_iterations: int = 2500
     refine_every: int = 500  # k
     max_retries: int = 5
+    locks: LegLocks = LegLocks()  # legs held at their lengths (equalities)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,11 +75,11 @@ def force_bounds(
 class Model(Protocol):
     """One formulation's NLP for one Assembler."""
 
-    ubg: np.ndarray
-
     def solver(self, max_iter: int) -> ca.Function: ...
 
-    def lbg(self, options: OptOptions) -> np.ndarray: ...
+    def gbounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
+        """(lbg, ubg) of the constraint rows under ``options`` (margins, locks)."""
+        ...
 
     def bounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -98,12 +100,12 @@ def step_solver(
         min(options.refine_every, options.max_iterations)
     )  # build before the clock starts
     lbx, ubx = model.bounds(options)
-    lbg = model.lbg(options)
+    lbg, ubg = model.gbounds(options)
 
     def solve_once(plates: np.ndarray, max_iter: int) -> Step:
         x0, params, plates_of = model.start(plates, T_goal)
         solver = model.solver(max_iter)
-        sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=model.ubg)
+        sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         x = np.asarray(sol["x"]).ravel()
         status, its = stats.get("return_status", "Unknown"), int(stats.get("iter_count", 0))

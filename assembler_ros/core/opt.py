@@ -45,6 +45,7 @@ from assembler_ros.core.formulation import (
     refine,
     step_solver,
 )
+from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.methods import Formulation
 from assembler_ros.core.opt_literal import literal_model
 from assembler_ros.core.pose_document import to_document
@@ -149,8 +150,10 @@ class ReducedModel:
             ca.vec(goal_R), goal_p, *[ca.vec(a) for a in anchors], payload_mass, payload_point
         )
         self.nlp = {"x": x, "p": params, "f": t, "g": g}
-        self._tail_lb = np.zeros(18 * n)  # equilibrium (= 0), then t -+ tau >= 0
-        self.ubg = np.concatenate([self.rows.ub, np.zeros(6 * n), np.full(12 * n, np.inf)])
+        self._tail = (
+            np.zeros(18 * n),  # equilibrium (= 0), then t -+ tau >= 0
+            np.concatenate([np.zeros(6 * n), np.full(12 * n, np.inf)]),
+        )
         self.nx = int(x.numel())
 
     @functools.lru_cache(maxsize=8)  # noqa: B019  # kept with the model, which lives on purpose
@@ -159,8 +162,9 @@ class ReducedModel:
         # dataset goals (bench/experiments/opt_speed.py)
         return symbolic.ipopt("opt_reduced", self.nlp, max_iter, plain_mumps=True)
 
-    def lbg(self, options: OptOptions) -> np.ndarray:
-        return np.concatenate([self.rows.lower(options.cosine_margin), self._tail_lb])
+    def gbounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
+        lb, ub = self.rows.bounds(options.cosine_margin, options.locks)
+        return np.concatenate([lb, self._tail[0]]), np.concatenate([ub, self._tail[1]])
 
     # numpy <-> solver vector
     def pack(self, plates: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -254,8 +258,11 @@ def optimise(
             "not_solved",
             (f"reach: |goal position| {np.linalg.norm(goal_taa[:3]):.3f} m > {reach:.3f} m",),
         )
+    if options.locks.broken(config.num_sps, chain_leg_lengths(config, plates)):
+        start = f"{start} (off the locked lengths: IPOPT brings it onto them)"
     step, iterations, converged = refine(solve_once, plates, options)
     report = evaluate(config, step.plates, T_goal)
+    broken = options.locks.broken(config.num_sps, report.leg_lengths)
     elapsed = time.perf_counter() - t0
     if step.forces is None and step.status not in INFEASIBLE:
         # No IPOPT run left a usable point (none ran, or each ended in a solver error, whose
@@ -275,7 +282,7 @@ def optimise(
         if step.forces is None
         else float(np.max(np.abs(step.forces - report.leg_forces)))
     )
-    if report.valid:
+    if report.valid and not broken:
         ok = report.max_force <= config.force_max
         return OptResult(
             OptStatus.OPTIMAL if ok else OptStatus.OVER_FORCE_MAX,
@@ -291,7 +298,7 @@ def optimise(
     )  # M18 makes forces a constraint
     binding = tuple(
         sorted({v.constraint for v in report.violations if v.constraint != "leg_force" or counted})
-    )
+    ) + tuple(f"locked leg {b}" for b in broken)
     final = (
         OptStatus.INFEASIBLE
         if step.status in INFEASIBLE or converged

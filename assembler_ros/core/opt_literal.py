@@ -188,7 +188,7 @@ class LiteralModel:
         self.x = ca.vertcat(*v.syms)
         self._tau_slices = [v.slices[f"tau_{i}"] for i in range(n)]
         self.nlp = {"x": self.x, "p": params, "f": tmax, "g": ca.vertcat(*v.g)}
-        self._lbg, self.ubg = np.concatenate(v.lbg), np.concatenate(v.ubg)
+        self._lbg, self._ubg = np.concatenate(v.lbg), np.concatenate(v.ubg)
         self.n_plates = n + 1
         self._init_fun = self._initialiser(C1, C2, P, drivers, init_parts)
 
@@ -212,9 +212,12 @@ class LiteralModel:
     def solver(self, max_iter: int) -> ca.Function:
         return symbolic.ipopt("opt_literal", self.nlp, max_iter)
 
-    def lbg(self, options: OptOptions) -> np.ndarray:
-        """The paper's bounds as they stand: ``cosine_margin`` is a reduced-model setting."""
-        return self._lbg
+    def gbounds(self, options: OptOptions) -> tuple[np.ndarray, np.ndarray]:
+        """The paper's bounds as they stand: ``cosine_margin`` is a reduced-model setting,
+        and so are locked legs."""
+        if options.locks:
+            raise ValueError("locked legs need the reduced formulation")
+        return self._lbg, self._ubg
 
     def initial_x(self, plates: np.ndarray, forces: np.ndarray) -> np.ndarray:
         R = plates[:, :3, :3]

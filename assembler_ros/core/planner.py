@@ -24,6 +24,7 @@ import numpy as np
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import evaluate
+from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.methods import Method, values
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions, OptResult
@@ -39,12 +40,12 @@ from assembler_ros.core.trajectory import (
 )
 from assembler_ros.core.transforms import taa_to_transform
 from assembler_ros.core.trust_region import (
-    TRUST_INTERPOLATORS,
     TrustRegionPath,
     TrustRegionSettings,
     bridge,
     trust_region_path,
 )
+from assembler_ros.core.trust_region import interpolators as trust_interpolators
 
 METHODS = values(Method)
 
@@ -84,13 +85,13 @@ class PlanSettings:
     method: str = "auto"
     spacing: float = WAYPOINT_SPACING  # m, max leg change between waypoints
     trust: TrustRegionSettings = TrustRegionSettings()
+    locks: LegLocks = LegLocks()  # legs held at their lengths at every pose and waypoint
 
 
 def _endpoint(config: AssemblerConfig, goal: np.ndarray, settings: PlanSettings) -> OptResult:
     """OPT at a path end, with the trust region's angle margin so paths can leave it."""
-    return solve(
-        config, PoseRequest(goal, options=OptOptions(cosine_margin=settings.trust.cosine_margin))
-    )
+    options = OptOptions(cosine_margin=settings.trust.cosine_margin, locks=settings.locks)
+    return solve(config, PoseRequest(goal, options=options))
 
 
 def plan(
@@ -134,10 +135,11 @@ def plan(
     def failed(status: PlanStatus, reason: str, method: str) -> PlanResult:
         return PlanResult(status, reason, method, None, None, None, None, time.perf_counter() - t0)
 
-    if not start_report.valid:
+    start_locks = settings.locks.broken(config.num_sps, start_report.leg_lengths)
+    if not start_report.valid or start_locks:
         names = sorted(
             {v.constraint for v in start_report.violations if v.constraint != "leg_force"}
-        )
+        ) + [f"locked leg {b}" for b in start_locks]
         return failed(
             PlanStatus.START_INFEASIBLE,
             f"start pose not valid ({start_status}): {', '.join(names)}",
@@ -155,9 +157,11 @@ def plan(
             evaluate(config, np.asarray(goal_plates, dtype=float), T_goal_ee),
             "given",
         )
-    if not goal_report.valid:
+    goal_locks = settings.locks.broken(config.num_sps, goal_report.leg_lengths)
+    if not goal_report.valid or goal_locks:
         broken = ", ".join(
             sorted({v.constraint for v in goal_report.violations if v.constraint != "leg_force"})
+            + [f"locked leg {b}" for b in goal_locks]
         )
         return failed(
             PlanStatus.GOAL_INFEASIBLE,
@@ -204,7 +208,9 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
         planned_poses, interpolators, join = [T_start, T_goal], (interpolate_legs,), None
         checked = None
     else:
-        tr = trust_region_path(config, T_start, T_goal, settings.trust, settings.spacing)
+        tr = trust_region_path(
+            config, T_start, T_goal, settings.trust, settings.spacing, settings.locks
+        )
         iterations = tr.iterations
         if not tr.converged:
             return PlanResult(
@@ -218,11 +224,13 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
                 time.perf_counter() - t0,
                 iterations,
             )
-        planned_poses, interpolators = tr.poses, TRUST_INTERPOLATORS
+        planned_poses, interpolators = tr.poses, trust_interpolators(settings.locks)
         checked = tr if tr.segments is not None else None
         # iterates no interpolation joins validly get a half step between them
         f_ends = max(evaluate(config, T_start).max_force, evaluate(config, T_goal).max_force)
-        join = functools.partial(bridge, config, f_ends=f_ends, settings=settings.trust)
+        join = functools.partial(
+            bridge, config, f_ends=f_ends, settings=settings.trust, locks=settings.locks
+        )
     if checked is not None:
         path, fallbacks, broken, poses = _checked_path(config, checked, T_goal_ee)
     else:
@@ -239,8 +247,17 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
             WaypointPath(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)),
         )
     )
-    if broken is not None or not path.valid:
+    moved = next(
+        (
+            k
+            for k, r in enumerate(path.reports)
+            if settings.locks.broken(config.num_sps, r.leg_lengths)
+        ),
+        None,
+    )
+    if broken is not None or not path.valid or moved is not None:
         k = path.first_invalid()
+        k = moved if k is None or (moved is not None and moved < k) else k
         if k is not None:
             where = f"waypoint {k}"
         else:  # every waypoint valid: a join broke
@@ -248,6 +265,10 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
             where = f"between poses {broken - 1} and {broken}"
         names = (
             sorted({v.constraint for v in path.reports[k].violations})
+            + [
+                f"locked leg {b}"
+                for b in settings.locks.broken(config.num_sps, path.reports[k].leg_lengths)
+            ]
             if k is not None
             else ["no FK solution"]
         )

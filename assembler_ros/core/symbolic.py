@@ -16,6 +16,7 @@ from assembler_ros.core import compiled
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.config import AssemblerConfig, SPGeometry
 from assembler_ros.core.kinematics import ROTATION_CONSTRAINTS, leg_up_implied
+from assembler_ros.core.locks import LegLocks
 
 Pose = tuple[ca.SX, ca.SX]  # (R (3, 3), p (3, 1)) in the base frame
 
@@ -135,10 +136,21 @@ class Rows:
     lb: np.ndarray
     ub: np.ndarray
     cosine: np.ndarray
+    lengths: np.ndarray  # (N, 6): the row of each leg's squared length, flat leg order
 
     def lower(self, cosine_margin: float = 0.0) -> np.ndarray:
         """lb with the cosine rows raised by ``cosine_margin``."""
         return np.where(self.cosine, self.lb + cosine_margin, self.lb)
+
+    def bounds(
+        self, cosine_margin: float = 0.0, locks: LegLocks = LegLocks()
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(lb, ub): :meth:`lower`, and every locked leg's squared length pinned to its
+        held length squared (lb = ub = L^2)."""
+        lb, ub = self.lower(cosine_margin), self.ub.copy()
+        for k, length in locks.held:
+            lb[self.lengths.flat[k]] = ub[self.lengths.flat[k]] = length * length
+        return lb, ub
 
 
 def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
@@ -146,6 +158,7 @@ def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
     squared leg length (M10), both leg angles, the plate rotations, and leg-up only where
     the bottom-angle bound does not already imply it (:func:`kinematics.leg_up_implied`)."""
     g, lb, ub, cosine = [], [], [], []
+    lengths = []
 
     def add(expr: ca.SX, low: float, high: float = np.inf, is_cosine: bool = False) -> None:
         g.append(expr)
@@ -157,6 +170,7 @@ def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
         sp = config.sp(i)
         cons = sp_constraints(sp, plates[i], plates[i + 1])
         _, L = sp_legs(sp, plates[i], plates[i + 1])
+        lengths.append(sum(len(b) for b in lb) + np.arange(6))
         add(ca.sum2(L * L), sp.length_min**2, sp.length_max**2)
         add(cons["bottom_angle"], 0.0, is_cosine=True)
         add(cons["top_angle"], 0.0, is_cosine=True)
@@ -164,7 +178,13 @@ def validity_rows(config: AssemblerConfig, plates: list[Pose]) -> Rows:
             add(cons[name], 0.0, is_cosine=True)
         if not leg_up_implied(sp):
             add(cons["leg_up"], 0.0)
-    return Rows(ca.vertcat(*g), np.concatenate(lb), np.concatenate(ub), np.concatenate(cosine))
+    return Rows(
+        ca.vertcat(*g),
+        np.concatenate(lb),
+        np.concatenate(ub),
+        np.concatenate(cosine),
+        np.array(lengths),
+    )
 
 
 def equilibrium_rows(

@@ -44,6 +44,7 @@ from assembler_ros.core.chain import decompose
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import PoseReport, evaluate
 from assembler_ros.core.formulation import FORCE_SCALE
+from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.statics import leg_forces
 from assembler_ros.core.trajectory import (
     WAYPOINT_SPACING,
@@ -61,10 +62,15 @@ BRIDGE_MIN_STEP = 1e-6  # m and rad: the smallest trust region a bridge step is 
 STAGNATION_SHARE = 100  # (27): a step under 1/100 of the trust region has stagnated
 WRONG_WAY = 1e-4  # m^2 and squared Frobenius: a step "moves away" from the goal by at least this
 WARM_MU_INIT = 1e-6  # barrier of a warm-started step: the last step's point is near-optimal
-# leg interpolation first (the naive motion), the plates' own motion where it leaves the valid set
-TRUST_INTERPOLATORS = (interpolate_legs, interpolate_sp_poses)
 PATH_FORCE_TOL = 1.0  # N: a dense waypoint may exceed the endpoints' max force by this
 MIN_STEP_SCALE = 1 / 32  # a step whose dense segment breaks the bound is halved down to this
+
+
+def interpolators(locks: LegLocks = LegLocks()) -> tuple:
+    """The interpolations that join two iterates, in the order tried: leg lengths first
+    (the naive motion), the plates' own motion where that leaves the valid set; with
+    locked legs the leg interpolation alone, which keeps them at their lengths."""
+    return (interpolate_legs,) if locks else (interpolate_legs, interpolate_sp_poses)
 
 
 def frobenius_of_angle(angle: float) -> float:
@@ -234,10 +240,12 @@ class StepModel:
         settings: TrustRegionSettings,
         multipliers: Multipliers | None = None,
         cap: float | None = None,
+        locks: LegLocks = LegLocks(),
     ) -> tuple[np.ndarray, float, bool, Multipliers]:
         """One step from ``init`` (N + 1, 4, 4), warm-started from ``multipliers`` (another
         step's) when given; ``cap``: N, a hard bound on the step's max |force| (None: the
-        force terms only). Returns (plates, tau_max N, success, this step's multipliers)."""
+        force terms only); ``locks``: legs held at their lengths. Returns (plates, tau_max N,
+        success, this step's multipliers)."""
         c, n = self.config, self.config.num_sps
         try:
             f0 = leg_forces(c, init).ravel() / FORCE_SCALE
@@ -268,8 +276,8 @@ class StepModel:
                 c.payload_point,
             ]
         )
-        lbg = np.concatenate([self.rows.lower(settings.cosine_margin), self._tail[0]])
-        ubg = np.concatenate([self.rows.ub, self._tail[1]])
+        lb, ub = self.rows.bounds(settings.cosine_margin, locks)
+        lbg, ubg = np.concatenate([lb, self._tail[0]]), np.concatenate([ub, self._tail[1]])
         ubx = np.full(self.nx, np.inf)
         if cap is not None:
             ubx[-3] = cap / FORCE_SCALE  # t >= every |tau|
@@ -324,18 +332,24 @@ class _Bound:
     config: AssemblerConfig
     limit: float
     spacing: float
+    locks: LegLocks
 
     def segment(self, start: PoseReport, T_to: np.ndarray) -> Joined | None:
         """The dense segment from ``start`` to ``T_to`` by the first of
-        TRUST_INTERPOLATORS whose waypoints are all valid and within the limit, or None."""
-        for interpolate in TRUST_INTERPOLATORS:
+        interpolators whose waypoints are all valid, on the locks and within the limit, or
+        None."""
+        for interpolate in interpolators(self.locks):
             seg = interpolate(self.config, start.T_base_plate, T_to, self.spacing)
             if seg.failed_at is not None:
                 continue
             reports = []
             for plates in seg.plates:  # stop at the first waypoint out of bounds
                 report = evaluate(self.config, plates)
-                if not report.valid or report.max_force > self.limit:
+                if (
+                    not report.valid
+                    or report.max_force > self.limit
+                    or self.locks.broken(self.config.num_sps, report.leg_lengths)
+                ):
                     break
                 reports.append(report)
             else:
@@ -350,6 +364,7 @@ def algorithm1(
     lam_force: float,
     settings: TrustRegionSettings,
     spacing: float = WAYPOINT_SPACING,
+    locks: LegLocks = LegLocks(),
 ) -> tuple[list[np.ndarray], bool, int, str, list[Joined]]:
     """Algorithm 1 from one lambda_force. Returns (poses, converged, steps solved, reason,
     the checked dense segments between the poses: empty when no bound is kept).
@@ -363,7 +378,7 @@ def algorithm1(
     goal_rel = decompose(T_goal)
     f_ends = max(_max_force(config, T_start), _max_force(config, T_goal))
     tol = settings.path_force_tol
-    bound = None if tol is None else _Bound(config, f_ends + tol, spacing)
+    bound = None if tol is None else _Bound(config, f_ends + tol, spacing, locks)
     # |force| <= 0 is as out of reach as a negative bound, and keeps the NLP well posed
     cap = None if tol is None else max(0.0, f_ends - settings.step_headroom)
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
@@ -390,7 +405,7 @@ def algorithm1(
                 settings, eps_pos=settings.eps_pos * scale, eps_rot=settings.eps_rot * scale
             )
         plates, tau_max, ok, found = model.step(
-            init, goal_rel, lam_force, lam_avg, f_ends, region, warm, cap
+            init, goal_rel, lam_force, lam_avg, f_ends, region, warm, cap, locks
         )
         solved += 1
         if not ok:
@@ -437,12 +452,14 @@ def bridge(
     T_to: np.ndarray,
     f_ends: float,
     settings: TrustRegionSettings = TrustRegionSettings(),
+    locks: LegLocks = LegLocks(),
 ) -> np.ndarray | None:
     """A valid stack about half way from ``T_from`` to ``T_to`` (both (N + 1, 4, 4)), for
     two iterates that no interpolation joins validly (the valid set is not convex): one
     step problem (T1)-(T5) from ``T_from`` toward ``T_to`` with the trust region shrunk to
     half their distance, the same validity rows and force terms as every iterate.
-    ``f_ends``: N, the path's endpoint force. None when the step fails."""
+    ``f_ends``: N, the path's endpoint force; ``locks``: legs held at their lengths. None
+    when the step fails."""
     dp, dr = plate_distance(T_from, T_to)
     half = dataclasses.replace(
         settings,
@@ -451,7 +468,7 @@ def bridge(
     )
     goal_rel = decompose(T_to)
     plates, _, ok, _ = step_model(config).step(
-        T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half
+        T_from, goal_rel, settings.lambda_force, settings.lambda_avg, f_ends, half, locks=locks
     )
     return plates if ok else None
 
@@ -462,17 +479,19 @@ def trust_region_path(
     T_goal: np.ndarray,
     settings: TrustRegionSettings = TrustRegionSettings(),
     spacing: float = WAYPOINT_SPACING,
+    locks: LegLocks = LegLocks(),
 ) -> TrustRegionPath:
     """Algorithm 1 with the backtracking restarts and the reversed try of 4.2.4.
 
     With ``settings.path_force_tol`` and no path found within that bound, the paper's
     Algorithm 1 (no bound) is run and its path returned, the reason saying so.
-    ``spacing``: m, the largest leg change between the dense waypoints checked."""
+    ``spacing``: m, the largest leg change between the dense waypoints checked;
+    ``locks``: legs every iterate (and every checked waypoint) holds at their lengths."""
     lam = settings.lambda_force
     total = 0
     for _ in range(settings.restarts + 1):
         poses, converged, solved, reason, segments = algorithm1(
-            config, T_start, T_goal, lam, settings, spacing
+            config, T_start, T_goal, lam, settings, spacing, locks
         )
         total += solved
         if converged:
@@ -480,7 +499,12 @@ def trust_region_path(
         lam /= 4
     if not converged and settings.path_force_tol is not None:
         free = trust_region_path(
-            config, T_start, T_goal, dataclasses.replace(settings, path_force_tol=None), spacing
+            config,
+            T_start,
+            T_goal,
+            dataclasses.replace(settings, path_force_tol=None),
+            spacing,
+            locks,
         )
         return dataclasses.replace(
             free,
@@ -497,7 +521,7 @@ def trust_region_path(
         return TrustRegionPath(poses, True, total, reason, mid, tuple(segments))
     ends = max(_max_force(config, T_start), _max_force(config, T_goal))
     if settings.try_reverse and mid > ends:
-        back, ok, solved, _, _ = algorithm1(config, T_goal, T_start, lam, settings, spacing)
+        back, ok, solved, _, _ = algorithm1(config, T_goal, T_start, lam, settings, spacing, locks)
         total += solved
         back_mid = max((_max_force(config, p) for p in back[1:-1]), default=0.0)
         if ok and back_mid < mid:

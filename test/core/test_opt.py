@@ -295,8 +295,8 @@ def test_leg_up_implied(config, angle_deg, implied):
 def test_leg_up_rows_added_when_not_implied(config):
     """With a wide angle limit the reduced model carries eq. 11: one more row per leg."""
     wide = config.replace(angle_max=np.radians(85.0))
-    rows = opt.reduced_model(config).ubg.size
-    assert opt.reduced_model(wide).ubg.size == rows + 6 * config.num_sps
+    rows = opt.reduced_model(config).gbounds(OptOptions())[1].size
+    assert opt.reduced_model(wide).gbounds(OptOptions())[1].size == rows + 6 * config.num_sps
 
 
 # --- result document ----------------------------------------------------------------------

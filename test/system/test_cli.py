@@ -22,6 +22,9 @@ THREE_GOALS = (
 )
 
 
+THREE_GOALS_TEXT = [[str(v) for v in g] for g in THREE_GOALS]
+
+
 def goals_file(tmp_path: Path) -> Path:
     """THREE_GOALS as a --goals file (JSON Lines, no trailing newline)."""
     path = tmp_path / "goals.jsonl"
@@ -141,6 +144,27 @@ BAD_INPUTS = {
     "rom zero points": (["rom", "--points", "0"], "--points"),
     "rom negative payload": (["rom", "--payloads", "5", "-1"], "--payloads"),
     "rom nan centre": (["rom", "--centre", "nan", "0", "0"], "--centre"),
+    "lock unknown leg": (["pose", "--goal", *REST_GOAL, "--lock", "sp9_leg0"], "sp9_leg0"),
+    "lock not a number": (
+        ["pose", "--goal", *REST_GOAL, "--lock", "sp1_leg3=abc"],
+        "must be a number",
+    ),
+    "lock twice": (
+        ["pose", "--goal", *REST_GOAL, "--lock", "sp1_leg3", "--lock", "sp1_leg3=0.45"],
+        "more than once",
+    ),
+    "lock outside the stroke": (
+        ["pose", "--goal", *REST_GOAL, "--lock", "sp1_leg3=2.0"],
+        "outside the stroke",
+    ),
+    "lock literal": (
+        ["pose", "--goal", *REST_GOAL, "--formulation", "literal", "--lock", "sp1_leg3"],
+        "--formulation reduced",
+    ),
+    "trajectory lock unknown leg": (
+        ["trajectory", "--start", *REST_GOAL, "--goal", *REST_GOAL, "--lock", "leg3"],
+        "leg3",
+    ),
 }
 
 
@@ -195,3 +219,40 @@ def test_many_goals_stream_rows_with_their_index(capsys, tmp_path):
     assert (
         code == 2 and out == "" and "--resume: needs -o FILE" in err and len(err.splitlines()) == 1
     )
+
+
+LOCK_TOL = 1e-6  # m
+
+
+def test_pose_with_a_lock_holds_the_leg_at_its_rest_length(capsys):
+    code, out, _ = run(capsys, "pose", "--goal", *THREE_GOALS_TEXT[1], "--lock", "sp1_leg3")
+    assert code == 0
+    (doc,) = lines(out)
+    assert doc["status"] == "optimal"
+    rest = json.loads(run(capsys, "init", "--goal", *REST_GOAL)[1])
+    k = 6 * 1 + 3
+    held = np.ravel(rest["leg_lengths"])[k]
+    assert abs(np.ravel(doc["pose"]["leg_lengths"])[k] - held) <= LOCK_TOL
+
+
+def test_trajectory_with_a_lock_keeps_the_leg_at_every_waypoint(capsys):
+    code, out, err = run(
+        capsys,
+        "trajectory",
+        "--start",
+        *THREE_GOALS_TEXT[1],
+        "--goal",
+        *THREE_GOALS_TEXT[2],
+        "--method",
+        "naive",
+        "--lock",
+        "sp2_leg0=0.47",
+    )
+    assert code == 0, err
+    assert "locked legs: sp2_leg0=0.4700 m" in err
+    doc = json.loads(out)
+    assert doc["status"] == "ok"
+    legs = np.array([w["leg_lengths"] for w in doc["waypoints"]]).reshape(
+        len(doc["waypoints"]), -1
+    )
+    assert np.abs(legs[:, 12] - 0.47).max() <= LOCK_TOL
