@@ -14,9 +14,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.fk import chain_forward_kinematics
 from assembler_ros.core.joints import LEGS_PER_SP, joint_index, joint_name
-from assembler_ros.core.kinematics import VALIDITY_TOL
+from assembler_ros.core.kinematics import VALIDITY_TOL, chain_leg_lengths
 
 LOCK_TOL = 1e-6  # m: a locked leg's length in every pose and waypoint, to this
 
@@ -70,3 +72,36 @@ class LegLocks:
             for k, length in self.held
             if not abs(flat[k] - length) <= tol
         ]
+
+
+def onto_locks(
+    config: AssemblerConfig, T_base_plate: np.ndarray, locks: LegLocks, tolerance: float
+) -> np.ndarray:
+    """A measured stack moved onto its locks: every SP with a locked leg re-solved by FK
+    from its measured leg lengths, the locked ones replaced by their held lengths, so a
+    plan can start from it exactly. ValueError naming a locked leg measured further than
+    ``tolerance`` (m) from its held length, or an SP whose FK fails.
+
+    Args:
+        T_base_plate: (N + 1, 4, 4) plate poses, base frame (e.g. the state node's).
+    """
+    n = config.num_sps
+    lengths = chain_leg_lengths(config, T_base_plate)
+    far = locks.broken(n, lengths, tolerance)
+    if far:
+        raise ValueError(
+            f"locked legs off their held lengths by more than {tolerance:g} m: " + "; ".join(far)
+        )
+    if not locks.broken(n, lengths):
+        return np.array(T_base_plate, dtype=float)
+    target = lengths.copy()
+    for k, length in locks.held:
+        target.flat[k] = length
+    rel = decompose(T_base_plate)
+    for i, fk in enumerate(chain_forward_kinematics(config.sps, target, rel)):
+        if not fk.ok:
+            raise ValueError(
+                f"SP {i}: no pose with its locked legs at their held lengths ({fk.status.value})"
+            )
+        rel[i] = fk.T_bottom_top
+    return compose(rel)

@@ -9,6 +9,8 @@ Interfaces (relative names, node ``planner``):
   is logged and published on /diagnostics;
 - sub ``state/plates`` geometry_msgs/PoseArray: the measured plates (state node), the
   start of plan_trajectory when ``start.header.frame_id`` is empty;
+- sub, latched: ``leg_driver/locked_legs`` sensor_msgs/JointState: the legs the driver
+  holds locked (names, held lengths); every request is planned with them locked;
 - pub, latched: ``~/plates`` PoseArray, ``~/joint_trajectory`` JointTrajectory,
   ``~/plate_trajectory`` MultiDOFJointTrajectory, ``~/markers`` MarkerArray;
 - pub ``/diagnostics``: every result, and the status (idle / busy) every diagnostics_period.
@@ -38,11 +40,13 @@ from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from assembler_ros.core import multistart
 from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.locks import LegLocks, onto_locks
 from assembler_ros.core.opt import OptOptions, OptStatus
 from assembler_ros.core.parameters import Param, Rule, Table, integer, number, one_of
 from assembler_ros.core.plan_document import joint_trajectory
@@ -176,6 +180,15 @@ PARAMETERS = Table(
         number("must be a finite number > 0 (m)", above=0),
     ),
     Param(
+        "lock_tolerance",
+        "double",
+        0.001,
+        "m",
+        "a locked leg's measured length may differ from its held length by this; a measured "
+        "start is moved onto the locks",
+        number("must be a finite number > 0 (m)", above=0),
+    ),
+    Param(
         "measured_pose_timeout",
         "double",
         0.5,
@@ -212,6 +225,7 @@ class PlannerSettings:
     opt: OptOptions
     starts: int
     plan: PlanSettings
+    lock_tolerance: float
     measured_pose_timeout: float
     diagnostics_period: float
 
@@ -240,9 +254,21 @@ def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> Planner
         plan=PlanSettings(
             method=values["method"], spacing=float(values["waypoint_spacing"]), trust=trust
         ),
+        lock_tolerance=float(values["lock_tolerance"]),
         measured_pose_timeout=float(values["measured_pose_timeout"]),
         diagnostics_period=float(values["diagnostics_period"]),
     )
+
+
+def locks_from_joint_state(msg: JointState, config: AssemblerConfig) -> LegLocks:
+    """The driver's locked legs from its JointState (name[k] held at position[k], m);
+    ValueError naming what is wrong (a repeated or unknown name, a missing, non-finite or
+    out-of-stroke length)."""
+    if len(msg.position) != len(msg.name):
+        raise ValueError(f"{len(msg.name)} names but {len(msg.position)} positions")
+    if len(set(msg.name)) != len(msg.name):
+        raise ValueError(f"a name appears twice: {list(msg.name)}")
+    return LegLocks.of(config, dict(zip(msg.name, (float(p) for p in msg.position))))
 
 
 class RequestFailed(ValueError):
@@ -278,6 +304,8 @@ class PlannerNode(ParameterNode):
         # (service, monotonic start) of the solve in progress
         self._running: tuple[str, float] | None = None
         self._measured: tuple[np.ndarray, float] | None = None  # (plates, monotonic receive time)
+        # the driver's locked legs, or why its last message was refused (then no plans)
+        self._locks: LegLocks | str = LegLocks()
         self._stats_lock = threading.Lock()
         self._counts = {"served": 0, "failed": 0, "rejected_busy": 0}
         self._last_result = "none"
@@ -312,6 +340,13 @@ class PlannerNode(ParameterNode):
         self._listener_spinner = BackgroundSpinner(
             listener_executor, "planner-measured-pose"
         ).start()
+        self._locks_sub = self.create_subscription(
+            JointState,
+            "leg_driver/locked_legs",
+            self._on_locked_legs,
+            LATCHED_QOS,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
         self._timer = self.create_timer(
             self.params.settings.diagnostics_period,
             self._publish_status,
@@ -339,6 +374,25 @@ class PlannerNode(ParameterNode):
             self.get_logger().warning(f"measured pose ignored: {e}", throttle_duration_sec=1.0)
             return
         self._measured = (plates, time.monotonic())
+
+    # -- locked legs --
+
+    def _on_locked_legs(self, msg: JointState) -> None:
+        topic = self._locks_sub.topic_name
+        try:
+            locks = locks_from_joint_state(msg, self.params.robot)
+        except ValueError as e:
+            self._locks = f"{topic}: {e}"
+            self.get_logger().error(f"locked legs refused, no plans until a valid set: {e}")
+            return
+        self._locks = locks
+        self.get_logger().info(f"locked legs: {locks.describe(self.params.robot.num_sps)}")
+
+    def _current_locks(self) -> LegLocks:
+        locks = self._locks
+        if isinstance(locks, str):
+            raise RequestFailed(f"locked legs unknown ({locks}): planning refused")
+        return locks
 
     def _measured_start(self, settings: PlannerSettings) -> np.ndarray:
         latest, topic = self._measured, self._measured_sub.topic_name
@@ -413,10 +467,13 @@ class PlannerNode(ParameterNode):
     def _plan_pose(self, settings: PlannerSettings, request: GetPlan.Request) -> Outcome:
         goal = transform_to_taa(pose_stamped_to_transform(request.goal, "goal"))
         config = settings.config
+        locks = self._current_locks()
+        options = dataclasses.replace(settings.opt, locks=locks)
         result = multistart.solve(
-            config, multistart.PoseRequest(goal, starts=settings.starts, options=settings.opt)
+            config, multistart.PoseRequest(goal, starts=settings.starts, options=options)
         )
         values = {
+            "locked_legs": locks.describe(config.num_sps),
             "status": result.status.value,
             "start": result.start,
             "max_force_N": f"{result.max_force:.3f}",
@@ -454,14 +511,17 @@ class PlannerNode(ParameterNode):
 
     def _plan_trajectory(self, settings: PlannerSettings, request: GetPlan.Request) -> Outcome:
         goal = transform_to_taa(pose_stamped_to_transform(request.goal, "goal"))
+        config = settings.config
+        locks = self._current_locks()
         if request.start.header.frame_id == "":
             start, start_text = self._measured_start(settings), "measured"
+            start = onto_locks(config, start, locks, settings.lock_tolerance)
         else:
             start = transform_to_taa(pose_stamped_to_transform(request.start, "start"))
             start_text = str(np.round(start, 6).tolist())
-        config = settings.config
-        result = plan(config, goal, start, settings.plan)
+        result = plan(config, goal, start, dataclasses.replace(settings.plan, locks=locks))
         values = {
+            "locked_legs": locks.describe(config.num_sps),
             "status": result.status.value,
             "method": result.method,
             "start": start_text,

@@ -13,7 +13,7 @@ import pytest
 
 from assembler_ros.core._casadi import ca
 from assembler_ros.core.kinematics import chain_leg_lengths, kinematic_violations
-from assembler_ros.core.locks import LegLocks
+from assembler_ros.core.locks import LegLocks, onto_locks
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions, OptStatus, optimise
 from assembler_ros.core.planner import PlanSettings, PlanStatus, plan
@@ -157,3 +157,20 @@ def test_a_start_that_breaks_a_lock_is_refused_naming_the_leg(config):
     result = plan(config, END_GOAL, start, PlanSettings(method="trust", locks=locks))
     assert result.status is PlanStatus.START_INFEASIBLE
     assert "locked leg sp1_leg3" in result.reason
+
+
+def test_a_measured_stack_is_moved_onto_its_locks_within_the_tolerance(config):
+    plates = solve(config, PoseRequest(GOALS[0])).report.T_base_plate
+    lengths = chain_leg_lengths(config, plates)
+    off = 3e-4  # m: the locked leg measured this far from its held length
+    locks = LegLocks.of(config, {"sp2_leg4": float(lengths[2, 4]) + off})
+    moved = onto_locks(config, plates, locks, tolerance=1e-3)
+    new = chain_leg_lengths(config, moved)
+    assert abs(new[2, 4] - locks.held[0][1]) <= LOCK_TEST_TOL
+    others = np.ones_like(new, dtype=bool)
+    others[2, 4] = False
+    assert np.abs(new - lengths)[others].max() <= LOCK_TEST_TOL  # the other legs stay
+    np.testing.assert_allclose(moved[:3], plates[:3], atol=1e-12)  # SPs below it untouched
+    with pytest.raises(ValueError, match="sp2_leg4"):
+        onto_locks(config, plates, locks, tolerance=1e-4)
+    np.testing.assert_array_equal(onto_locks(config, plates, LegLocks(), 1e-4), plates)

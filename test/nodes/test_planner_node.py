@@ -17,12 +17,14 @@ from nav_msgs.srv import GetPlan
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from assembler_ros.cli import BENT_OVER_GOAL
 from assembler_ros.core import multistart
 from assembler_ros.core.config import ConfigError
+from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.plan_document import joint_names, joint_trajectory
 from assembler_ros.core.planner import PlanSettings, plan
 from assembler_ros.core.transforms import taa_to_transform
@@ -426,3 +428,51 @@ def test_a_diagnostics_period_that_overflows_the_timer_is_refused(config):
     """diagnostics_period 1e12 s passed the rules and killed the planner: int64 ns overflow."""
     with pytest.raises(ConfigError, match=r"diagnostics_period: must lie in \[0.01, 3600\] \(s\)"):
         planner_settings({**NODE_DEFAULTS, "diagnostics_period": 1e12}, config)
+
+
+# --- locked legs from the leg driver -------------------------------------------------------
+
+LOCK_TOL = 1e-6  # m: a locked leg in the planned pose
+
+
+def publish_locks(ros, names, lengths, refused=False):
+    """Latch a locked-legs message as the driver does; wait until the node has taken it
+    (or, ``refused``, has refused it)."""
+    publisher = ros.probe.create_publisher(JointState, "/leg_driver/locked_legs", LATCHED_QOS)
+    try:
+        publisher.publish(JointState(name=list(names), position=[float(v) for v in lengths]))
+        deadline = time.monotonic() + WAIT
+        while time.monotonic() < deadline:
+            locks = ros.node._locks
+            if isinstance(locks, str) == refused and (
+                refused or locks.names(4) == dict(zip(names, lengths))
+            ):
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"the planner did not take the locked legs {list(names)}")
+    finally:
+        ros.probe.destroy_publisher(publisher)
+
+
+def test_the_planner_plans_with_the_legs_the_driver_holds_locked(ros, config):
+    held = float(chain_leg_lengths(config, config.rest_plates())[1, 3])
+    try:
+        publish_locks(ros, ["sp1_leg3"], [held])
+        n = len(ros.diagnostics.messages)
+        response = ros.call(GetPlan, "/planner/plan_pose", request(NEAR_GOAL), CALL_TIMEOUT)
+        assert len(response.plan.poses) == 1
+        status = diagnostic(ros, "planner: plan_pose", lambda s: True, "plan_pose result", n)
+        values = {v.key: v.value for v in status.values}
+        assert values["locked_legs"] == f"sp1_leg3={held:.4f} m"
+        plates = late_message(ros, PoseArray, "/planner/plates")
+        stack = np.array([pose_matrix(p) for p in plates.poses])
+        assert abs(chain_leg_lengths(config, stack)[1, 3] - held) <= LOCK_TOL
+
+        publish_locks(ros, ["sp1_leg3", "sp1_leg3"], [held, held], refused=True)
+        n = len(ros.diagnostics.messages)
+        response = ros.call(GetPlan, "/planner/plan_pose", request(NEAR_GOAL), CALL_TIMEOUT)
+        assert len(response.plan.poses) == 0
+        status = diagnostic(ros, "planner: plan_pose", lambda s: True, "refused plan", n)
+        assert status.message.startswith("locked legs unknown") and "twice" in status.message
+    finally:
+        publish_locks(ros, [], [])  # nothing locked for the other tests
