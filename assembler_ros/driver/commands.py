@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 
-from assembler_ros.can.legs import names_of
+from assembler_ros.can.legs import NUM_LEGS, names_of
 from assembler_ros.can.protocol import ActuatorState, Command
 from assembler_ros.driver.measurements import Measurements
 from assembler_ros.driver.request_queue import RequestQueue, Result
@@ -79,18 +79,35 @@ class HostCommands:
             return pc.command
         return None
 
-    def enable_outcome(self, m: Measurements, now: float, timeout: float) -> Result | None:
+    def enable_outcome(
+        self, m: Measurements, now: float, timeout: float, tolerated: np.ndarray | None = None
+    ) -> Result | None:
         """While ENABLE is in flight: ok once all 24 actuators report ENABLED since its first
         send (then it is done), failed ``timeout`` s after that send with the legs that did
-        not confirm; None meanwhile."""
+        not confirm; None meanwhile. ``tolerated`` (24,) bool: legs (the locked ones) that
+        may report FAULT instead."""
         pc = self._pending
         if pc is None or pc.command is not Command.ENABLE or pc.first is None:
             return None
-        if m.all_in_state(ActuatorState.ENABLED, pc.first):
+        enabled = m.states == ActuatorState.ENABLED
+        faulted = np.zeros_like(enabled)
+        if tolerated is not None:
+            faulted = tolerated & (m.states == ActuatorState.FAULT)
+        if np.all((enabled | faulted) & (m.received["status"] > pc.first)):
             self._pending = None
-            return Result(True, "enabled: all 24 actuators confirm, holding the measured lengths")
+            if not np.any(faulted):
+                return Result(
+                    True, "enabled: all 24 actuators confirm, holding the measured lengths"
+                )
+            legs = np.flatnonzero(faulted)
+            return Result(
+                True,
+                f"enabled: {NUM_LEGS - len(legs)} actuators confirm, the locked "
+                f"{names_of(legs)} report {m.describe_leg_state(legs[0])} (tolerated); "
+                "holding the measured lengths",
+            )
         if now - pc.first > timeout:
-            late = np.flatnonzero(m.states != ActuatorState.ENABLED)
+            late = np.flatnonzero(~((enabled | faulted) & (m.received["status"] > pc.first)))
             return Result(
                 False,
                 f"enable not confirmed within {timeout} s by {names_of(late)} "

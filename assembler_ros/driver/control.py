@@ -10,8 +10,9 @@ wait (bounded) for the loop's answer, so callers (ROS callbacks) never touch it.
 
 Requests: :meth:`LegDriver.submit` (validate and load a trajectory; one at a time: a
 trajectory that arrives while one executes is rejected, one that is loaded but not
-started is replaced), :meth:`execute`, :meth:`stop`, :meth:`enable`,
-:meth:`reconfigure`, :meth:`safe_stop`. Each returns a :class:`Result` with a reason.
+started is replaced), :meth:`execute`, :meth:`stop`, :meth:`enable`, :meth:`lock` (the
+locked legs of the degraded mode, ``driver.locks``), :meth:`reconfigure`,
+:meth:`safe_stop`. Each returns a :class:`Result` with a reason.
 What a caller's thread needs of the driver's state (the busy check, execute's plan) it
 reads from the snapshot.
 
@@ -55,6 +56,13 @@ from assembler_ros.driver.config import STALE_CYCLES, DriverConfig, packaged_pro
 from assembler_ros.driver.cycle_timing import CycleTimer, TimingStats
 from assembler_ros.driver.events import Event, EventLog, Notices
 from assembler_ros.driver.goals import Goal, GoalHistory, GoalState
+from assembler_ros.driver.locks import (
+    LockError,
+    Locks,
+    parse_request,
+    trajectory_violation,
+    unlock_refusal,
+)
 from assembler_ros.driver.measurements import Measurements
 from assembler_ros.driver.request_queue import PENDING, RequestQueue, Result
 from assembler_ros.driver.safety import (
@@ -99,7 +107,9 @@ class Snapshot:
     epoch s of the last setpoint send (0 before any). hold: the setpoint held in HOLD, where
     an execution starts (None when nothing is held). trajectory: the one loaded and waiting
     for execute (the driver's own, never modified), or None. revision grows whenever the
-    mode, latch, goals or last rejection change.
+    mode, latch, goals, last rejection or locked legs change. locks: the locked legs (a new
+    object on every change); lock_result: the answer to the last lock request (None before
+    one).
     """
 
     mode: Mode
@@ -119,6 +129,8 @@ class Snapshot:
     last_rejection: str
     counters: dict
     revision: int
+    locks: Locks = Locks()
+    lock_result: Result | None = None
 
     @property
     def loaded(self) -> bool:
@@ -184,6 +196,8 @@ class LegDriver:
         self._loaded: tuple[Trajectory, bytes] | None = None  # and its goal id
         self._goals = GoalHistory()
         self._last_rejection = ""
+        self._locks = Locks(stamp=time.time())
+        self._lock_result: Result | None = None
         self._commands = HostCommands(self._requests, self._status_period)
         self._bus_faults: list[str] = []
         self._notices = Notices(self._events)
@@ -304,10 +318,17 @@ class LegDriver:
             return self.reject(mismatch)
         try:
             plan = Plan(snap.trajectory, snap.hold)
-            plan.check(self.config)
+            plan.check(self.config, snap.locks)
         except TrajectoryError as e:
             return self.reject(f"trajectory rejected at execute: {e}")
-        return self._call(self._h_execute, plan, snap.hold)
+        return self._call(self._h_execute, plan, snap.hold, snap.locks)
+
+    def lock(self, names: Sequence[str], positions: Sequence[float]) -> Result:
+        """Set the locked legs to ``names`` held at ``positions`` (m, one per name or none;
+        NaN: where it stands, or its held length if locked already): every leg not named is
+        unlocked. All or nothing; not while enabling, executing or stopping
+        (``driver.locks.parse_request`` and msg_docs/leg_driver.md give the rules)."""
+        return self._call(self._h_lock, list(names), list(positions))
 
     def stop(self, reason: str = "stopped by request") -> Result:
         """Abort any execution, brake to rest at acceleration_max and hold; latches."""
@@ -486,6 +507,7 @@ class LegDriver:
             self._tx_error,
             execution,
             asked,
+            self._locks,
         )
         self._bus_faults = []
         self._notices.report(now, self._conditions)
@@ -566,7 +588,8 @@ class LegDriver:
             self._plan_clock = now
             p, v = plan.sample(self._plan_time)
             if self._plan_time >= plan.duration:
-                error = np.abs(self._meas.positions - plan.final)
+                # a locked leg does not track: the monitor holds it to its held length
+                error = np.where(self._locks.mask, 0.0, np.abs(self._meas.positions - plan.final))
                 if np.all(error <= self.config.goal_tolerance):
                     self._hold = plan.final.copy()
                     self._finish_goal(
@@ -613,7 +636,9 @@ class LegDriver:
     # -- enabling --
 
     def _progress_enable(self, now: float) -> None:
-        outcome = self._commands.enable_outcome(self._meas, now, self.config.command_timeout)
+        outcome = self._commands.enable_outcome(
+            self._meas, now, self.config.command_timeout, self._locks.mask
+        )
         if outcome is None:
             return
         if not outcome.ok:
@@ -673,6 +698,11 @@ class LegDriver:
         busy = self._h_busy(now)
         if not busy.ok:
             return busy
+        locked = trajectory_violation(
+            trajectory.positions, self._locks, self.config.goal_tolerance, lambda k: f"point {k}"
+        )
+        if locked is not None:
+            return self._h_reject(now, f"trajectory rejected: {locked}")
         if self._loaded is not None:
             self._goal_changed(
                 self._goals.set(
@@ -694,9 +724,11 @@ class LegDriver:
             True, f"trajectory accepted: {n} points, {duration:.3f} s; call execute to start it"
         )
 
-    def _h_execute(self, now: float, plan: Plan, start: np.ndarray) -> Result:
+    def _h_execute(self, now: float, plan: Plan, start: np.ndarray, locks: Locks) -> Result:
         if self._loaded is None or self._loaded[0] is not plan.trajectory:
             return Result(False, "the loaded trajectory changed meanwhile: execute again")
+        if locks is not self._locks:
+            return Result(False, "the locked legs changed meanwhile: execute again")
         if self._mode is not Mode.HOLD:
             return Result(
                 False,
@@ -763,6 +795,7 @@ class LegDriver:
         if blocking:
             return Result(False, "cannot enable: " + "; ".join(blocking))
         hold = self._meas.positions.copy()
+        hold[list(self._locks.legs)] = self._locks.lengths  # within goal_tolerance, or refused
         reason = setpoint_violation(hold, None, 0.0, self.config)
         if reason is not None:
             return Result(False, f"cannot enable: cannot hold the measured lengths: {reason}")
@@ -771,6 +804,53 @@ class LegDriver:
         self._commands.enable(fut)
         self._set_mode(Mode.ENABLING)
         return PENDING
+
+    def _h_lock(self, now: float, names: list[str], positions: list[float]) -> Result:
+        result = self._lock(names, positions)
+        self._lock_result = result
+        self._changed()
+        self._events.append(Level.OK if result.ok else Level.WARN, result.message)
+        return result
+
+    def _lock(self, names: list[str], positions: list[float]) -> Result:
+        """The answer to a lock request; the new set applied when it is ok."""
+        refused = "lock request refused: "
+        if self._mode in (Mode.ENABLING, Mode.EXECUTING, Mode.STOPPING):
+            return Result(
+                False,
+                f"{refused}cannot change the locked legs while {self._mode.value}: "
+                "stop or wait until the driver holds",
+            )
+        try:
+            held = parse_request(names, positions, self._meas.positions, self._locks, self.config)
+        except LockError as e:
+            return Result(False, f"{refused}{e}")
+        freed = [k for k in self._locks.legs if k not in held]
+        for k in freed:
+            setpoint = (
+                None if self._mode is not Mode.HOLD or self._hold is None else float(self._hold[k])
+            )
+            reason = unlock_refusal(
+                k, int(self._meas.states[k]), float(self._meas.positions[k]), setpoint, self.config
+            )
+            if reason is not None:
+                return Result(False, f"{refused}{reason}")
+        old = self._locks.as_dict()
+        if held != old:  # the same set stays the same object: an execute in flight goes on
+            self._locks = Locks.of(held)
+        parts = [f"locked {names_of([k])} at {v:.6f} m" for k, v in held.items() if k not in old]
+        parts += [
+            f"held {names_of([k])} at {v:.6f} m (was {old[k]:.6f} m)"
+            for k, v in held.items()
+            if k in old and v != old[k]
+        ]
+        parts += [f"unlocked {names_of(freed)}"] * bool(freed)
+        what = "; ".join(parts) or "no change"
+        return Result(
+            True,
+            f"locked legs: {what}; now {len(self._locks)} locked"
+            + (f": {self._locks.describe()}" if self._locks else " (normal mode)"),
+        )
 
     def _h_reconfigure(self, now: float, config: DriverConfig) -> Result:
         if self._mode in (Mode.ENABLING, Mode.EXECUTING, Mode.STOPPING):
@@ -834,4 +914,6 @@ class LegDriver:
             last_rejection=self._last_rejection,
             counters=dict(self._counters),
             revision=self._revision,
+            locks=self._locks,
+            lock_result=self._lock_result,
         )

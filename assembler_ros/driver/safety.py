@@ -14,7 +14,9 @@ Modes (the state machine, run by ``control.LegDriver``; :data:`TRANSITIONS` is i
 A stop or fault *latches* (in HOLD that is all it does): the driver holds and accepts no
 trajectory until an explicit enable re-arms it (never automatically, whatever clears up).
 :func:`monitor` evaluates every condition each cycle; a condition carries a diagnostic
-level (diagnostic_msgs DiagnosticStatus levels) and the action it demands.
+level (diagnostic_msgs DiagnosticStatus levels) and the action it demands. With legs locked
+(``driver.locks``) a locked actuator in FAULT is only reported, and a locked leg that leaves
+its held length holds.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from assembler_ros.driver.config import (
     TIMEOUT_MARGIN,
     DriverConfig,
 )
+from assembler_ros.driver.locks import NO_LOCKS, Locks, moved
 from assembler_ros.driver.measurements import Measurements
 
 
@@ -139,6 +142,7 @@ def monitor(
     tx_error: str,
     execution: Execution | None,
     asked: float = math.inf,
+    locks: Locks = NO_LOCKS,
 ) -> list[Condition]:
     """Every condition in force this cycle, most severe action first.
 
@@ -155,6 +159,9 @@ def monitor(
             are stale only when older than STALE_CYCLES cycles *and* that many heartbeats went
             unanswered: a host that stalled and asked nothing meanwhile is not told its
             devices went silent (the loop reports its own stall).
+        locks: the locked legs (``driver.locks``): a locked actuator in FAULT is reported
+            (WARN, no action) instead of stopping the driver; a locked leg measured farther
+            than goal_tolerance from its held length is an ERROR that holds.
     """
     out: list[Condition] = []
     # the bus itself first: a dead bus also starves the feedback, and the cause should latch
@@ -201,8 +208,31 @@ def monitor(
                 f"[{config.length_min}, {config.length_max}] m",
             )
         )
+    for leg, error in moved(locks, m.positions, config.goal_tolerance):
+        held = locks.as_dict()[leg]
+        out.append(
+            Condition(
+                Level.ERROR,
+                Action.HOLD,
+                f"locked leg {names_of([leg])} moved: measured {m.positions[leg]:.6f} m, "
+                f"{1e3 * error:.3f} mm from its held length {held:.6f} m (goal_tolerance "
+                f"{1e3 * config.goal_tolerance:g} mm); lock it again where it stands to go on",
+            )
+        )
+    locked = locks.mask
     if mode in TRACKING:
         wrong = (m.states != ActuatorState.ENABLED) & np.isfinite(m.received["status"])
+        tolerated = wrong & locked & (m.states == ActuatorState.FAULT)
+        wrong &= ~tolerated
+        out += [
+            Condition(
+                Level.WARN,
+                Action.NONE,
+                f"locked actuators {names_of(legs)} are {m.describe_leg_state(legs[0])}: "
+                f"tolerated, held at their locked lengths",
+            )
+            for legs in _groups(tolerated, m.faults)
+        ]
         out += [
             Condition(
                 Level.ERROR,

@@ -32,6 +32,7 @@ from scipy.interpolate import BPoly, PPoly
 from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS, leg_index, leg_name
 from assembler_ros.core.checks import finite_array, first_nonfinite
 from assembler_ros.driver.config import DriverConfig
+from assembler_ros.driver.locks import Locks, trajectory_violation
 
 REST_VELOCITY = 1e-6  # m/s: an end (or t = 0 start) velocity below this counts as at rest
 SAMPLES_PER_CYCLE = 4  # the interpolated curve is checked this densely per control period
@@ -225,15 +226,25 @@ class Plan:
         t = np.clip(t, 0.0, self.duration)
         return self._curve(t), self._speed(t)
 
-    def check(self, config: DriverConfig) -> None:
+    def check(self, config: DriverConfig, locks: Locks | None = None) -> None:
         """TrajectoryError if the curve leaves the leg limits or exceeds velocity_max anywhere
-        on a grid of SAMPLES_PER_CYCLE samples per control period plus the knots."""
+        on a grid of SAMPLES_PER_CYCLE samples per control period plus the knots, or moves a
+        leg of ``locks`` beyond goal_tolerance of its held length."""
         grid = np.arange(0.0, self.duration, config.period / SAMPLES_PER_CYCLE)
         t_all = np.unique(np.concatenate([grid, self.trajectory.times, [self.duration]]))
         for start in range(0, len(t_all), CHECK_CHUNK):
             t = t_all[start : start + CHECK_CHUNK]
             p, v = self.sample(t)
             _check_bounds(p, config, lambda k, t=t: f"interpolated at t = {t[k]:.3f} s")
+            if locks:
+                locked = trajectory_violation(
+                    p,
+                    locks,
+                    config.goal_tolerance,
+                    lambda k, t=t: f"interpolated at t = {t[k]:.3f} s",
+                )
+                if locked is not None:
+                    raise TrajectoryError(locked)
             k, j = map(int, np.unravel_index(np.argmax(np.abs(v)), v.shape))
             if abs(v[k, j]) > config.velocity_max:
                 raise TrajectoryError(

@@ -43,6 +43,7 @@ from assembler_ros.driver.config import DriverConfig
 from assembler_ros.driver.control import Snapshot
 from assembler_ros.driver.cycle_timing import TimingStats
 from assembler_ros.driver.goals import Goal
+from assembler_ros.driver.locks import Locks
 from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryError, TrajectoryPoint, check_size
 
@@ -453,3 +454,49 @@ def driver_diagnostics(
     msg = DiagnosticArray(status=[safety, trajectory, bus])
     msg.header.stamp = stamp
     return msg
+
+
+def locked_legs_joint_state(locks: Locks) -> JointState:
+    """The driver's locked legs as a JointState: ``name`` the locked joints (flat order),
+    ``position`` their held lengths (m), ``velocity`` and ``effort`` empty, stamped with the
+    epoch time of the change that made the set (an empty message: nothing is locked)."""
+    msg = JointState()
+    msg.header.stamp = time_msg(locks.stamp)
+    msg.name = locks.names
+    msg.position = list(locks.lengths)
+    return msg
+
+
+def lock_request_args(msg: JointState) -> tuple[list[str], list[float]]:
+    """The joint names and lengths of a lock request (JointState ``name``, ``position``; the
+    driver validates them). ``velocity``, ``effort`` and ``header`` are ignored."""
+    return list(msg.name), list(msg.position)
+
+
+def locks_diagnostic(snap: Snapshot, hardware: str) -> DiagnosticStatus:
+    """``leg_driver: locked legs``: WARN while any leg is locked (degraded mode) or after a
+    refused lock request, else OK; the message is the last request's answer (or the set);
+    one value per locked leg (its held length, m) and ``last request``."""
+    result = snap.lock_result
+    locks = snap.locks
+    level = Level.WARN if locks or (result is not None and not result.ok) else Level.OK
+    if result is not None and not result.ok:
+        message = result.message
+    elif locks:
+        message = f"degraded: {len(locks)} locked: {locks.describe()}"
+    else:
+        message = "none locked"
+    status = DiagnosticStatus(
+        level=bytes([int(level)]),
+        name="leg_driver: locked legs",
+        hardware_id=hardware,
+        message=message,
+    )
+    status.values = [
+        KeyValue(key=name, value=f"{length:.6f}")
+        for name, length in zip(locks.names, locks.lengths)
+    ]
+    status.values.append(
+        KeyValue(key="last request", value="" if result is None else result.message)
+    )
+    return status

@@ -7,6 +7,9 @@ loop (which runs on its own thread). Interfaces (relative names, node ``leg_driv
 - sub ``~/trajectory`` trajectory_msgs/JointTrajectory: validated and loaded (or rejected
   with the reason on /diagnostics and in the log);
 - srv ``~/execute``, ``~/stop`` (std_srvs/Trigger), ``~/enable`` (std_srvs/SetBool);
+- sub ``~/lock_request`` sensor_msgs/JointState: the operator's set of locked legs (names,
+  held lengths m, NaN: where it stands; an empty message unlocks all), answered on
+  ``~/locked_legs`` (latched JointState, the set in force), /diagnostics and the log;
 - pub ``joint_states`` sensor_msgs/JointState (measured length m, velocity m/s, load-cell
   effort N; stamped at CAN receive time), ``~/setpoints`` sensor_msgs/JointState (the
   commanded setpoints), ``~/status`` action_msgs/GoalStatusArray, ``/diagnostics``.
@@ -40,6 +43,7 @@ from assembler_ros.core.parameters import Param, Table, number
 from assembler_ros.driver.config import PARAMETERS as DRIVER_PARAMETERS
 from assembler_ros.driver.config import driver_config
 from assembler_ros.driver.control import LegDriver
+from assembler_ros.driver.locks import Locks
 from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryError
 from assembler_ros.nodes.common import (
@@ -56,6 +60,9 @@ from assembler_ros.nodes.conversions import (
     driver_trajectory,
     goal_status_array,
     leg_joint_state,
+    lock_request_args,
+    locked_legs_joint_state,
+    locks_diagnostic,
 )
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
@@ -167,6 +174,12 @@ class LegDriverNode(ParameterNode):
         self._setpoint_pub = self.create_publisher(JointState, "~/setpoints", STATE_QOS)
         self._status_pub = self.create_publisher(GoalStatusArray, "~/status", LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        # latched: a late subscriber (the operator's tool, a restarted planner) sees the set
+        self._locks_pub = self.create_publisher(JointState, "~/locked_legs", LATCHED_QOS)
+        self._published_locks: Locks | None = None
+        # volatile: a restarted driver must not lock legs from a request made to its
+        # predecessor (nothing is locked automatically)
+        self.create_subscription(JointState, "~/lock_request", self._on_lock_request, STATE_QOS)
         # raw: rclpy's conversion of a message to Python holds the GIL throughout (a 1e5-point
         # one stalled the control loop 30+ ms), so the size is checked on the serialized bytes
         # and only a message that can be a valid trajectory is converted, off the executor
@@ -270,6 +283,15 @@ class LegDriverNode(ParameterNode):
         response.success, response.message = result.ok, result.message
         return response
 
+    def _on_lock_request(self, msg: JointState) -> None:
+        """Hand a lock request to the driver: the answer is a driver event (logged), and shows
+        on ``~/locked_legs`` and /diagnostics. One bad message never takes the node down."""
+        assert self.driver is not None  # set in __init__, before any callback exists
+        try:
+            self.driver.lock(*lock_request_args(msg))
+        except Exception as e:  # noqa: BLE001 - the driver answers with a Result, never raises
+            self._log(Level.ERROR, f"lock request refused: internal error: {e!r}")
+
     def _on_stop(self, request, response):
         result = self.driver.stop()
         response.success, response.message = result.ok, result.message
@@ -301,21 +323,25 @@ class LegDriverNode(ParameterNode):
                     snap.setpoint_stamp, snap.setpoints, snap.setpoint_velocities, None
                 )
             )
+        if snap.locks is not self._published_locks:
+            self._published_locks = snap.locks
+            self._locks_pub.publish(locked_legs_joint_state(snap.locks))
         for seq, level, text in self.driver.events_since(self._event_seq):
             self._log(level, text)
             self._event_seq = seq
         if self._diagnostics.due(self.get_parameter("diagnostics_period").value, snap.revision):
             self._status_pub.publish(goal_status_array(snap.goals))
             config = self.driver.config
-            self._diag_pub.publish(
-                driver_diagnostics(
-                    snap,
-                    f"{config.interface}:{config.channel}",
-                    self.driver.timing(),
-                    self.driver.bus_load,
-                    self.get_clock().now().to_msg(),
-                )
+            hardware = f"{config.interface}:{config.channel}"
+            diagnostics = driver_diagnostics(
+                snap,
+                hardware,
+                self.driver.timing(),
+                self.driver.bus_load,
+                self.get_clock().now().to_msg(),
             )
+            diagnostics.status.append(locks_diagnostic(snap, hardware))
+            self._diag_pub.publish(diagnostics)
 
     # -- shutdown --
 

@@ -6,8 +6,10 @@ shared with the driver's process: ``interface:=ipc`` (``sim.ipc_bus``) or Socket
 parameter starts one without ROS (``sim.process``). Parameters (msg_docs/simulator.md):
 the actuator limits, load-cell noise and offsets, the heartbeat timeout, and the fault
 injections, which take effect when set at run time:
-``silenced_feedback``, ``silenced_load_cells``, ``stuck_legs``, ``spiked_legs`` with
-``spike_force`` (N), ``drop_rate``. Error frames are injected through the Python API.
+``silenced_feedback``, ``silenced_load_cells``, ``stuck_legs`` with ``stuck_fault``,
+``spiked_legs`` with ``spike_force`` (N), ``drop_rate``; and, fixed at start, a jam at a
+given sim time (``stick_at_legs``, ``stick_at_time`` s, ``stick_at_fault``). Error frames
+are injected through the Python API.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from assembler_ros.core.config import ConfigError, load_config
 from assembler_ros.core.parameters import Param, Rule, Table, number
 from assembler_ros.nodes.common import run_node
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
-from assembler_ros.sim.simulator import SimConfig, Simulator
+from assembler_ros.sim.simulator import FAULT_NAMES, SimConfig, Simulator, StuckLeg, fault_named
 
 _LEG_INDICES = Rule(
     f"leg indices lie in 0..{NUM_LEGS - 1}", lambda v: all(0 <= k < NUM_LEGS for k in (v or []))
@@ -33,6 +35,11 @@ _PER_LEG = Rule(
     f"expected {NUM_LEGS} values or none",
     lambda v: not v or len(v) == NUM_LEGS,
     form="{name}: {text}",
+)
+_FAULT_NAME = Rule(
+    "one of " + ", ".join(repr(n) for n in FAULT_NAMES) + " ('' and 'none': no fault)",
+    lambda v: v in FAULT_NAMES,
+    form="{name}: unknown fault {value!r}, expected {text}",
 )
 
 #: The node's parameters: SimConfig's fields and the bus, fixed at start (read_only); the
@@ -128,6 +135,41 @@ PARAMETERS = Table(
         _LEG_INDICES,
     ),
     Param(
+        "stuck_fault",
+        "string",
+        "",
+        "-",
+        "the fault the stuck_legs report while stuck ('': none, they do not notice)",
+        _FAULT_NAME,
+    ),
+    Param(
+        "stick_at_legs",
+        "int[]",
+        None,
+        "-",
+        "actuators that stick at stick_at_time s of sim time (since the start)",
+        _LEG_INDICES,
+        read_only=True,
+    ),
+    Param(
+        "stick_at_time",
+        "double",
+        0.0,
+        "s",
+        "sim time (s since the start) at which the stick_at_legs stick",
+        number("must be a finite number >= 0", low=0, form="{name} {text}, got {value!r}"),
+        read_only=True,
+    ),
+    Param(
+        "stick_at_fault",
+        "string",
+        "",
+        "-",
+        "the fault the stick_at_legs report once stuck ('': none)",
+        _FAULT_NAME,
+        read_only=True,
+    ),
+    Param(
         "spiked_legs",
         "int[]",
         None,
@@ -154,6 +196,7 @@ class SimNode(ParameterNode):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("assembler_sim", **node_kwargs)
         self.sim: Simulator | None = None
+        self._stuck: set[int] = set()  # the legs stuck_legs stuck
         self.add_on_set_parameters_callback(self._on_set)
         v = self.declare_table(PARAMETERS)
         assembler = load_config(v["assembler_config"] or None)
@@ -165,6 +208,10 @@ class SimNode(ParameterNode):
             v["heartbeat_timeout"],
             np.array(v["initial_lengths"]) if v["initial_lengths"] else None,
             v["seed"],
+            stuck_schedule=tuple(
+                StuckLeg(k, v["stick_at_time"], fault_named(v["stick_at_fault"]))
+                for k in sorted(set(v["stick_at_legs"] or []))
+            ),
         )
         self.sim = Simulator.open(v["interface"], v["channel"], assembler, config).start()
         self._apply({n: v[n] for n in _FAULTS})
@@ -194,12 +241,18 @@ class SimNode(ParameterNode):
         for name, inject in (
             ("silenced_feedback", sim.silence_feedback),
             ("silenced_load_cells", sim.silence_load_cells),
-            ("stuck_legs", sim.stick),
         ):
             if name in faults:
                 legs = set(faults[name] or [])
                 inject([k for k in everyone if k not in legs], False)
                 inject(sorted(legs), True)
+        if "stuck_legs" in faults or "stuck_fault" in faults:
+            # only the legs this parameter stuck are freed: a scheduled jam stays
+            stuck = set(faults.get("stuck_legs", self.parameter_value("stuck_legs")) or [])
+            fault = fault_named(faults.get("stuck_fault", self.parameter_value("stuck_fault")))
+            sim.stick(sorted(self._stuck - stuck), False)
+            sim.stick(sorted(stuck), True, fault)
+            self._stuck = stuck
         if "spiked_legs" in faults or "spike_force" in faults:
             spiked = faults.get("spiked_legs", self.parameter_value("spiked_legs")) or []
             force = faults.get("spike_force", self.parameter_value("spike_force"))

@@ -5,6 +5,9 @@ Each actuator tracks its setpoint under velocity and acceleration limits, time-o
 describes: ENABLE (which also resets a fault) -> ENABLED; DISABLE -> DISABLED (the
 self-locking actuator stops and holds at once); QUICK_STOP or a lost heartbeat -> braking
 at the acceleration limit, then holding; a setpoint outside the stroke -> FAULT (hold).
+A jammed (stuck) actuator holds its length whatever it is told; one stuck with a fault
+reports FAULT with that code, also after an ENABLE, for as long as it is stuck (freed, it
+keeps the fault until the next ENABLE, as any device fault).
 Arrays are (24,) in flat leg order, SI units.
 """
 
@@ -49,7 +52,8 @@ class ActuatorBank:
 
     Attributes (all (24,)): positions m, velocities m/s, targets m (the setpoints being
     tracked), states ActuatorState values, faults Fault values, stuck bool (a jammed
-    actuator: it does not move, whatever it is told, and does not notice).
+    actuator: it does not move, whatever it is told), stuck_faults Fault values (what a stuck
+    actuator reports: Fault.NONE, it does not notice).
     """
 
     def __init__(self, limits: ActuatorLimits, positions: np.ndarray):
@@ -63,6 +67,7 @@ class ActuatorBank:
         self.states = np.full(NUM_LEGS, int(ActuatorState.DISABLED))
         self.faults = np.full(NUM_LEGS, int(Fault.NONE))
         self.stuck = np.zeros(NUM_LEGS, dtype=bool)
+        self.stuck_faults = np.full(NUM_LEGS, int(Fault.NONE))
 
     def command(self, command: Command) -> None:
         """A HostCommand, applied to every actuator."""
@@ -70,6 +75,9 @@ class ActuatorBank:
             self.states[:] = ActuatorState.ENABLED
             self.faults[:] = Fault.NONE
             self.targets = self.positions.copy()  # hold where it stands until a setpoint arrives
+            jammed = self.stuck & (self.stuck_faults != Fault.NONE)  # still jammed: still faulty
+            self.states[jammed] = ActuatorState.FAULT
+            self.faults[jammed] = self.stuck_faults[jammed]
         elif command is Command.DISABLE:
             self.states[:] = ActuatorState.DISABLED
             self.faults[:] = Fault.NONE
@@ -86,6 +94,19 @@ class ActuatorBank:
         t[enabled & inside] = targets[enabled & inside]
         self.targets[legs] = t
         self.fault(np.arange(NUM_LEGS)[legs][enabled & ~inside], Fault.SETPOINT_RANGE)
+
+    def stick(self, legs, stuck: bool = True, fault: Fault | None = None) -> None:
+        """Jam (``stuck``) or free actuators ``legs`` (indices): they stop dead. A jam with a
+        ``fault`` reports FAULT with it (an enabled or faulted actuator; a disabled one does
+        not notice until it is enabled); freeing leaves a reported fault latched."""
+        idx = np.arange(NUM_LEGS)[legs if isinstance(legs, slice) else list(legs)]
+        self.stuck[idx] = stuck
+        self.velocities[idx] = 0.0
+        code = Fault.NONE if not stuck or fault is None else Fault(fault)
+        self.stuck_faults[idx] = code
+        if code is not Fault.NONE:
+            awake = idx[self.states[idx] != ActuatorState.DISABLED]
+            self.fault(awake, code)
 
     def fault(self, legs, fault: Fault) -> None:
         """Latch a fault on ``legs`` (indices): they stop and hold until ENABLE."""

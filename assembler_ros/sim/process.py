@@ -53,6 +53,8 @@ FORWARDED = frozenset(
         "states",
         "true_forces",
         "stats",
+        "sim_time",
+        "stuck",
         "silence_feedback",
         "silence_load_cells",
         "stick",
@@ -131,6 +133,14 @@ class SimProcess:
     def stats(self) -> SimStats:
         return self._call("stats")
 
+    def sim_time(self) -> float:
+        """s since the simulator started (the clock of ``SimConfig.stuck_schedule``)."""
+        return self._call("sim_time")
+
+    def stuck(self):
+        """((24,) bool stuck, (24,) Fault values a stuck actuator reports)."""
+        return self._call("stuck")
+
     # -- fault injection (Simulator's docstrings say what each does) --
 
     def silence_feedback(self, legs, silenced: bool = True) -> None:
@@ -139,8 +149,8 @@ class SimProcess:
     def silence_load_cells(self, legs, silenced: bool = True) -> None:
         self._call("silence_load_cells", list(legs), silenced)
 
-    def stick(self, legs, stuck: bool = True) -> None:
-        self._call("stick", list(legs), stuck)
+    def stick(self, legs, stuck: bool = True, fault: Fault | None = None) -> None:
+        self._call("stick", list(legs), stuck, None if fault is None else Fault(fault))
 
     def spike_load_cell(self, legs, force: float) -> None:
         self._call("spike_load_cell", list(legs), force)

@@ -7,9 +7,11 @@ and at once on any change. Without a heartbeat for ``heartbeat_timeout`` the ena
 actuators quick-stop, as real ones do when the host dies.
 
 Fault injection (thread-safe methods, also reachable as node parameters in
-``nodes.sim``): silence a leg's feedback or load-cell frame, stick an actuator, spike a
-load cell, latch an actuator fault, drop frames at a rate (both directions), and inject a
-controller error frame such as bus-off.
+``nodes.sim``): silence a leg's feedback or load-cell frame, stick an actuator (holding its
+length, optionally reporting FAULT) on command or at a given sim time (``SimConfig.
+stuck_schedule``; sim time is s since :meth:`Simulator.start`), spike a load cell, latch an
+actuator fault, drop frames at a rate (both directions), and inject a controller error
+frame such as bus-off.
 """
 
 from __future__ import annotations
@@ -44,6 +46,45 @@ IDLE_WAKE = 0.02  # s, longest sleep of the device thread with nothing to do
 CLOSE_TIMEOUT = 2.0  # s for the device thread to finish its step and exit
 
 
+#: The fault a jam may report, by its name in parameters and docs ("" and "none": no fault).
+FAULT_NAMES: dict[str, Fault | None] = {"": None, "none": None} | {
+    f.name.lower(): f for f in Fault if f is not Fault.NONE
+}
+
+
+def fault_named(name: str) -> Fault | None:
+    """The Fault of a FAULT_NAMES name (None: no fault); ValueError naming the choices."""
+    try:
+        return FAULT_NAMES[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown fault {name!r}: expected one of {', '.join(repr(n) for n in FAULT_NAMES)}"
+        ) from None
+
+
+@dataclasses.dataclass(frozen=True)
+class StuckLeg:
+    """A scheduled jam: flat leg index ``leg`` (0..23) sticks ``at`` s of sim time (since
+    :meth:`Simulator.start`), reporting FAULT with ``fault`` (None: no fault, it does not
+    notice)."""
+
+    leg: int
+    at: float
+    fault: Fault | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.leg, bool) or not isinstance(self.leg, (int, np.integer)):
+            raise ValueError(
+                f"stuck leg: expected a leg index 0..{NUM_LEGS - 1}, got {self.leg!r}"
+            )
+        if not 0 <= self.leg < NUM_LEGS:
+            raise ValueError(f"stuck leg {self.leg} is not a leg index 0..{NUM_LEGS - 1}")
+        if not (is_finite_number(self.at) and self.at >= 0):
+            raise ValueError(f"stuck leg {self.leg}: at must be finite and >= 0 s, got {self.at}")
+        if self.fault is not None:
+            Fault(self.fault)  # ValueError for an unknown code
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class SimConfig:
     """Simulator settings (SI).
@@ -54,6 +95,7 @@ class SimConfig:
     pose. seed: the noise and drop generator's seed. thread_priority: SCHED_FIFO priority
     of the device thread (0 = normal scheduling): hardware answers on time, and in one
     process with the driver a preempted device thread would hold the GIL for both.
+    stuck_schedule: scheduled jams (:class:`StuckLeg`), applied in time order.
     """
 
     velocity_max: float = 0.03
@@ -64,8 +106,11 @@ class SimConfig:
     initial_lengths: np.ndarray | None = None
     seed: int = 0
     thread_priority: int = 40
+    stuck_schedule: tuple[StuckLeg, ...] = ()
 
     def __post_init__(self) -> None:
+        if not all(isinstance(s, StuckLeg) for s in self.stuck_schedule):
+            raise ValueError("stuck_schedule: expected StuckLeg entries")
         if not (is_finite_number(self.heartbeat_timeout) and self.heartbeat_timeout > 0):
             raise ValueError(
                 f"heartbeat_timeout must be finite and > 0, got {self.heartbeat_timeout}"
@@ -146,6 +191,8 @@ class Simulator:
         self._last_heartbeat = now
         self._next_status = now
         self._sent_status: tuple | None = None
+        self._started: float | None = None  # monotonic s of start(): sim time 0
+        self._schedule = sorted(config.stuck_schedule, key=lambda s: s.at)
 
     @classmethod
     def open(
@@ -169,6 +216,7 @@ class Simulator:
     def start(self) -> "Simulator":
         if self._thread is not None:
             raise RuntimeError("simulator already started")
+        self._started = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="assembler-sim", daemon=True)
         self._thread.start()
         return self
@@ -212,6 +260,15 @@ class Simulator:
         with self._lock:
             return self._cells.true_forces(np.round(self._bank.positions, 6))
 
+    def sim_time(self) -> float:
+        """s since :meth:`start` (0 before it): the clock of ``SimConfig.stuck_schedule``."""
+        return 0.0 if self._started is None else time.monotonic() - self._started
+
+    def stuck(self) -> tuple[np.ndarray, np.ndarray]:
+        """((24,) bool stuck, (24,) Fault values a stuck actuator reports, Fault.NONE none)."""
+        with self._lock:
+            return self._bank.stuck.copy(), self._bank.stuck_faults.copy()
+
     def stats(self) -> SimStats:
         with self._lock:
             return SimStats(**self._counts, last_error=self._last_error)
@@ -230,13 +287,14 @@ class Simulator:
         with self._lock:
             self._silent_cells[list(legs)] = silenced
 
-    def stick(self, legs, stuck: bool = True) -> None:
-        """Jam (or free) actuators: they stop dead and report no fault."""
+    def stick(self, legs, stuck: bool = True, fault: Fault | None = None) -> None:
+        """Jam (or free) actuators: they stop dead and hold their length, whatever they are
+        told. With a ``fault`` a jammed one reports FAULT with that code (also after ENABLE,
+        while jammed; freed, the fault stays latched until ENABLE); without, it reports none."""
+        fault = None if fault is None else Fault(fault)
         with self._lock:
             self._advance(time.monotonic())
-            idx = list(legs)
-            self._bank.stuck[idx] = stuck
-            self._bank.velocities[idx] = 0.0
+            self._bank.stick(list(legs), stuck, fault)
 
     def spike_load_cell(self, legs, force: float) -> None:
         """Add ``force`` N to the readings of ``legs`` until spiked again with 0."""
@@ -288,6 +346,7 @@ class Simulator:
             with self._lock:
                 now = time.monotonic()
                 self._advance(now)
+                self._jam_due(now)
                 if msg is not None:
                     self._handle(msg, now)
                 # judged when nothing is queued: a device thread that ran late must not take
@@ -296,6 +355,13 @@ class Simulator:
                 if msg is None and now - self._last_heartbeat > self.config.heartbeat_timeout:
                     self._bank.heartbeat_lost()
                 self._send_status(now)
+
+    def _jam_due(self, now: float) -> None:
+        """Apply the scheduled jams due by ``now`` (the actuators integrated up to it)."""
+        assert self._started is not None  # the device thread runs after start()
+        while self._schedule and now - self._started >= self._schedule[0].at:
+            s = self._schedule.pop(0)
+            self._bank.stick([s.leg], True, s.fault)
 
     def _advance(self, now: float) -> None:
         self._bank.advance(now - self._t)

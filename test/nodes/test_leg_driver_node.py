@@ -451,6 +451,78 @@ def test_no_automatic_re_enable_after_the_fault_clears(stack, wait_until):
     assert s.call("execute").success
 
 
+LATCHED = rclpy.qos.QoSProfile(depth=1, durability=rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL)
+LOCKS = "leg_driver: locked legs"
+
+
+def lock_request(names, positions=()):
+    return JointState(name=list(names), position=[float(p) for p in positions])
+
+
+def test_legs_are_locked_by_topic_bad_requests_are_refused_and_a_locked_leg_is_kept(
+    stack, wait_until
+):
+    s = stack()
+    locked: list[JointState] = []
+    s.client.create_subscription(JointState, "/leg_driver/locked_legs", locked.append, LATCHED)
+    wait_until(lambda: locked, 3.0, "the latched set of locked legs")
+    assert list(locked[-1].name) == [] and list(locked[-1].position) == []
+    requests = s.client.create_publisher(JointState, "/leg_driver/lock_request", 10)
+    wait_until(lambda: requests.get_subscription_count() > 0, 5.0, "the lock subscription")
+    for names, positions, reason in [
+        (["sp1_leg9"], [], "lock request refused: unknown joint 'sp1_leg9'"),
+        (["sp1_leg3", "sp1_leg3"], [], "joint 'sp1_leg3' appears twice in the lock request"),
+        (["sp1_leg3"], [0.6], "lock of sp1_leg3 0.600000 m is outside the stroke [0.38044, "),
+        (["sp1_leg3", "sp1_leg4"], [0.48], "position has 1 values for 2 names"),
+    ]:
+        requests.publish(lock_request(names, positions))
+        d = s.wait_diag(lambda d, r=reason: r in d.message, reason, name=LOCKS)
+        assert d.level == b"\x01" and s.value(d, "last request").startswith("lock request refused")
+    assert s.node.driver.running and len(locked) == 1  # nothing changed
+
+    s.enable()
+    requests.publish(lock_request(["sp1_leg3"], [float("nan")]))
+    msg = wait_until(
+        lambda: list(locked[-1].name) == ["sp1_leg3"] and locked[-1], 3.0, "sp1_leg3 locked"
+    )
+    held = msg.position[0]
+    here = s.measured()
+    assert held == pytest.approx(here[9], abs=1e-6)
+    d = s.wait_diag(lambda d: d.message.startswith("degraded: 1 locked"), "degraded", name=LOCKS)
+    assert d.level == b"\x01" and s.value(d, "sp1_leg3") == f"{held:.6f}"
+    assert d.message == f"degraded: 1 locked: sp1_leg3 at {held:.6f} m"
+    late: list[JointState] = []  # a late subscriber gets the set (latched)
+    s.client.create_subscription(JointState, "/leg_driver/locked_legs", late.append, LATCHED)
+    wait_until(lambda: late and list(late[-1].name) == ["sp1_leg3"], 3.0, "the latched set")
+
+    # a trajectory that moves the locked leg is rejected, naming it
+    s.send([(0.0, here), (0.5, here + 0.003)])
+    d = s.wait_diag(
+        lambda d: "the locked leg sp1_leg3" in d.message,
+        "the rejection",
+        name="leg_driver: trajectory",
+    )
+    assert d.message.startswith("trajectory rejected: point 1: the locked leg sp1_leg3 is at")
+    # one that keeps it at its held length runs
+    start, goal = here.copy(), here + 0.003
+    start[9] = goal[9] = held
+    seen = len(s.status)
+    s.send([(0.0, start), (0.5, goal)])
+    wait_until(
+        lambda: len(s.status) > seen and s.goal_state() == GoalStatus.STATUS_ACCEPTED,
+        3.0,
+        "accepted",
+    )
+    assert s.call("execute").success
+    wait_until(lambda: s.goal_state() == GoalStatus.STATUS_SUCCEEDED, 3.0, "SUCCEEDED")
+
+    # an empty request unlocks every leg (it reports ENABLED and tracks)
+    requests.publish(lock_request([]))
+    wait_until(lambda: list(locked[-1].name) == [], 3.0, "unlocked")
+    d = s.wait_diag(lambda d: d.message == "none locked", "none locked", name=LOCKS)
+    assert d.level == b"\x00"
+
+
 def test_stop_service_brakes_and_holds_the_measured_position(stack, wait_until):
     s = stack(process=False)  # assert_holding reads the simulator's bank
     s.start_moving(0.02, fraction=0.9, after=0.3)

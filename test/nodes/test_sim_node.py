@@ -66,10 +66,40 @@ def test_settings_and_faults_from_parameters(sim_node):
     assert not np.any(sim._silent_feedback)
 
 
+def test_a_stuck_leg_with_a_fault_on_command_and_at_a_sim_time(sim_node, wait_until):
+    from assembler_ros.can.protocol import ActuatorState, Command, Fault
+
+    node = sim_node(stick_at_legs=[9], stick_at_time=0.3, stick_at_fault="overcurrent")
+    sim = node.sim
+    (entry,) = sim.config.stuck_schedule
+    assert (entry.leg, entry.at, entry.fault) == (9, 0.3, Fault.OVERCURRENT)
+    with sim._lock:
+        sim._bank.command(Command.ENABLE)  # as the driver's enable would
+    wait_until(lambda: sim.stuck()[0][9], 2.0, "the scheduled jam")
+    assert sim.states()[0][9] == ActuatorState.FAULT and sim.sim_time() >= 0.3
+    # on command: stuck_legs with stuck_fault
+    result = node.set_parameters(
+        [Parameter("stuck_legs", value=[4]), Parameter("stuck_fault", value="internal")]
+    )
+    assert all(r.successful for r in result)
+    stuck, faults = sim.stuck()
+    assert np.flatnonzero(stuck).tolist() == [4, 9]  # the scheduled jam stays
+    assert faults[4] == Fault.INTERNAL and sim.states()[1][4] == Fault.INTERNAL
+    assert node.set_parameters([Parameter("stuck_fault", value="")])[0].successful
+    assert sim.stuck()[1][4] == Fault.NONE  # still stuck, no longer reporting a new fault
+    assert node.set_parameters([Parameter("stuck_legs", Parameter.Type.INTEGER_ARRAY, [])])[
+        0
+    ].successful
+    assert np.flatnonzero(sim.stuck()[0]).tolist() == [9]
+
+
 @pytest.mark.parametrize(
     "name, value, reason",
     [
         ("stuck_legs", [24], r"stuck_legs: leg indices lie in 0..23, got \[24\]"),
+        ("stuck_fault", "jam", r"stuck_fault: unknown fault 'jam', expected one of '', 'none'"),
+        ("stick_at_time", 5.0, "stick_at_time: fixed at start"),
+        ("stick_at_legs", [3], "stick_at_legs: fixed at start"),
         ("drop_rate", 1.5, r"drop_rate must lie in \[0, 1\]"),
         ("velocity_max", 0.1, "velocity_max: fixed at start"),
         ("force_offsets", [1.0] * 24, "force_offsets: fixed at start"),  # read once, at start
@@ -108,6 +138,19 @@ def test_the_script_runs_and_stops_on_sigint():
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0
+
+
+@pytest.mark.parametrize(
+    "params, reason",
+    [
+        (dict(stick_at_legs=[30]), "stick_at_legs: leg indices lie in 0..23"),
+        (dict(stick_at_time=-1.0), "stick_at_time must be a finite number >= 0"),
+        (dict(stick_at_fault="stuck"), "stick_at_fault: unknown fault 'stuck'"),
+    ],
+)
+def test_a_bad_scheduled_jam_at_start_is_a_clear_error(sim_node, params, reason):
+    with pytest.raises(InvalidParameterValueException, match=re.escape(reason)):
+        sim_node(**params)
 
 
 def test_a_wrong_length_leg_list_at_start_is_a_clear_error(sim_node):

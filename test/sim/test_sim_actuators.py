@@ -87,6 +87,40 @@ def test_stuck_actuator_does_not_move_and_reports_nothing():
     assert bank.positions[3] == pytest.approx(0.50)
 
 
+def test_a_leg_stuck_with_a_fault_reports_it_through_enable_until_freed():
+    bank = enabled_bank()
+    bank.set_targets(ALL, np.full(24, 0.50))
+    run(bank, 0.3)
+    here = bank.positions[2]
+    bank.stick([2], fault=Fault.OVERCURRENT)
+    assert bank.states[2] == ActuatorState.FAULT and bank.faults[2] == Fault.OVERCURRENT
+    assert bank.velocities[2] == 0.0
+    run(bank, 1.0)
+    assert bank.positions[2] == here and bank.positions[3] == pytest.approx(0.50)
+    bank.command(Command.ENABLE)  # still jammed: still faulty
+    assert bank.states[2] == ActuatorState.FAULT and bank.faults[2] == Fault.OVERCURRENT
+    assert np.all(np.delete(bank.states, 2) == ActuatorState.ENABLED)
+    bank.set_targets(ALL, np.full(24, 0.49))
+    run(bank, 0.5)
+    assert bank.positions[2] == here
+    bank.stick([2], False)  # freed: the fault stays latched until an enable
+    assert bank.states[2] == ActuatorState.FAULT and bank.stuck_faults[2] == Fault.NONE
+    bank.command(Command.ENABLE)
+    assert bank.states[2] == ActuatorState.ENABLED and bank.faults[2] == Fault.NONE
+    bank.set_targets(ALL, np.full(24, 0.49))
+    run(bank, 1.0)
+    assert bank.positions[2] == pytest.approx(0.49)
+
+
+def test_a_disabled_leg_stuck_with_a_fault_reports_it_once_enabled():
+    bank = ActuatorBank(LIMITS, np.full(24, 0.48))
+    bank.stick(slice(0, 3), fault=Fault.INTERNAL)
+    assert np.all(bank.states == ActuatorState.DISABLED) and np.all(bank.stuck[:3])
+    bank.command(Command.ENABLE)
+    assert np.all(bank.states[:3] == ActuatorState.FAULT)
+    assert np.all(bank.faults[:3] == Fault.INTERNAL) and bank.states[3] == ActuatorState.ENABLED
+
+
 def test_disable_stops_at_once_and_end_stops_hold():
     bank = enabled_bank(start=0.579)
     bank.velocities[:] = 0.03  # moving outward when the host disables

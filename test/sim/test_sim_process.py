@@ -12,6 +12,9 @@ import numpy as np
 import pytest
 from test_simulator import answer
 from test_simulator import (
+    test_a_stuck_leg_with_a_fault_reports_it_over_can as check_stuck_with_fault,
+)
+from test_simulator import (
     test_fault_injection_silence_spike_fault_error_frame as check_fault_injection,
 )
 from test_simulator import test_stuck_actuator_and_drop_rate as check_stuck_and_drops
@@ -75,6 +78,11 @@ def test_the_proxy_injects_faults_as_the_simulator_does(rig):
 
 def test_a_stuck_actuator_and_drops_through_the_proxy(rig, config):
     check_stuck_and_drops(rig, config)
+
+
+def test_a_stuck_leg_with_a_fault_and_the_sim_time_through_the_proxy(rig, config):
+    check_stuck_with_fault(rig, config)
+    assert 0.0 < rig[0].sim_time() < 60.0
 
 
 def test_a_leg_driver_on_the_ipc_bus_enables_and_runs_a_trajectory(

@@ -1,5 +1,6 @@
 """The simulator on a virtual bus, driven by a bare host bus (assembler_ros.sim.simulator)."""
 
+import re
 import uuid
 
 import can
@@ -8,7 +9,13 @@ import pytest
 
 from assembler_ros.can import protocol as P
 from assembler_ros.can.protocol import ActuatorState, Command, Fault, load_protocol
-from assembler_ros.sim.simulator import SimConfig, Simulator, rest_lengths
+from assembler_ros.sim.simulator import (
+    SimConfig,
+    Simulator,
+    StuckLeg,
+    fault_named,
+    rest_lengths,
+)
 
 PROTO = load_protocol()
 
@@ -149,6 +156,78 @@ def test_stuck_actuator_and_drop_rate(rig, config):
     assert 0.35 < dropped / (dropped + handled) < 0.65
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         sim.set_drop_rate(1.5)
+
+
+def test_a_stuck_leg_with_a_fault_reports_it_over_can(rig, config):
+    sim, host = rig
+    target = rest_lengths(config) + 0.001
+    enable_and_stream(host, target, 5)
+    sim.stick([9], fault=Fault.OVERCURRENT)
+    here = sim.positions()[9]
+    enable_and_stream(host, target, 20)  # an enable does not clear a jam's fault
+    status = [f for f in collect(host, 0.15) if isinstance(f, P.StatusFrame)]
+    group = next(f for f in status if f.group == 1)  # legs 8..15
+    assert group.states[1] == ActuatorState.FAULT and group.faults[1] == Fault.OVERCURRENT
+    assert sim.positions()[9] == here and sim.positions()[8] == pytest.approx(target[8])
+    stuck, faults = sim.stuck()
+    assert np.flatnonzero(stuck).tolist() == [9] and faults[9] == Fault.OVERCURRENT
+
+
+def test_a_leg_sticks_at_the_scheduled_sim_time(config):
+
+    channel = f"sim-{uuid.uuid4().hex[:8]}"
+    host = can.Bus(interface="virtual", channel=channel)
+    settings = SimConfig(
+        force_noise_std=0.0,
+        heartbeat_timeout=0.2,
+        stuck_schedule=(StuckLeg(9, 0.4, Fault.OVERCURRENT), StuckLeg(3, 0.2)),
+    )
+    sim = Simulator.open("virtual", channel, config, settings)
+    try:
+        assert sim.sim_time() == 0.0  # not started
+        sim.start()
+        target = rest_lengths(config) + 0.002
+        enable_and_stream(host, target, 5)
+        assert not np.any(sim.stuck()[0]) and sim.sim_time() < 0.2
+        while sim.sim_time() < 0.6:
+            enable_and_stream(host, target, 1)
+        stuck, faults = sim.stuck()
+        assert np.flatnonzero(stuck).tolist() == [3, 9]
+        assert faults[3] == Fault.NONE and faults[9] == Fault.OVERCURRENT
+        states, codes = sim.states()
+        assert states[9] == ActuatorState.FAULT and codes[9] == Fault.OVERCURRENT
+        assert states[3] == ActuatorState.ENABLED  # stuck without a fault: it does not notice
+        held = sim.positions()[[3, 9]]
+        enable_and_stream(host, target + 0.003, 30)  # the others follow, the stuck ones hold
+        assert np.array_equal(sim.positions()[[3, 9]], held)
+        assert sim.positions()[0] == pytest.approx(target[0] + 0.003)
+    finally:
+        sim.close()
+        host.shutdown()
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        (dict(leg=24, at=1.0), "stuck leg 24 is not a leg index 0..23"),
+        (dict(leg=True, at=1.0), "expected a leg index 0..23, got True"),
+        (dict(leg=3, at=-1.0), "stuck leg 3: at must be finite and >= 0 s, got -1.0"),
+        (dict(leg=3, at=float("nan")), "at must be finite"),
+        (dict(leg=3, at=1.0, fault=99), "99 is not a valid Fault"),
+    ],
+)
+def test_a_bad_schedule_is_refused(entry, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        StuckLeg(**entry)
+    with pytest.raises(ValueError, match="stuck_schedule: expected StuckLeg entries"):
+        SimConfig(stuck_schedule=((3, 1.0),))
+
+
+def test_faults_by_name():
+    assert fault_named("overcurrent") is Fault.OVERCURRENT
+    assert fault_named("") is None and fault_named("none") is None
+    with pytest.raises(ValueError, match="unknown fault 'jam': expected one of '', 'none', "):
+        fault_named("jam")
 
 
 def test_malformed_frames_are_counted_not_fatal(rig):
