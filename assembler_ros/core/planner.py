@@ -206,7 +206,7 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
     interpolators: tuple[Callable[..., Interpolation], ...]
     if method is Method.NAIVE:
         planned_poses, interpolators, join = [T_start, T_goal], (interpolate_legs,), None
-        checked = None
+        checked, note = None, ""
     else:
         tr = trust_region_path(
             config, T_start, T_goal, settings.trust, settings.spacing, settings.locks
@@ -226,6 +226,8 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
             )
         planned_poses, interpolators = tr.poses, trust_interpolators(settings.locks)
         checked = tr if tr.segments is not None else None
+        # the bound kept but no path within it: say so beside the path returned
+        note = f"; {tr.reason}" if checked is None and settings.trust.path_force_tol else ""
         # iterates no interpolation joins validly get a half step between them
         f_ends = max(evaluate(config, T_start).max_force, evaluate(config, T_goal).max_force)
         join = functools.partial(
@@ -285,8 +287,10 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
         )
     lengths = path.leg_lengths.reshape(len(path.reports), -1)
     timing = time_parameterise(lengths, config.velocity_max, config.acceleration_max)
-    reason = f"{len(path.reports)} waypoints, {fallbacks} placed by N1" + (
-        f", {bridges} bridging steps" if bridges else ""
+    reason = (
+        f"{len(path.reports)} waypoints, {fallbacks} placed by N1"
+        + (f", {bridges} bridging steps" if bridges else "")
+        + note
     )
     return PlanResult(
         PlanStatus.OK,

@@ -370,7 +370,8 @@ def algorithm1(
     the checked dense segments between the poses: empty when no bound is kept).
 
     With ``settings.path_force_tol``, every step's max |force| is held (a hard bound)
-    ``step_headroom`` below the endpoints' max f_ends, and the step is accepted only when
+    ``step_headroom`` below the endpoints' max f_ends (at f_ends while the path is above
+    that, as it leaves an endpoint at f_ends), and the step is accepted only when
     its dense segment stays valid and within f_ends + ``path_force_tol``; else it is
     retried with half the trust region, down to ``MIN_STEP_SCALE`` (where a failure counts
     as a stagnation). The trust region grows back by 2 with each accepted step."""
@@ -380,7 +381,7 @@ def algorithm1(
     tol = settings.path_force_tol
     bound = None if tol is None else _Bound(config, f_ends + tol, spacing, locks)
     # |force| <= 0 is as out of reach as a negative bound, and keeps the NLP well posed
-    cap = None if tol is None else max(0.0, f_ends - settings.step_headroom)
+    low = max(0.0, f_ends - settings.step_headroom)
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
     lam_avg = settings.lambda_avg
     poses = [T_start]
@@ -390,6 +391,14 @@ def algorithm1(
     prev_ends = 0.0  # tau_ends of the last accepted pose
     n_stag = solved = 0
     scale = 1.0  # of the trust region, below 1 after a step's segment broke the bound
+
+    def cap(at: PoseReport) -> float | None:
+        """The step's bound: the headroom below f_ends, once the path is that low (from an
+        endpoint at f_ends no step may reach it: then f_ends itself)."""
+        if tol is None:
+            return None
+        return low if at.max_force <= low + AVG_CULPRIT_MARGIN else f_ends
+
     while n_stag < settings.max_stagnations and len(poses) <= settings.max_steps:
         init = poses[-1]
         dp, dr = plate_distance(init, T_goal)
@@ -405,7 +414,7 @@ def algorithm1(
                 settings, eps_pos=settings.eps_pos * scale, eps_rot=settings.eps_rot * scale
             )
         plates, tau_max, ok, found = model.step(
-            init, goal_rel, lam_force, lam_avg, f_ends, region, warm, cap, locks
+            init, goal_rel, lam_force, lam_avg, f_ends, region, warm, cap(last), locks
         )
         solved += 1
         if not ok:

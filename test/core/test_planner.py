@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from assembler_ros.cli import BENT_OVER_GOAL
-from assembler_ros.core import datasets
+from assembler_ros.core import datasets, trust_region
 from assembler_ros.core.kinematics import (
     VALIDITY_TOL,
     chain_leg_lengths,
@@ -408,3 +408,13 @@ def test_trust_plan_keeps_every_waypoint_within_the_endpoints_max(config, unjoin
         assert kinematic_violations(config, plates, T_goal if k == last else None) == []
         assert np.abs(leg_forces(config, plates)).max() <= ends + PATH_FORCE_TOL, k
     assert result.metrics.max_force_mid <= result.metrics.max_force_ends + PATH_FORCE_TOL
+
+
+def test_a_trust_plan_without_a_path_in_the_bound_says_so(config, monkeypatch):
+    """No dense segment ever within the bound (injected): the unbounded path comes back,
+    the plan's reason saying that no path within the bound was found."""
+    monkeypatch.setattr(trust_region._Bound, "segment", lambda self, start, T_to: None)
+    goal = np.array([0.05, 0.02, 1.98, 0.05, 0.02, 0.0])  # a short motion from the rest pose
+    result = plan(config, goal, REST_GOAL, PlanSettings(method="trust"))
+    assert result.status is PlanStatus.OK, result.reason
+    assert "no path within the endpoints' max force" in result.reason

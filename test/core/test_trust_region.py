@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from assembler_ros.core import trust_region
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.kinematics import chain_leg_lengths, kinematic_violations, sp_margins
 from assembler_ros.core.multistart import PoseRequest, solve
@@ -213,21 +214,29 @@ def test_fig9_dense_path_within_the_endpoints_max_plus_the_tolerance(config, fig
 
 
 def test_fig9_bounded_iterates_are_held_below_the_ends_by_the_headroom(config, fig9):
+    """No iterate above the endpoints' max; once one is the headroom below it, every later
+    one is too."""
     settings, T_start, T_goal, tr = fig9
     if settings.path_force_tol is None:
         return
     ends = max(max_force(config, T_start), max_force(config, T_goal))
+    low = ends - settings.step_headroom
+    below = False
     for k, plates in enumerate(tr.poses[1:-1], start=1):
-        assert max_force(config, plates) <= ends - settings.step_headroom + BEHAVED_TOL, k
+        f = max_force(config, plates)
+        assert f <= (low if below else ends) + BEHAVED_TOL, k
+        below = below or f <= low
+    assert below  # the Figure 9 motion does get down into the band
 
 
-def test_no_path_within_the_bound_falls_back_to_the_unbounded_path(config):
-    """A headroom no step can meet: the bounded run fails, and the paper's Algorithm 1
-    path is returned with the reason (its dense path unchecked: no segments)."""
+def test_no_path_within_the_bound_falls_back_to_the_unbounded_path(config, monkeypatch):
+    """No dense segment ever within the bound (injected): the bounded run fails, and the
+    paper's Algorithm 1 path is returned with the reason (unchecked: no segments)."""
     T_start = config.rest_plates()
     T_goal = compose(np.repeat(taa_to_transform(NEARBY_SP_POSE)[None], config.num_sps, 0))
     assert kinematic_violations(config, T_goal) == []
-    settings = TrustRegionSettings(step_headroom=1e4)
+    settings = TrustRegionSettings()
+    monkeypatch.setattr(trust_region._Bound, "segment", lambda self, start, T_to: None)
     tr = trust_region_path(config, T_start, T_goal, settings)
     assert tr.converged, tr.reason
     assert tr.reason.startswith(f"no path within the endpoints' max force + {PATH_FORCE_TOL:g} N")
