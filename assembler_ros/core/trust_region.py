@@ -372,14 +372,19 @@ def algorithm1(
     With ``settings.path_force_tol``, every step's max |force| is held (a hard bound)
     ``step_headroom`` below the endpoints' max f_ends (at f_ends while the path is above
     that, as it leaves an endpoint at f_ends), and the step is accepted only when
-    its dense segment stays valid and within f_ends + ``path_force_tol``; else it is
+    its dense segment stays valid and within f_ends + ``path_force_tol`` (and within f_max
+    where f_ends is); else it is
     retried with half the trust region, down to ``MIN_STEP_SCALE`` (where a failure counts
     as a stagnation). The trust region grows back by 2 with each accepted step."""
     model = step_model(config)
     goal_rel = decompose(T_goal)
     f_ends = max(_max_force(config, T_start), _max_force(config, T_goal))
     tol = settings.path_force_tol
-    bound = None if tol is None else _Bound(config, f_ends + tol, spacing, locks)
+    # the tolerance never takes a path over f_max between two ends under it (force-valid)
+    limit = f_ends + (tol or 0.0)
+    if f_ends <= config.force_max:
+        limit = min(limit, config.force_max)
+    bound = None if tol is None else _Bound(config, limit, spacing, locks)
     # |force| <= 0 is as out of reach as a negative bound, and keeps the NLP well posed
     low = max(0.0, f_ends - settings.step_headroom)
     eps_rot_f = frobenius_of_angle(settings.eps_rot)
