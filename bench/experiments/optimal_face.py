@@ -64,7 +64,14 @@ def one(goal: np.ndarray) -> dict:
     lbx, ubx = (np.array(b, dtype=float) for b in m.bounds(OptOptions()))
     ubx[-1] = opt.max_force / FORCE_SCALE * (1 + HOLD)
     for sign, name in ((1, "least"), (-1, "most")):
-        r = face_solver(sign)(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=m.gbounds(OptOptions())[0], ubg=m.gbounds(OptOptions())[1])
+        r = face_solver(sign)(
+            x0=x0,
+            p=p,
+            lbx=lbx,
+            ubx=ubx,
+            lbg=m.gbounds(OptOptions())[0],
+            ubg=m.gbounds(OptOptions())[1],
+        )
         rep = evaluate(CONFIG, unpack(np.array(r["x"]).ravel()), T_goal)
         row[f"{name}_ok"] = bool(rep.valid and rep.max_force <= opt.max_force * (1 + 10 * HOLD))
         row[f"{name}_mean"] = float(np.mean(np.abs(rep.leg_forces)))
