@@ -379,6 +379,9 @@ def cmd_rom(args: argparse.Namespace, config: AssemblerConfig) -> int:
         args.radius,
         args.alpha,
         tuple(sorted(set(args.payloads))),
+        leg_locks(  # a leg without a length keeps its rest length
+            config, lock_lengths(args.lock), chain_leg_lengths(config, config.rest_plates())
+        ),
     )
     try:
         settings.check()
@@ -431,6 +434,13 @@ def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
             Path(args.out),
             data_dir,
             command,
+        )
+    if args.bench == "locked-legs":
+        from assembler_ros.bench import locked_legs
+
+        where = batch.parse_scheduler(args.scheduler, args.workers)
+        return locked_legs.main(
+            config, Path(args.out), command, args.n, args.seed, where, data_dir
         )
     from assembler_ros.bench import trajectories
 
@@ -740,6 +750,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="KG",
         help="OPT again under each payload mass: the payload-capacity curve",
     )
+    _lock_option(r, "its rest length")
     r.add_argument(
         "--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)"
     )
@@ -770,6 +781,11 @@ def _parser() -> argparse.ArgumentParser:
             "same goals",
             "Uniform goals",
         ),
+        "locked-legs": (
+            "OPT with failed (locked) legs: one leg, two, a whole SP, against the unlocked "
+            "baseline, on Uniform and Extreme goals",
+            "goals per dataset",
+        ),
     }
     for name, (text, n_help) in benches.items():
         bp = bsub.add_parser(name, parents=[common], help=text)
@@ -779,7 +795,7 @@ def _parser() -> argparse.ArgumentParser:
         bp.add_argument(
             "--datasets", metavar="DIR", help="read <kind>.jsonl from DIR instead of generating"
         )
-        bp.add_argument("--out", metavar="DIR", default=f"bench/results/{name}")
+        bp.add_argument("--out", metavar="DIR", default=f"bench/results/{name.replace('-', '_')}")
         bp.set_defaults(run=cmd_bench)
         if name == "poses":
             bp.add_argument(

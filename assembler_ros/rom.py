@@ -32,7 +32,9 @@ from assembler_ros.core.checks import finite_array, is_finite_number
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.evaluation import evaluate
 from assembler_ros.core.fk import forward_kinematics
+from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.multistart import PoseRequest, solve
+from assembler_ros.core.opt import OptOptions
 from assembler_ros.core.sik import sik_init
 from assembler_ros.core.transforms import matrix_to_rotvec, rotvec_to_matrix, taa_to_transform
 
@@ -60,6 +62,7 @@ class RomSettings:
     radius: float | None = None
     alpha: float | None = None
     payloads: tuple[float, ...] = ()
+    locks: LegLocks = LegLocks()  # failed legs held at their lengths in every SIK and OPT pose
 
     def check(self) -> None:
         """Raise ValueError naming the option for a setting that makes no ROM."""
@@ -182,14 +185,20 @@ def payload_key(mass: float) -> str:
     return f"{mass:g}"
 
 
-def evaluate_goal(config: AssemblerConfig, item: tuple[np.ndarray, tuple[float, ...]]) -> dict:
-    """A batch task: (goal (6,), payloads kg) -> the row of msg_docs/rom.md without its
-    index, shell and position (the caller knows them)."""
-    goal, payloads = item
+def evaluate_goal(
+    config: AssemblerConfig, item: tuple[np.ndarray, tuple[float, ...], LegLocks]
+) -> dict:
+    """A batch task: (goal (6,), payloads kg, locked legs) -> the row of msg_docs/rom.md
+    without its index, shell and position (the caller knows them). With locks, SIK (which
+    cannot honour them) is valid only where its stack happens to keep them."""
+    goal, payloads, locks = item
     T_goal = taa_to_transform(goal)
     plates = sik_init(config, goal).T_base_plate
     sik = evaluate(config, plates, T_goal)
-    opt = solve(config, PoseRequest(goal))
+    if locks.broken(config.num_sps, sik.leg_lengths):
+        sik = dataclasses.replace(sik, valid=False, force_valid=False)
+    request = PoseRequest(goal, options=OptOptions(locks=locks))
+    opt = solve(config, request)
     row: dict[str, Any] = {
         "sik": {
             "valid": sik.valid,
@@ -204,11 +213,14 @@ def evaluate_goal(config: AssemblerConfig, item: tuple[np.ndarray, tuple[float, 
         },
         "opt_by_payload": {},
         "sik_by_payload": {},
+        "locked_legs": locks.names(config.num_sps),
     }
     for m in payloads:
         cfg = batch.worker_config(config.replace(payload_mass=m))
-        r = opt if m == config.payload_mass else solve(cfg, PoseRequest(goal))
+        r = opt if m == config.payload_mass else solve(cfg, request)
         s = evaluate(cfg, plates, T_goal)
+        if not sik.valid:
+            s = dataclasses.replace(s, force_valid=False)
         row["opt_by_payload"][payload_key(m)] = {
             "status": r.status.value,
             "force_valid": r.report.force_valid,
@@ -357,6 +369,7 @@ def summarise(
         "wall_time_s": wall_time,
         "payload_kg": config.payload_mass,
         "force_max_n": config.force_max,
+        "locked_legs": settings.locks.names(config.num_sps),
         "sampling": {
             "centre_m": list(settings.centre),
             "radii_m": [r for r, _ in shells(settings, radius)],
@@ -421,7 +434,9 @@ def format_summary(s: dict) -> str:
         "",
         f"Machine: {s['machine']}; wall time {s['wall_time_s']:.0f} s; "
         f"payload {s['payload_kg']:g} kg, "
-        f"f_max {s['force_max_n']:g} N.",
+        f"f_max {s['force_max_n']:g} N; locked legs: "
+        + (", ".join(f"{k} at {v:.4f} m" for k, v in s.get("locked_legs", {}).items()) or "none")
+        + ".",
         "",
         f"Sampling: {smp['goals']} goals = {smp['positions']} positions x "
         f"{smp['orientations']} orientations "
@@ -603,13 +618,22 @@ def main(
         with out:
             keys = {payload_key(m) for m in settings.payloads}
             for k, r in done.items():
-                if k >= len(goals) or set(r.get("opt_by_payload", {})) != keys:
+                if (
+                    k >= len(goals)
+                    or set(r.get("opt_by_payload", {})) != keys
+                    or r.get("locked_legs", {}) != settings.locks.names(config.num_sps)
+                ):
                     raise batch.BatchError(
-                        f"{path}: row {k} is from other ROM settings (goals or payloads); "
+                        f"{path}: row {k} is from other ROM settings (goals, payloads or "
+                        "locked legs); "
                         f"cannot resume"
                     )
                 batch.check_goal(r, goals[k].goal, str(path))
-            todo = [(g.index, (g.goal, settings.payloads)) for g in goals if g.index not in done]
+            todo = [
+                (g.index, (g.goal, settings.payloads, settings.locks))
+                for g in goals
+                if g.index not in done
+            ]
             print(
                 f"[rom] {len(goals)} goals ({len(done)} already in {path}) "
                 f"on {scheduler.describe()}",

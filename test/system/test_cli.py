@@ -161,6 +161,7 @@ BAD_INPUTS = {
         ["pose", "--goal", *REST_GOAL, "--formulation", "literal", "--lock", "sp1_leg3"],
         "--formulation reduced",
     ),
+    "rom lock outside the stroke": (["rom", "--lock", "sp0_leg0=0.1"], "outside the stroke"),
     "trajectory lock unknown leg": (
         ["trajectory", "--start", *REST_GOAL, "--goal", *REST_GOAL, "--lock", "leg3"],
         "leg3",

@@ -11,6 +11,8 @@ from scipy.spatial import ConvexHull
 from assembler_ros import rom
 from assembler_ros.cli import main
 from assembler_ros.core.fk import forward_kinematics
+from assembler_ros.core.kinematics import chain_leg_lengths
+from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.transforms import rotation_angle, rotvec_to_matrix
 
 TINY = ["--shells", "2", "--points", "8", "--orientations", "1", "--workers", "1"]  # 12 goals
@@ -93,7 +95,7 @@ def test_alpha_shape_volume_is_the_hull_for_a_large_radius_and_leaves_holes():
 
 def test_evaluate_goal_under_each_payload(config):
     rest_goal = np.array([0, 0, 4 * config.rest_pose[2], 0, 0, 0])
-    row = rom.evaluate_goal(config, (rest_goal, (0.0, config.payload_mass, 40.0)))
+    row = rom.evaluate_goal(config, (rest_goal, (0.0, config.payload_mass, 40.0), LegLocks()))
     assert row["sik"] == {
         "valid": True,
         "force_valid": True,
@@ -105,6 +107,22 @@ def test_evaluate_goal_under_each_payload(config):
     forces = [row["sik_by_payload"][k]["max_force"] for k in ("0", "5", "40")]
     assert forces == sorted(forces)  # a heavier payload loads the legs more
     assert set(row["opt_by_payload"]["40"]) == {"status", "force_valid", "max_force"}
+
+
+def test_evaluate_goal_with_a_locked_leg(config):
+    """Locked at its rest length, the rest goal's SIK stack (the rest stack) keeps the lock
+    and OPT holds it; locked elsewhere, SIK cannot, and only OPT's pose counts."""
+    rest_goal = np.array([0, 0, 4 * config.rest_pose[2], 0, 0, 0])
+    rest = chain_leg_lengths(config, config.rest_plates())
+    kept = LegLocks.of(config, {"sp1_leg3": float(rest[1, 3])})
+    row = rom.evaluate_goal(config, (rest_goal, (config.payload_mass,), kept))
+    assert row["sik"]["valid"] and row["opt"]["valid"]
+    assert row["locked_legs"] == {"sp1_leg3": pytest.approx(rest[1, 3])}
+    moved = LegLocks.of(config, {"sp1_leg3": float(rest[1, 3]) + 0.02})
+    row = rom.evaluate_goal(config, (rest_goal, (config.payload_mass, 40.0), moved))
+    assert not row["sik"]["valid"] and not row["sik"]["force_valid"]
+    assert not row["sik_by_payload"]["40"]["force_valid"]
+    assert row["opt"]["status"] in ("optimal", "valid_over_force_max") and row["opt"]["valid"]
 
 
 @pytest.mark.slow
