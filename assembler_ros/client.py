@@ -37,6 +37,8 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -57,6 +59,7 @@ ACCEPT_POLL = 0.02  # s between looks at /leg_driver/status for the new goal
 PLATES_TOPIC = "/state/plates"  # measured plate poses (state node)
 PLANNED_PLATES_TOPIC = "/planner/plates"  # latched plate poses of the last plan
 PLANNED_TRAJECTORY_TOPIC = "/planner/joint_trajectory"  # latched leg trajectory of the last plan
+LOCKED_LEGS_TOPIC = "/leg_driver/locked_legs"  # latched: the legs the driver holds locked
 
 
 class StackError(RuntimeError):
@@ -144,6 +147,10 @@ class StackClient:
         n.create_subscription(
             GoalStatusArray, "/leg_driver/status", self.driver_status, LATCHED_QOS
         )
+        self.locked_legs = _Latest()
+        n.create_subscription(JointState, LOCKED_LEGS_TOPIC, self.locked_legs, LATCHED_QOS)
+        self._lock_pub = n.create_publisher(JointState, "/leg_driver/lock_request", STATE_QOS)
+        self._driver_parameters = AsyncParameterClient(n, "leg_driver")
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATE_QOS)
         self._trajectory_pub = n.create_publisher(
             JointTrajectory, "/leg_driver/trajectory", STATE_QOS
@@ -270,6 +277,41 @@ class StackClient:
             "(is /leg_driver/trajectory subscribed?)"
         )
 
+    def lock_legs(
+        self, lengths: dict[str, float], timeout: float = ACCEPT_TIMEOUT
+    ) -> dict[str, float]:
+        """Ask the leg driver to hold exactly these legs locked (NaN: where each stands; {}:
+        unlock all) and wait for its answer: the set in force, joint name -> held length (m)."""
+        sent = time.monotonic()
+        self._lock_pub.publish(
+            JointState(name=list(lengths), position=[float(v) for v in lengths.values()])
+        )
+        report = self.diagnostic("leg_driver: locked legs")
+        deadline = sent + timeout
+        while time.monotonic() < deadline:
+            msg = self.locked_legs.msg
+            if self.locked_legs.stamp > sent and sorted(msg.name) == sorted(lengths):
+                return dict(zip(msg.name, msg.position))
+            if report.stamp > sent and "refused" in report.msg.message:
+                raise StackError(f"leg driver: {report.msg.message}")
+            time.sleep(ACCEPT_POLL)
+        raise StackError(f"leg driver did not answer the lock request within {timeout:g} s")
+
+    def set_driver_parameter(
+        self, name: str, value: Any, timeout: float = TRIGGER_TIMEOUT
+    ) -> None:
+        """Set one leg_driver parameter; StackError with the driver's reason if refused."""
+        if not self._driver_parameters.wait_for_services(timeout_sec=timeout):
+            raise StackError("leg_driver parameter services not available")
+        future = self._driver_parameters.set_parameters([Parameter(name, value=value)])
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise StackError(f"leg_driver: no answer to setting {name} within {timeout:g} s")
+        result = future.result().results[0]
+        if not result.successful:
+            raise StackError(f"leg_driver: {name}: {result.reason}")
+
     def _trigger(self, client, request, what: str, timeout: float) -> str:
         response = self._call(client, request, timeout)
         if not response.success:
@@ -316,8 +358,26 @@ ECHO = {
     "planner/plates": "planned_plates",
     "planner/joint_trajectory": "planned_trajectory",
     "leg_driver/status": "driver_status",
+    "leg_driver/locked_legs": "locked_legs",
 }
-LATCHED = ("planner/plates", "planner/joint_trajectory", "leg_driver/status")
+LATCHED = (
+    "planner/plates",
+    "planner/joint_trajectory",
+    "leg_driver/status",
+    "leg_driver/locked_legs",
+)
+
+
+def _lock_lengths(items: list[str]) -> dict[str, float]:
+    """NAME[=LENGTH] arguments: name -> length (m), NaN where none is given."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name] = float(value) if sep else math.nan
+        except ValueError:
+            raise StackError(f"lock {item}: the length must be a number (m)") from None
+    return out
 
 
 def _print_plan(plan: Plan) -> None:
@@ -352,6 +412,9 @@ def run(args: argparse.Namespace, client: StackClient) -> None:
         print(getattr(client, args.command)())
     elif args.command in ("enable", "disable"):
         print(client.enable(args.command == "enable"))
+    elif args.command in ("lock", "unlock"):
+        held = client.lock_legs(_lock_lengths(args.legs) if args.command == "lock" else {})
+        print(", ".join(f"{k} held at {v:.6f} m" for k, v in held.items()) or "no leg locked")
     else:
         latest = getattr(client, ECHO[args.topic])
         after = -math.inf if args.topic in LATCHED else time.monotonic()
@@ -391,6 +454,13 @@ def parser() -> argparse.ArgumentParser:
     sub.add_parser("send", help="send the planner's latched trajectory to the leg driver")
     for name in ("execute", "stop", "enable", "disable"):
         sub.add_parser(name, help=f"/leg_driver/{'enable' if name == 'disable' else name}")
+    lk = sub.add_parser(
+        "lock", help="hold legs locked (/leg_driver/lock_request: the whole set in force)"
+    )
+    lk.add_argument(
+        "legs", nargs="+", metavar="NAME[=LENGTH]", help="sp<i>_leg<j>; no length: where it stands"
+    )
+    sub.add_parser("unlock", help="unlock every leg (an empty /leg_driver/lock_request)")
     e = sub.add_parser("echo", help="print messages of a topic")
     e.add_argument("topic", choices=sorted(ECHO))
     e.add_argument("--count", type=int, default=1)

@@ -13,8 +13,16 @@
    planned forces) and writes ``<out>/forces.png``; stops the stack (the safe stop holds
    the legs) and exits 0 if the motion ended at the goal, 1 otherwise.
 
-``python -m assembler_ros.main_job [--goal X Y Z RX RY RZ] [--method trust] [--out DIR]``,
-inside a private network namespace (``bash scripts/main.sh`` does both).
+With ``--fail-leg NAME --at T`` the simulator sticks that leg T s into the first motion
+(fault injection through the driver's ``simulate_stuck_legs``: it holds its length and
+reports FAULT). The driver stops safely; the job, as the operator, locks the leg where it
+stands (``/leg_driver/lock_request``), enables (the locked leg's FAULT tolerated) and
+re-plans from the measured pose (the planner plans with the driver's locked legs), and the
+robot goes on to the goal; ``<out>/leg_failure.png`` shows the whole run, the failure marked.
+
+``python -m assembler_ros.main_job [--goal X Y Z RX RY RZ] [--method trust] [--out DIR]
+[--fail-leg NAME --at T]``, inside a private network namespace (``bash scripts/main.sh``
+does both).
 """
 
 from __future__ import annotations
@@ -46,7 +54,7 @@ from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.transforms import rotation_angle, taa_to_transform, transform_to_taa
 from assembler_ros.nodes.common import STATE_QOS
 from assembler_ros.nodes.conversions import pose_array_to_plates
-from assembler_ros.plotting import plot_execution
+from assembler_ros.plotting import plot_execution, plot_leg_failure
 
 POSITION_TOL = 1e-3  # m: final plates vs planned
 ANGLE_TOL = math.radians(0.1)  # rad
@@ -169,10 +177,60 @@ def _follow(
     return outcome
 
 
+class LegFailure:
+    """The injected failure of one leg ``at`` s into the first motion, and the operator's
+    answer to it; ``events``: (s since the first execute, what happened)."""
+
+    def __init__(self, client: StackClient, name: str, at: float, whole: Recorder) -> None:
+        self.client, self.name, self.at, self.whole = client, name, at, whole
+        self.index = LEG_NAMES.index(name)
+        self.events: list[tuple[float, str]] = []
+        self.injected = threading.Event()
+        self.held: float | None = None
+        self._timer: threading.Timer | None = None
+
+    def mark(self, what: str) -> None:
+        self.events.append((time.monotonic() - self.whole.t0, what))
+
+    def arm(self) -> None:
+        self._timer = threading.Timer(self.at, self._inject)
+        self._timer.start()
+
+    def disarm(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+
+    def _inject(self) -> None:
+        try:
+            self.client.set_driver_parameter("simulate_stuck_legs", self.name)
+        except StackError as e:
+            say(f"      fault injection failed: {e}")
+            return
+        self.mark(f"{self.name} sticks (injected)")
+        self.injected.set()
+        say(
+            f"      t {self.at:.1f} s: fault injection: the simulator sticks {self.name} "
+            "(it holds its length and reports FAULT)"
+        )
+
+    def lock(self) -> None:
+        """The operator: lock the failed leg where it stands."""
+        held = self.client.lock_legs({self.name: math.nan})
+        self.mark(f"{self.name} locked")
+        self.held = held[self.name]
+        say(f"      operator: lock {self.name} where it stands: held at {self.held:.6f} m")
+
+
 def run_job(
-    client: StackClient, goal: np.ndarray, num_sps: int, force_max: float, out: Path
+    client: StackClient,
+    goal: np.ndarray,
+    num_sps: int,
+    force_max: float,
+    out: Path,
+    fail: tuple[str, float] | None = None,
 ) -> bool:
-    """Steps 2-5 against a running stack; True if the motion ended at the planned goal."""
+    """Steps 2-5 against a running stack; True if the motion ended at the planned goal.
+    ``fail``: (leg name, s into the first motion) of an injected leg failure."""
     client.wait_ready()
     T_goal = taa_to_transform(goal)
     say(
@@ -183,11 +241,15 @@ def run_job(
     pose = client.plan_pose(goal)
     say(f"[2/5] plan_pose: {pose.message} (round trip {1e3 * pose.round_trip:.0f} ms)")
 
-    recorder = Recorder()
+    recorder, whole = Recorder(), Recorder()  # this attempt's motion; the whole run
     client.node.create_subscription(JointState, "/joint_states", recorder, STATE_QOS)
+    client.node.create_subscription(JointState, "/joint_states", whole, STATE_QOS)
+    failure = None if fail is None else LegFailure(client, fail[0], fail[1], whole)
     for attempt in range(1, ATTEMPTS + 1):
         say(f"[3/5] enable: {client.enable(True)}")
         plan, trajectory = client.plan_trajectory(goal)
+        if failure is not None and failure.held is not None:
+            plan, trajectory = _plan_with_lock(client, goal, failure.name, plan, trajectory)
         t_plan, L_plan, F_plan = _points(trajectory)
         planned_plates = pose_array_to_plates(
             client.planned_plates.wait(-math.inf, TOPIC_WAIT, PLANNED_PLATES_TOPIC),
@@ -204,20 +266,33 @@ def run_job(
         )
         say(f"[4/5] trajectory: {client.send_trajectory(trajectory)}")
         recorder.restart()
+        if attempt == 1:
+            whole.restart()
         say(f"      execute: {client.execute()}")
+        if failure is not None:
+            if attempt == 1:
+                failure.arm()
+            else:
+                failure.mark("re-planned: executing")
         outcome = _follow(client, recorder.t0, t_plan, F_plan, T_goal)
+        if failure is not None:
+            failure.disarm()
         say(f"      execution: {outcome}")
         if outcome == "SUCCEEDED" or attempt == ATTEMPTS:
             break
         # a safety stop (e.g. the simulator's frames late on a busy machine): the driver holds and
         # waits for an explicit enable; do what an operator would, from where the legs stand
         why = client.diagnostic("leg_driver: safety").msg
+        if failure is not None and failure.injected.is_set() and failure.held is None:
+            failure.mark("safety stop")
         say(
             f"      the leg driver stopped ({why.message if why else 'no report'}); "
             "re-enabling and "
             f"re-planning from the measured pose, attempt {attempt + 1} of {ATTEMPTS}"
         )
         time.sleep(SETTLE)
+        if failure is not None and failure.injected.is_set() and failure.held is None:
+            failure.lock()
 
     time.sleep(SETTLE)
     measured_plates = pose_array_to_plates(
@@ -265,8 +340,53 @@ def run_job(
         f"({len(t_plan)} waypoints, {t_plan[-1]:.1f} s)",
     )
     say(f"      plot: {png}")
+    if failure is not None:
+        reached = reached and failure.held is not None
+        say(_failure_summary(failure, lengths))
+        t_all, L_all, F_all = whole.arrays()
+        say(
+            "      plot: "
+            + str(
+                plot_leg_failure(
+                    t_all,
+                    L_all,
+                    F_all,
+                    failure.index,
+                    failure.events,
+                    force_max,
+                    out / "leg_failure.png",
+                    failure.name,
+                )
+            )
+        )
     say(f"      {'GOAL REACHED' if reached else 'GOAL NOT REACHED'}")
     return reached
+
+
+LOCK_PLAN_TRIES = 3  # plans asked for until one carries the new lock (the planner hears it late)
+
+
+def _plan_with_lock(client: StackClient, goal: np.ndarray, name: str, plan, trajectory):
+    """A plan that keeps ``name`` locked: the planner takes the driver's latched set from
+    /leg_driver/locked_legs, which may reach it just after the operator's request."""
+    for _ in range(LOCK_PLAN_TRIES):
+        if name in plan.values.get("locked_legs", ""):
+            return plan, trajectory
+        time.sleep(SETTLE)
+        plan, trajectory = client.plan_trajectory(goal)
+    raise StackError(f"the planner does not plan with {name} locked: {plan.values}")
+
+
+def _failure_summary(failure: LegFailure, lengths: np.ndarray) -> str:
+    if not failure.injected.is_set():
+        return f"      {failure.name} did not fail: the motion ended before {failure.at:g} s"
+    if failure.held is None:
+        return f"      {failure.name} failed but was never locked"
+    moved = abs(lengths[:, failure.index] - failure.held).max() if len(lengths) else math.nan
+    return (
+        f"      {failure.name} failed at {failure.at:g} s and was locked at {failure.held:.6f} m; "
+        f"in the motion after it, it stayed within {1e6 * moved:.1f} um of that"
+    )
 
 
 def parser() -> argparse.ArgumentParser:
@@ -285,6 +405,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, default=Path("main_job"), help="folder for forces.png and nodes.log"
     )
+    p.add_argument(
+        "--fail-leg",
+        metavar="NAME",
+        help="stick this leg (sp<i>_leg<j>) in the simulator during the first motion",
+    )
+    p.add_argument(
+        "--at", type=float, default=8.0, metavar="T", help="s into the first motion (default 8)"
+    )
     return p
 
 
@@ -294,6 +422,13 @@ def main(argv: list[str] | None = None) -> int:
     if goal is None:
         print(f"main_job: error: --goal needs 6 finite numbers, got {args.goal}", file=sys.stderr)
         return 2
+    if args.fail_leg is not None and args.fail_leg not in LEG_NAMES:
+        print(f"main_job: error: --fail-leg: unknown leg {args.fail_leg!r}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.at) and args.at > 0):
+        print(f"main_job: error: --at needs a finite time > 0 s, got {args.at}", file=sys.stderr)
+        return 2
+    fail = None if args.fail_leg is None else (args.fail_leg, args.at)
     config = load_config()
     args.out.mkdir(parents=True, exist_ok=True)
     specs = [
@@ -310,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
         say(f"starting the simulated Assembler (node output: {args.out / 'nodes.log'})")
         stack.start()
         client = StackClient("main_job")
-        ok = run_job(client, goal, config.num_sps, config.force_max, args.out)
+        ok = run_job(client, goal, config.num_sps, config.force_max, args.out, fail)
     except StackError as e:
         say(f"main_job: error: {e}")
     except KeyboardInterrupt:

@@ -169,3 +169,45 @@ def plot_execution(
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_leg_failure(
+    times: np.ndarray,
+    lengths: np.ndarray,
+    efforts: np.ndarray,
+    leg: int,
+    events: list[tuple[float, str]],
+    force_max: float,
+    path: str | Path,
+    name: str,
+) -> Path:
+    """A run with a failed leg: max |leg force| and every leg's length against time, the
+    failed leg highlighted and each event (the failure, the stop, the new motion) marked.
+
+    Args:
+        times: (K,) s since the first execute; lengths (K, 24) m; efforts (K, 24) N.
+        leg: the failed leg's flat index; events: (s, label).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    if len(times):
+        top.plot(times, np.abs(efforts).max(axis=1), color="tab:red", label="max |leg force|")
+        others = [k for k in range(lengths.shape[1]) if k != leg]
+        bottom.plot(times, lengths[:, others], color="0.75", lw=0.7)
+        bottom.plot([], [], color="0.75", lw=0.7, label="the other legs")
+        bottom.plot(times, lengths[:, leg], color="tab:purple", lw=2.0, label=f"{name} (failed)")
+    top.axhline(force_max, color="tab:red", ls=":", lw=0.8, label="f_max")
+    for k, (t, label) in enumerate(events):
+        colour = f"C{k + 2}"
+        for ax in (top, bottom):
+            ax.axvline(t, color=colour, ls="--", lw=1.0)
+        top.plot([], [], color=colour, ls="--", label=f"{t:.1f} s: {label}")
+    top.set(ylabel="force (N)", title=f"Leg failure: {name} sticks, is locked, the motion goes on")
+    bottom.set(xlabel="time since the first execute (s)", ylabel="leg length (m)")
+    top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return save_figure(fig, path)

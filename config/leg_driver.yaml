@@ -21,3 +21,5 @@ leg_driver:
     publish_rate_hz: 50.0     # Hz, joint_states and setpoints publishing; 1 .. rate_hz
     diagnostics_period: 1.0   # s between periodic /diagnostics (plus one on every change); 0.01 .. 3600
     simulate: false           # start the simulator in a process of its own, on the ipc bus (interface virtual only)
+    simulate_stuck_legs: ""   # with simulate: fault injection, e.g. "sp1_leg3": held stuck (set at run time)
+    simulate_stuck_fault: overcurrent  # with simulate: the fault the stuck ones report ("" none)

@@ -36,10 +36,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from assembler_ros.can.legs import NUM_LEGS
+from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS
 from assembler_ros.can.protocol import ProtocolError
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
-from assembler_ros.core.parameters import Param, Table, number
+from assembler_ros.core.parameters import Param, Rule, Table, number
 from assembler_ros.driver.config import PARAMETERS as DRIVER_PARAMETERS
 from assembler_ros.driver.config import driver_config
 from assembler_ros.driver.control import LegDriver
@@ -65,7 +65,9 @@ from assembler_ros.nodes.conversions import (
     locks_diagnostic,
 )
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
+from assembler_ros.nodes.sim import FAULT_NAME
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
+from assembler_ros.sim.simulator import fault_named
 
 #: The node's own parameters (the driver's are DriverConfig's fields).
 NODE_PARAMETERS = Table(
@@ -99,8 +101,31 @@ NODE_PARAMETERS = Table(
         "channel (interface virtual only)",
         read_only=True,
     ),
+    # fault injection into the simulator this node runs, as the assembler_sim node's
+    Param(
+        "simulate_stuck_legs",
+        "string",
+        "",
+        "-",
+        "with simulate: actuators the simulator holds stuck, comma-separated joint names "
+        "(sp<i>_leg<j>); applied when set",
+        Rule(
+            "comma-separated joint names sp<i>_leg<j>",
+            lambda v: all(n in LEG_NAMES for n in _names(v)),
+            form="{name}: {text}, got {value!r}",
+        ),
+    ),
+    Param(
+        "simulate_stuck_fault",
+        "string",
+        "overcurrent",
+        "-",
+        "with simulate: the fault the simulate_stuck_legs report while stuck ('': none)",
+        FAULT_NAME,
+    ),
 )
 PARAMETERS = DRIVER_PARAMETERS + NODE_PARAMETERS
+SIM_INJECTION = {"simulate_stuck_legs", "simulate_stuck_fault"}
 # executor and validation thread at SCHED_FIFO thread_priority - 20: below the control
 # loop (50) and the simulator (40); an equal FIFO priority would never yield them the CPU
 EXECUTOR_PRIORITY_DROP = 20
@@ -108,6 +133,11 @@ MESSAGE_ENVELOPE = 65536  # bytes allowed for a trajectory message's header and 
 # trajectories waiting for validation; more are rejected, not queued without bound
 VALIDATION_QUEUE = 2
 VALIDATION_JOIN = 5.0  # s for the validation thread to finish at shutdown
+
+
+def _names(text: Any) -> list[str]:
+    """The joint names of a comma-separated parameter ('' for none)."""
+    return [n.strip() for n in str(text).split(",") if n.strip()]
 
 
 def trajectory_bytes_max(points_max: int) -> int:
@@ -217,16 +247,25 @@ class LegDriverNode(ParameterNode):
                     f"simulate: the simulated bus needs interface 'virtual', "
                     f"got {merged['interface']!r}"
                 )
+            if merged["simulate_stuck_legs"] and not merged["simulate"]:
+                raise ConfigError("simulate_stuck_legs: needs simulate:=true (no simulator here)")
             assembler = self._assembler or load_config(merged["assembler_config"] or None)
             config = driver_config({n: merged[n] for n in DRIVER_PARAMETERS.names}, assembler)
         except ConfigError as e:
             return SetParametersResult(successful=False, reason=str(e))
-        if self.driver is not None:
+        # fault injection reaches the simulator only: it is no driver change, and applies
+        # mid-motion, which is when a leg fails
+        if self.driver is not None and set(changes) - SIM_INJECTION:
             result = self.driver.reconfigure(config)
             if not result.ok:
                 return SetParametersResult(successful=False, reason=result.message)
             if "publish_rate_hz" in changes:
                 self._timer.timer_period_ns = int(1e9 / changes["publish_rate_hz"])
+        if self.sim is not None and SIM_INJECTION & set(changes):
+            stuck = sorted({LEG_NAMES.index(n) for n in _names(merged["simulate_stuck_legs"])})
+            self.sim.stick([k for k in range(NUM_LEGS) if k not in stuck], False)
+            self.sim.stick(stuck, True, fault_named(merged["simulate_stuck_fault"]))
+            self.get_logger().warning(f"simulator: actuators {stuck} stuck (fault injection)")
         return SetParametersResult(successful=True)
 
     # -- requests --

@@ -36,7 +36,7 @@ _PER_LEG = Rule(
     lambda v: not v or len(v) == NUM_LEGS,
     form="{name}: {text}",
 )
-_FAULT_NAME = Rule(
+FAULT_NAME = Rule(
     "one of " + ", ".join(repr(n) for n in FAULT_NAMES) + " ('' and 'none': no fault)",
     lambda v: v in FAULT_NAMES,
     form="{name}: unknown fault {value!r}, expected {text}",
@@ -140,7 +140,7 @@ PARAMETERS = Table(
         "",
         "-",
         "the fault the stuck_legs report while stuck ('': none, they do not notice)",
-        _FAULT_NAME,
+        FAULT_NAME,
     ),
     Param(
         "stick_at_legs",
@@ -166,7 +166,7 @@ PARAMETERS = Table(
         "",
         "-",
         "the fault the stick_at_legs report once stuck ('': none)",
-        _FAULT_NAME,
+        FAULT_NAME,
         read_only=True,
     ),
     Param(

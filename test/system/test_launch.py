@@ -213,29 +213,21 @@ def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_pat
     assert "[launch] stopping: SIGINT to leg_driver, planner, state" in text, text
 
 
+def run_main_job(tmp_path, *argv, timeout=300):
+    """README command 1's job, its output to ``tmp_path``."""
+    return subprocess.run(
+        [sys.executable, "-m", "assembler_ros.main_job", *argv, "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_the_main_job_moves_the_simulated_robot_to_the_goal(tmp_path):
     # README command 1, on a goal a few seconds from rest (the default bent-over one takes ~25 s)
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "assembler_ros.main_job",
-            "--goal",
-            "0.06",
-            "-0.04",
-            "1.98",
-            "0.12",
-            "-0.08",
-            "0.05",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    out = run_main_job(tmp_path, "--goal", "0.06", "-0.04", "1.98", "0.12", "-0.08", "0.05")
     assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
     for line in (
         "[2/5] plan_pose: optimal",
@@ -247,3 +239,31 @@ def test_the_main_job_moves_the_simulated_robot_to_the_goal(tmp_path):
         assert line in out.stdout, out.stdout
     assert (tmp_path / "forces.png").stat().st_size > 10_000
     assert "safe stop from hold" in out.stdout
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_main_job_survives_a_leg_that_fails_mid_motion(tmp_path):
+    # sp1_leg3 sticks 2 s into an ~8 s motion: safe stop, locked where it stands, re-planned
+    goal = ("0.12", "-0.08", "1.95", "0.24", "-0.16", "0.1")
+    out = run_main_job(tmp_path, "--goal", *goal, "--fail-leg", "sp1_leg3", "--at", "2.0")
+    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
+    for line in (
+        "fault injection: the simulator sticks sp1_leg3",
+        "operator: lock sp1_leg3 where it stands: held at",
+        "the locked sp1_leg3 report fault",
+        "execution: SUCCEEDED",
+        "sp1_leg3 failed at 2 s and was locked at",
+        "GOAL REACHED",
+    ):
+        assert line in out.stdout, out.stdout
+    assert (tmp_path / "leg_failure.png").stat().st_size > 10_000
+
+
+def test_the_main_job_refuses_a_bad_failure_request(tmp_path):
+    for argv, words in (
+        (["--fail-leg", "sp9_leg0"], "unknown leg"),
+        (["--fail-leg", "sp1_leg3", "--at", "nan"], "--at needs"),
+    ):
+        out = run_main_job(tmp_path, *argv, timeout=60)
+        assert out.returncode == 2 and words in out.stderr, out.stderr
