@@ -21,6 +21,7 @@ BENCHES = {
     "trajectories": ("trajectories", "table3.md"),
     "optima": ("local_optima", "results.md"),
     "bent_over": ("bent_over", "results.md"),
+    "locked_legs": ("locked_legs", "results.md"),
 }
 
 
