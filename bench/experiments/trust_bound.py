@@ -9,6 +9,14 @@ endpoints (the bench's endpoint settings). Per pair and variant: status, plannin
 step problems solved, the dense path's overshoot (mid-path max minus the endpoints' max,
 N), planned-pose behaved, and whether the unbounded fallback was taken.
 
+Found (n = 30 pairs per dataset, one run on a quiet 2-core machine): every bounded variant
+keeps every pair within the bound (90 of 90) and planned-behaved, with no fallback; the
+unbounded Algorithm 1 keeps 28 of 90 within 1 N (overshoot median 8-14 N, max 71 N). The
+bound costs x1.47-2.30 the unbounded p50 (0.28-0.33 s): headroom 0 N x1.68 / 2.12 / 1.77,
+2 N x1.47 / 2.30 / 1.55, 5 N x1.73 / 2.14 / 1.70, 10 N x1.65 / 2.17 / 1.47 (U / E / R), so
+with the headroom applied only once the path is below it, its size hardly matters here;
+the default stays 5 N.
+
 Run (repo root, venv): python bench/experiments/trust_bound.py -n 30 \
     --out bench/results/experiments/trust_bound.jsonl
 """
