@@ -209,5 +209,6 @@ def plot_leg_failure(
     top.set(ylabel="force (N)", title=f"Leg failure: {name} sticks, is locked, the motion goes on")
     bottom.set(xlabel="time since the first execute (s)", ylabel="leg length (m)")
     top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    if len(times):  # no samples, no lines to name
+        bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return save_figure(fig, path)
