@@ -39,6 +39,7 @@ READY_POLL = 0.02  # s between looks at the driver for healthy feedback
 SNIFF_PERIOD = 0.05  # s between drains of the bus sniffer
 SPEED_FRACTION = 0.8  # of velocity_max, the sweeps' speed
 TIMING_SPARE = 10  # cycles of the timing window beyond the run's
+REENABLE_PATIENCE = 1.0  # s a re-enable after a safety stop may be refused before the run fails
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,18 +126,28 @@ def run_rate(rate_hz: float, seconds: float) -> RateResult:
         tcpu0 = [_thread_cpu(t) for t in threads]
         k = stops = 0
         stop_reason = ""
+        refused_since: float | None = None  # monotonic s of the first refused re-enable
         while time.monotonic() - wall0 < seconds:
             snap = driver.snapshot()
             # a safety stop: count it, re-arm, sweep on from where the legs are
             if snap.latch is not None:
-                stops += 1
-                stop_reason = stop_reason or snap.latch.text
+                if refused_since is None:  # a new stop, not a refused re-enable of the last
+                    stops += 1
+                    stop_reason = stop_reason or snap.latch.text
                 if not driver.enable(True).ok:
-                    raise RuntimeError(
-                        f"bench: re-enable after a stop failed: {driver.snapshot().message}"
-                    )
-                k = 0
-                home, away = _sweep(driver)
+                    # still stale feedback (the same overload as the stop): try again next
+                    # look, and give up only when it lasts
+                    now = time.monotonic()
+                    refused_since = refused_since or now
+                    if now - refused_since > REENABLE_PATIENCE:
+                        raise RuntimeError(
+                            f"bench: re-enable after a stop refused for {REENABLE_PATIENCE:g} s: "
+                            f"{driver.snapshot().message}"
+                        )
+                else:
+                    refused_since = None
+                    k = 0
+                    home, away = _sweep(driver)
             elif snap.mode is Mode.HOLD:
                 a, b = (home, away) if k % 2 == 0 else (away, home)
                 driver.submit(
