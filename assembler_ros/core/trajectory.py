@@ -223,7 +223,7 @@ def path_through(
     fallbacks = 0
     for k in range(1, len(poses)):
         goal = T_goal if k == len(poses) - 1 else None
-        seg = join(
+        seg = _join(
             config, reports[-1], poses[k], goal, spacing, interpolators, bridge, bridge_depth
         )
         reports += seg.reports
@@ -255,21 +255,9 @@ class Joined:
             self.valid and other.valid,
         )
 
-    @property
-    def max_force(self) -> float:
-        """N: the largest |leg force| over the waypoints (0 with none)."""
-        return max((r.max_force for r in self.reports), default=0.0)
 
-
-def join(
-    config: AssemblerConfig,
-    start: PoseReport,
-    T_to: np.ndarray,
-    goal: np.ndarray | None,
-    spacing: float,
-    interpolators,
-    bridge: Bridge | None = None,
-    depth: int = 0,
+def _join(
+    config, start: PoseReport, T_to: np.ndarray, goal, spacing, interpolators, bridge, depth
 ) -> Joined:
     """Join ``start`` to ``T_to``: the first interpolator valid throughout, else a bridge
     and both halves joined again (``depth`` levels), else the first interpolator's try."""
@@ -295,9 +283,9 @@ def join(
     if bridge is not None and depth > 0:
         mid = bridge(start.T_base_plate, T_to)
         if mid is not None and evaluate(config, mid).valid:
-            head = join(config, start, mid, None, spacing, interpolators, bridge, depth - 1)
+            head = _join(config, start, mid, None, spacing, interpolators, bridge, depth - 1)
             if head.valid:
-                both = head + join(
+                both = head + _join(
                     config, head.reports[-1], T_to, goal, spacing, interpolators, bridge, depth - 1
                 )
                 if both.valid:
