@@ -19,9 +19,10 @@ import numpy as np
 from tqdm import tqdm
 
 from assembler_ros import batch
-from assembler_ros.core import datasets
+from assembler_ros.core import datasets, payload_id
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
 from assembler_ros.core.evaluation import PoseReport, evaluate
+from assembler_ros.core.joints import joint_names
 from assembler_ros.core.kinematics import chain_leg_lengths
 from assembler_ros.core.locks import LegLocks
 from assembler_ros.core.methods import Formulation, Initialiser, Method, values
@@ -317,6 +318,57 @@ def cmd_pose(args: argparse.Namespace, config: AssemblerConfig) -> int:
     return 0
 
 
+def cmd_identify(args: argparse.Namespace, config: AssemblerConfig) -> int:
+    from assembler_ros.core.recording import RecordingError, parse_recording
+
+    if args.goals_at is not None:
+        if args.recording is not None:
+            raise UsageError("identify: give a recording or --goals-at, not both")
+        T = taa_to_transform(parse_goal(args.goals_at, "--goals-at"))
+        try:
+            goals = payload_id.identification_goals(T, args.tilt, config.gravity)
+        except ValueError as e:
+            raise UsageError(f"--tilt: {e}") from None
+        _write_lines(args.output, ({"goal": g.tolist()} for g in goals))
+        return 0
+    if args.recording is None:
+        raise UsageError("identify: give a recording FILE (or --goals-at X Y Z RX RY RZ)")
+    try:
+        rec = parse_recording(read_json_documents(args.recording), config.num_sps)
+    except RecordingError as e:
+        raise UsageError(f"{args.recording}: {e}") from None
+    offsets = None
+    if args.calibration is not None:
+        from assembler_ros.core.calibration import CalibrationError, load_calibration
+
+        try:
+            offsets = load_calibration(args.calibration, joint_names(config.num_sps)).offsets
+        except (CalibrationError, OSError) as e:
+            raise UsageError(f"--calibration: {e}") from None
+    try:
+        held = payload_id.held_poses(
+            config,
+            rec.stamps,
+            rec.lengths,
+            rec.forces,
+            offsets,
+            args.length_tol,
+            args.settle,
+            args.min_hold,
+        )
+        estimate = payload_id.identify_payload(config, held, args.prior)
+    except ValueError as e:
+        raise UsageError(f"{args.recording}: {e}") from None
+    ignored = f" ({rec.ignored} with non-finite values ignored)" if rec.ignored else ""
+    print(
+        f"identify: {len(held)} holds in {len(rec.stamps)} readings{ignored}: "
+        f"{estimate.status}: {estimate.message}",
+        file=sys.stderr,
+    )
+    _write_lines(args.output, [estimate.to_document(held)])
+    return 0 if estimate.ok else 1
+
+
 def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
     from assembler_ros.core import multistart
     from assembler_ros.core.opt import OptOptions
@@ -440,6 +492,13 @@ def cmd_bench(args: argparse.Namespace, config: AssemblerConfig) -> int:
 
         where = batch.parse_scheduler(args.scheduler, args.workers)
         return locked_legs.main(
+            config, Path(args.out), command, args.n, args.seed, where, data_dir
+        )
+    if args.bench == "payload-id":
+        from assembler_ros.bench import payload_id as payload_bench
+
+        where = batch.parse_scheduler(args.scheduler, args.workers)
+        return payload_bench.main(
             config, Path(args.out), command, args.n, args.seed, where, data_dir
         )
     from assembler_ros.bench import trajectories
@@ -696,6 +755,70 @@ def _parser() -> argparse.ArgumentParser:
     )
     t.set_defaults(run=cmd_trajectory)
 
+    pid = sub.add_parser(
+        "identify",
+        parents=[common],
+        help="payload mass and centre of mass from the holds of a joint-state recording",
+    )
+    pid.add_argument(
+        "recording",
+        nargs="?",
+        metavar="FILE",
+        help="JSON Lines of /joint_states messages (msg_docs/payload_id.md; '-' = stdin)",
+    )
+    pid.add_argument(
+        "--goals-at",
+        nargs=6,
+        type=float,
+        metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+        help="instead: the three goals to hold for an identification at this end-effector "
+        "pose (JSON Lines, input of assembler pose --goals)",
+    )
+    pid.add_argument(
+        "--tilt",
+        type=float,
+        default=payload_id.DEFAULT_TILT,
+        metavar="RAD",
+        help=f"of --goals-at's tilted goals (default: {payload_id.DEFAULT_TILT:g})",
+    )
+    pid.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help="load-cell offsets to subtract from the readings (the calibration file)",
+    )
+    pid.add_argument(
+        "--prior",
+        nargs=3,
+        type=float,
+        metavar=("X", "Y", "Z"),
+        help="centre of mass along what the holds cannot see, m, end-effector frame "
+        "(default: the config's payload point)",
+    )
+    pid.add_argument(
+        "--settle",
+        type=float,
+        default=payload_id.HOLD_SETTLE,
+        metavar="S",
+        help=f"s dropped at each hold's start (default: {payload_id.HOLD_SETTLE:g})",
+    )
+    pid.add_argument(
+        "--min-hold",
+        type=float,
+        default=payload_id.HOLD_MIN_DURATION,
+        metavar="S",
+        help=f"s a hold must last after the settle (default: {payload_id.HOLD_MIN_DURATION:g})",
+    )
+    pid.add_argument(
+        "--length-tol",
+        type=float,
+        default=payload_id.HOLD_LENGTH_TOL,
+        metavar="M",
+        help="a hold ends where a leg moves more than this from its first length "
+        f"(default: {payload_id.HOLD_LENGTH_TOL:g})",
+    )
+    pid.add_argument("-o", "--output", metavar="FILE", help="the estimate (default: stdout)")
+    pid.set_defaults(run=cmd_identify)
+
     r = sub.add_parser(
         "rom",
         parents=[common],
@@ -786,6 +909,11 @@ def _parser() -> argparse.ArgumentParser:
             "baseline, on Uniform and Extreme goals",
             "goals per dataset",
         ),
+        "payload-id": (
+            "payload identification from simulated holds at OPT poses of Uniform goals: "
+            "mass and centre-of-mass errors by hold, tilt, noise, offsets and model error",
+            "Uniform goals",
+        ),
     }
     for name, (text, n_help) in benches.items():
         bp = bsub.add_parser(name, parents=[common], help=text)
@@ -873,6 +1001,16 @@ def _parser() -> argparse.ArgumentParser:
         help="random motions of the simulated robot, every safety stop counted "
         "(options: assembler bench soak --help)",
     )
+    bsub.add_parser(
+        "load-cells",
+        help="the state node's load-cell checks on the simulated robot: time to flag an "
+        "offset step and to stop on a contact (options: assembler bench load-cells --help)",
+    )
+    bsub.add_parser(
+        "identification",
+        help="payload identification end to end on the simulated robot, 0-20 kg "
+        "(options: assembler bench identification --help)",
+    )
 
     m = sub.add_parser(
         "demo", parents=[common], help="the main job: rest and bent-over stacks, checked"
@@ -912,6 +1050,14 @@ def main(argv: list[str] | None = None) -> int:
         from assembler_ros.bench import soak
 
         return soak.main(argv[2:])
+    if argv[:2] == ["bench", "load-cells"]:
+        from assembler_ros.bench import load_cells
+
+        return load_cells.main(argv[2:])
+    if argv[:2] == ["bench", "identification"]:
+        from assembler_ros.bench import identification
+
+        return identification.main(argv[2:])
     args = _parser().parse_args(argv)
     try:
         return args.run(args, _config(args))

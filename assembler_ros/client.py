@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import sys
 import threading
@@ -30,10 +31,10 @@ from typing import Any, Callable
 
 import numpy as np
 import rclpy
-from action_msgs.msg import GoalStatusArray
+from action_msgs.msg import GoalStatus, GoalStatusArray
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import InertiaStamped, PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -56,10 +57,25 @@ REASON_WAIT = 2.0  # s for the /diagnostics report that explains a result
 TRIGGER_TIMEOUT = 10.0  # s for the leg driver to answer enable/execute/stop (enable waits on CAN)
 ACCEPT_TIMEOUT = 5.0  # s for the leg driver to accept or reject a published trajectory
 ACCEPT_POLL = 0.02  # s between looks at /leg_driver/status for the new goal
+MOVE_OVERRUN = 1.1  # x a motion's planned duration it may take to end (a late cycle slows it) ...
+MOVE_MARGIN = 10.0  # s ... plus this
+IDENTIFY_HOLD = 2.5  # s held still at each identification pose (the state node's settle + hold)
+GOAL_ENDS = {
+    GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED",
+    GoalStatus.STATUS_CANCELED: "CANCELED",
+    GoalStatus.STATUS_ABORTED: "ABORTED",
+}
 PLATES_TOPIC = "/state/plates"  # measured plate poses (state node)
 PLANNED_PLATES_TOPIC = "/planner/plates"  # latched plate poses of the last plan
 PLANNED_TRAJECTORY_TOPIC = "/planner/joint_trajectory"  # latched leg trajectory of the last plan
 LOCKED_LEGS_TOPIC = "/leg_driver/locked_legs"  # latched: the legs the driver holds locked
+PAYLOAD_ESTIMATE_TOPIC = "/state/payload_estimate"  # latched: the identified payload
+#: the state node's Trigger services: load-cell calibration and the identification session
+STATE_TRIGGERS = {
+    "calibrate": "/state/calibrate_load_cells",
+    "identify-start": "/state/identify_payload/start",
+    "identify-finish": "/state/identify_payload/finish",
+}
 
 
 class StackError(RuntimeError):
@@ -109,6 +125,33 @@ class _Latest:
             return self.msg
 
 
+class JointStateLog:
+    """Every /joint_states message as one JSON line (the format ``assembler identify``
+    reads, msg_docs/payload_id.md): ``t`` (s, the header stamp), ``name``,
+    ``position`` (m), ``effort`` (N)."""
+
+    def __init__(self, path: str) -> None:
+        self._file = open(path, "w")
+        self._lock = threading.Lock()
+        self.count = 0
+
+    def __call__(self, msg: JointState) -> None:
+        row = {
+            "t": msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+            "name": list(msg.name),
+            "position": list(msg.position),
+            "effort": list(msg.effort),
+        }
+        with self._lock:
+            if not self._file.closed:
+                self._file.write(json.dumps(row) + "\n")
+                self.count += 1
+
+    def close(self) -> None:
+        with self._lock:
+            self._file.close()
+
+
 class StackClient:
     """Client of the planner (``/planner/...``), leg driver (``/leg_driver/...``) and state
     node."""
@@ -150,7 +193,16 @@ class StackClient:
         self.locked_legs = _Latest()
         n.create_subscription(JointState, LOCKED_LEGS_TOPIC, self.locked_legs, LATCHED_QOS)
         self._lock_pub = n.create_publisher(JointState, "/leg_driver/lock_request", STATE_QOS)
-        self._driver_parameters = AsyncParameterClient(n, "leg_driver")
+        self.payload_estimate = _Latest()
+        n.create_subscription(
+            InertiaStamped, PAYLOAD_ESTIMATE_TOPIC, self.payload_estimate, LATCHED_QOS
+        )
+        self._parameters = {
+            node: AsyncParameterClient(n, node) for node in ("leg_driver", "planner", "state")
+        }
+        self._triggers = {
+            service: n.create_client(Trigger, service) for service in STATE_TRIGGERS.values()
+        }
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATE_QOS)
         self._trajectory_pub = n.create_publisher(
             JointTrajectory, "/leg_driver/trajectory", STATE_QOS
@@ -277,6 +329,45 @@ class StackClient:
             "(is /leg_driver/trajectory subscribed?)"
         )
 
+    def move(self, goal: np.ndarray) -> tuple[Plan, str]:
+        """Plan from the measured pose to ``goal`` ((6,) TAA), send, execute and wait for the
+        goal's end: the plan and SUCCEEDED / CANCELED / ABORTED / TIMED OUT."""
+        plan, trajectory = self.plan_trajectory(goal)
+        goal_id = self.send_trajectory(trajectory).rsplit(" ", 1)[1]  # "accepted as goal <id>"
+        self.execute()
+        end = trajectory.points[-1].time_from_start
+        deadline = time.monotonic() + MOVE_OVERRUN * (end.sec + 1e-9 * end.nanosec) + MOVE_MARGIN
+        while time.monotonic() < deadline:
+            status = self.driver_status.msg
+            ours = [s.status for s in status.status_list if _goal_id(s) == goal_id]
+            if ours and ours[-1] in GOAL_ENDS:
+                return plan, GOAL_ENDS[ours[-1]]
+            time.sleep(ACCEPT_POLL)
+        return plan, "TIMED OUT"
+
+    def identify_payload(
+        self, hold: float = IDENTIFY_HOLD, tilt: float | None = None
+    ) -> tuple[str, InertiaStamped]:
+        """The identification motion inside a session of the state node: hold still where the
+        robot stands, then at each tilt of ``core.payload_id.identification_goals`` (planned
+        and executed; the legs must be enabled); the state node's answer and its latched
+        estimate. StackError if a motion does not succeed or the state node refuses."""
+        from assembler_ros.core.payload_id import identification_goals
+
+        ee = self.end_effector.wait(-math.inf, REASON_WAIT, "/state/end_effector")
+        T = pose_stamped_to_transform(ee, "/state/end_effector")
+        goals = identification_goals(T) if tilt is None else identification_goals(T, tilt)
+        self.state_trigger(STATE_TRIGGERS["identify-start"])
+        for k, goal in enumerate(goals):
+            if k:  # the first is where the robot stands
+                _, outcome = self.move(goal)
+                if outcome != "SUCCEEDED":
+                    raise StackError(f"identification pose {k + 1}: the motion {outcome}")
+            time.sleep(hold)
+        sent = time.monotonic()
+        message = self.state_trigger(STATE_TRIGGERS["identify-finish"])
+        return message, self.payload_estimate.wait(sent, REASON_WAIT, PAYLOAD_ESTIMATE_TOPIC)
+
     def lock_legs(
         self, lengths: dict[str, float], timeout: float = ACCEPT_TIMEOUT
     ) -> dict[str, float]:
@@ -297,20 +388,34 @@ class StackClient:
             time.sleep(ACCEPT_POLL)
         raise StackError(f"leg driver did not answer the lock request within {timeout:g} s")
 
-    def set_driver_parameter(
-        self, name: str, value: Any, timeout: float = TRIGGER_TIMEOUT
+    def set_parameter(
+        self, node: str, name: str, value: Any, timeout: float = TRIGGER_TIMEOUT
     ) -> None:
-        """Set one leg_driver parameter; StackError with the driver's reason if refused."""
-        if not self._driver_parameters.wait_for_services(timeout_sec=timeout):
-            raise StackError("leg_driver parameter services not available")
-        future = self._driver_parameters.set_parameters([Parameter(name, value=value)])
+        """Set one parameter of ``node`` (leg_driver, planner or state); StackError with the
+        node's reason if refused."""
+        client = self._parameters[node]
+        if not client.wait_for_services(timeout_sec=timeout):
+            raise StackError(f"{node} parameter services not available")
+        future = client.set_parameters([Parameter(name, value=value)])
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         if not done.wait(timeout):
-            raise StackError(f"leg_driver: no answer to setting {name} within {timeout:g} s")
+            raise StackError(f"{node}: no answer to setting {name} within {timeout:g} s")
         result = future.result().results[0]
         if not result.successful:
-            raise StackError(f"leg_driver: {name}: {result.reason}")
+            raise StackError(f"{node}: {name}: {result.reason}")
+
+    def state_trigger(self, service: str, timeout: float = TRIGGER_TIMEOUT) -> str:
+        """Call one of the state node's Trigger services (a STATE_TRIGGERS value); its answer,
+        StackError with its message if it refused."""
+        return self._trigger(self._triggers[service], Trigger.Request(), service, timeout)
+
+    def record_joint_states(self, path: str) -> JointStateLog:
+        """Write every /joint_states message from now on to ``path`` (JSON Lines) until the
+        returned log is closed."""
+        log = JointStateLog(path)
+        self.node.create_subscription(JointState, "/joint_states", log, STATE_QOS)
+        return log
 
     def _trigger(self, client, request, what: str, timeout: float) -> str:
         response = self._call(client, request, timeout)
@@ -359,12 +464,14 @@ ECHO = {
     "planner/joint_trajectory": "planned_trajectory",
     "leg_driver/status": "driver_status",
     "leg_driver/locked_legs": "locked_legs",
+    "state/payload_estimate": "payload_estimate",
 }
 LATCHED = (
     "planner/plates",
     "planner/joint_trajectory",
     "leg_driver/status",
     "leg_driver/locked_legs",
+    "state/payload_estimate",
 )
 
 
@@ -415,6 +522,15 @@ def run(args: argparse.Namespace, client: StackClient) -> None:
     elif args.command in ("lock", "unlock"):
         held = client.lock_legs(_lock_lengths(args.legs) if args.command == "lock" else {})
         print(", ".join(f"{k} held at {v:.6f} m" for k, v in held.items()) or "no leg locked")
+    elif args.command in STATE_TRIGGERS:
+        print(client.state_trigger(STATE_TRIGGERS[args.command]))
+    elif args.command == "record-joint-states":
+        log = client.record_joint_states(args.out)
+        try:
+            time.sleep(args.duration)
+        finally:
+            log.close()
+        print(f"{log.count} joint states written to {args.out}")
     else:
         latest = getattr(client, ECHO[args.topic])
         after = -math.inf if args.topic in LATCHED else time.monotonic()
@@ -461,6 +577,23 @@ def parser() -> argparse.ArgumentParser:
         "legs", nargs="+", metavar="NAME[=LENGTH]", help="sp<i>_leg<j>; no length: where it stands"
     )
     sub.add_parser("unlock", help="unlock every leg (an empty /leg_driver/lock_request)")
+    sub.add_parser(
+        "calibrate",
+        help="estimate the load-cell offsets at the held pose (/state/calibrate_load_cells)",
+    )
+    sub.add_parser(
+        "identify-start",
+        help="start a payload identification: hold still at 2-3 poses (see assembler identify)",
+    )
+    sub.add_parser(
+        "identify-finish",
+        help="estimate the payload from the holds since identify-start (/state/payload_estimate)",
+    )
+    rec = sub.add_parser(
+        "record-joint-states", help="write /joint_states as JSON Lines (for assembler identify)"
+    )
+    rec.add_argument("--out", required=True, help="file to write")
+    rec.add_argument("--duration", type=float, required=True, help="s to record")
     e = sub.add_parser("echo", help="print messages of a topic")
     e.add_argument("topic", choices=sorted(ECHO))
     e.add_argument("--count", type=int, default=1)

@@ -20,9 +20,18 @@ stands (``/leg_driver/lock_request``), enables (the locked leg's FAULT tolerated
 re-plans from the measured pose (the planner plans with the driver's locked legs), and the
 robot goes on to the goal; ``<out>/leg_failure.png`` shows the whole run, the failure marked.
 
+With ``--unknown-payload KG`` the simulated robot carries KG kg while every node is
+configured with the description's payload. The state node's load-cell monitor flags the
+mismatch; the job runs the identification motion (the rest pose and two tilts of the end
+effector, held still, ``core.payload_id.identification_goals``) inside an identification
+session (``/state/identify_payload/start`` .. ``finish``), prints the estimate beside the
+truth, switches the planner and the state node to it (``payload.source: measured``) and then
+does the task. ``<out>/joint_states.jsonl`` keeps the identification's joint states, from
+which ``assembler identify`` computes the same estimate offline.
+
 ``python -m assembler_ros.main_job [--goal X Y Z RX RY RZ] [--method trust] [--out DIR]
-[--fail-leg NAME --at T]``, inside a private network namespace (``bash scripts/main.sh``
-does both).
+[--fail-leg NAME --at T] [--unknown-payload KG]``, inside a private network namespace
+(``bash scripts/main.sh`` does both).
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from sensor_msgs.msg import JointState
 from assembler_ros import launch
 from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.client import (
+    GOAL_ENDS,
     PLANNED_PLATES_TOPIC,
     PLATES_TOPIC,
     StackClient,
@@ -65,13 +75,9 @@ OVERRUN_MARGIN = 10.0  # s on top of that before the job gives up on the goal
 STATUS_POLL = 0.05  # s between looks at the leg driver status
 STALE_STATUS = 0.2  # s after execute a terminal status may still be the previous goal's
 TOPIC_WAIT = 5.0  # s for the plates of a plan or of the state node to arrive
+MONITOR_WAIT = 10.0  # s for the load-cell monitor to flag an unknown payload at rest
 # motions tried: a safety stop is followed by an enable and a re-plan from the measured pose
 ATTEMPTS = 3
-TERMINAL = {
-    GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED",
-    GoalStatus.STATUS_CANCELED: "CANCELED",
-    GoalStatus.STATUS_ABORTED: "ABORTED",
-}
 
 
 class Recorder:
@@ -150,8 +156,8 @@ def _follow(
             if status and status.status_list
             else GoalStatus.STATUS_UNKNOWN
         )
-        if ours in TERMINAL and now - t0 > STALE_STATUS:
-            outcome = TERMINAL[ours]
+        if ours in GOAL_ENDS and now - t0 > STALE_STATUS:
+            outcome = GOAL_ENDS[ours]
         elif now > deadline:
             outcome = "TIMED OUT"
         if now >= next_line or outcome is not None:
@@ -202,7 +208,7 @@ class LegFailure:
 
     def _inject(self) -> None:
         try:
-            self.client.set_driver_parameter("simulate_stuck_legs", self.name)
+            self.client.set_parameter("leg_driver", "simulate_stuck_legs", self.name)
         except StackError as e:
             say(f"      fault injection failed: {e}")
             return
@@ -221,6 +227,43 @@ class LegFailure:
         say(f"      operator: lock {self.name} where it stands: held at {self.held:.6f} m")
 
 
+def _level(status) -> str:
+    return {b"\x00": "OK", b"\x01": "WARN", b"\x02": "ERROR"}.get(status.level, "STALE")
+
+
+def identify_payload(client: StackClient, true_mass: float, out: Path) -> tuple[float, str]:
+    """The operator's answer to an unknown payload: see the monitor flag it, run the
+    identification motion, switch planner and state node to the estimate. (estimated mass
+    kg, the state node's message)."""
+    flagged = client.diagnostic("state: load cells").wait(
+        -math.inf, MONITOR_WAIT, "load-cell monitor report", lambda s: _level(s) != "OK"
+    )
+    say(f"      load-cell monitor: {_level(flagged)}: {flagged.message}")
+    say(f"      enable: {client.enable(True)}")
+    say("      identification: hold still here and at two tilts of the end effector")
+    log = client.record_joint_states(str(out / "joint_states.jsonl"))
+    try:
+        message, estimate = client.identify_payload()
+    finally:
+        log.close()
+    m, c = estimate.inertia.m, estimate.inertia.com
+    com_mm = np.round(1e3 * np.array([c.x, c.y, c.z]), 1)
+    say(f"      identified: {message}")
+    say(
+        f"      payload: estimated {m:.3f} kg, true {true_mass:.3f} kg "
+        f"(error {1e3 * (m - true_mass):+.1f} g); com {com_mm.tolist()} mm; "
+        f"{log.count} joint states in {out / 'joint_states.jsonl'}"
+    )
+    for node in ("state", "planner"):
+        client.set_parameter(node, "payload.source", "measured")
+    say("      planner and state node now use the measured payload (payload.source: measured)")
+    report = client.diagnostic("state: load cells").wait(
+        time.monotonic(), MONITOR_WAIT, "load-cell monitor report", lambda s: _level(s) == "OK"
+    )
+    say(f"      load-cell monitor: {_level(report)}: {report.message}")
+    return m, message
+
+
 def run_job(
     client: StackClient,
     goal: np.ndarray,
@@ -228,15 +271,21 @@ def run_job(
     force_max: float,
     out: Path,
     fail: tuple[str, float] | None = None,
+    unknown_payload: float | None = None,
 ) -> bool:
     """Steps 2-5 against a running stack; True if the motion ended at the planned goal.
-    ``fail``: (leg name, s into the first motion) of an injected leg failure."""
+    ``fail``: (leg name, s into the first motion) of an injected leg failure;
+    ``unknown_payload``: kg the simulated robot carries, identified before the task."""
     client.wait_ready()
     T_goal = taa_to_transform(goal)
     say(
         "[1/5] stack up: planner, leg driver + simulator, state node; "
         f"goal {np.round(goal, 4).tolist()}"
     )
+    identified = None
+    if unknown_payload is not None:
+        say(f"      the simulated robot carries {unknown_payload:g} kg, the nodes do not know")
+        identified = identify_payload(client, unknown_payload, out)
 
     pose = client.plan_pose(goal)
     say(f"[2/5] plan_pose: {pose.message} (round trip {1e3 * pose.round_trip:.0f} ms)")
@@ -340,6 +389,11 @@ def run_job(
         f"({len(t_plan)} waypoints, {t_plan[-1]:.1f} s)",
     )
     say(f"      plot: {png}")
+    if identified is not None:
+        say(
+            f"      payload: identified {identified[0]:.3f} kg, true {unknown_payload:.3f} kg; "
+            "planned and monitored with the identified payload"
+        )
     if failure is not None:
         reached = reached and failure.held is not None
         say(_failure_summary(failure, lengths))
@@ -413,6 +467,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--at", type=float, default=8.0, metavar="T", help="s into the first motion (default 8)"
     )
+    p.add_argument(
+        "--unknown-payload",
+        type=float,
+        metavar="KG",
+        help="the simulated robot carries this payload instead of the configured one: "
+        "identify it, then do the task",
+    )
     return p
 
 
@@ -428,13 +489,23 @@ def main(argv: list[str] | None = None) -> int:
     if not (math.isfinite(args.at) and args.at > 0):
         print(f"main_job: error: --at needs a finite time > 0 s, got {args.at}", file=sys.stderr)
         return 2
+    if args.unknown_payload is not None and not (
+        math.isfinite(args.unknown_payload) and args.unknown_payload >= 0
+    ):
+        print(
+            f"main_job: error: --unknown-payload needs a finite mass >= 0 kg, "
+            f"got {args.unknown_payload}",
+            file=sys.stderr,
+        )
+        return 2
     fail = None if args.fail_leg is None else (args.fail_leg, args.at)
     config = load_config()
     args.out.mkdir(parents=True, exist_ok=True)
+    extra = {"planner": (("method", args.method),)}
+    if args.unknown_payload is not None:  # a double parameter: written with its decimal point
+        extra["leg_driver"] = (("simulate_payload_mass", repr(float(args.unknown_payload))),)
     specs = [
-        dataclasses.replace(s, overrides=s.overrides + (("method", args.method),))
-        if s.name == "planner"
-        else s
+        dataclasses.replace(s, overrides=s.overrides + extra.get(s.name, ()))
         for s in launch.stack("sim", launch.packaged_config_dir())
     ]
     log = open(args.out / "nodes.log", "w")
@@ -445,7 +516,9 @@ def main(argv: list[str] | None = None) -> int:
         say(f"starting the simulated Assembler (node output: {args.out / 'nodes.log'})")
         stack.start()
         client = StackClient("main_job")
-        ok = run_job(client, goal, config.num_sps, config.force_max, args.out, fail)
+        ok = run_job(
+            client, goal, config.num_sps, config.force_max, args.out, fail, args.unknown_payload
+        )
     except StackError as e:
         say(f"main_job: error: {e}")
     except KeyboardInterrupt:

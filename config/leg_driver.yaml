@@ -23,3 +23,10 @@ leg_driver:
     simulate: false           # start the simulator in a process of its own, on the ipc bus (interface virtual only)
     simulate_stuck_legs: ""   # with simulate: fault injection, e.g. "sp1_leg3": held stuck (set at run time)
     simulate_stuck_fault: overcurrent  # with simulate: the fault the stuck ones report ("" none)
+    simulate_spiked_legs: ""  # with simulate: fault injection, load cells that read simulate_spike_force extra (set at run time)
+    simulate_spike_force: 0.0 # N
+    simulate_external_force: [0.0, 0.0, 0.0]        # N, base frame, with simulate: a push on plate simulate_external_force_plate (set at run time)
+    simulate_external_force_plate: 4                # 1..4, 4 the end effector
+    simulate_external_force_point: [0.0, 0.0, 0.0]  # m, in that plate's frame
+    simulate_payload_mass: 5.0          # kg, with simulate: the payload the simulated robot really carries (the description's by default)
+    simulate_payload_point: [0.0, 0.0, 0.0]  # m, with simulate: where it acts, end-effector frame

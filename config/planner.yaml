@@ -8,6 +8,7 @@ planner:
     payload:
       mass: 5.0                   # kg at the end effector (overrides assembler.payload.mass)
       point: [0.0, 0.0, 0.0]      # m, end-effector frame (overrides assembler.payload.point)
+      source: configured          # or measured: plan with the state node's identified payload (/state/payload_estimate)
     method: auto                  # plan_trajectory: naive | trust | auto (naive, trust region if naive is not good)
     enforce_force_max: false      # plan_pose: |leg force| <= f_max as an OPT constraint
     opt:

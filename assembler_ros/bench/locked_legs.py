@@ -235,13 +235,6 @@ def plot(rows: list[dict], out_dir: Path) -> list[Path]:
     return [save_figure(fig, out_dir / FIGURE)]
 
 
-def report(out_dir: Path, figures_dir: Path) -> tuple[str, list[Path]]:
-    """Rebuild: results.md from run.json and the raw rows; the figure into ``figures_dir``."""
-    meta = raw.open_results(out_dir, figures_dir)
-    rows = raw.read_rows(out_dir / ROWS)
-    return format_table(meta, rows), plot(rows, figures_dir)
-
-
 def main(
     config: AssemblerConfig,
     out_dir: Path,
@@ -257,7 +250,5 @@ def main(
     with batch.connect(where) as cluster:
         rows = run(config, n, seed, cluster, data_dir)
     meta = raw.run_meta("locked_legs", command, where.describe(), start, config, n=n, seed=seed)
-    raw.write_meta(out_dir, meta)
-    raw.write_rows(out_dir / ROWS, rows)
-    raw.write_table(out_dir / TABLE, format_table(meta, rows), plot(rows, out_dir))
+    raw.save_run(out_dir, meta, ROWS, rows, TABLE, format_table, plot)
     return 0

@@ -20,7 +20,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from assembler_ros.bench import machine_line
 from assembler_ros.core.config import AssemblerConfig
@@ -94,6 +94,37 @@ def open_results(out_dir: Path, figures_dir: Path) -> dict[str, Any]:
     """A rebuild's start: ``out_dir``'s run facts, with ``figures_dir`` made."""
     figures_dir.mkdir(parents=True, exist_ok=True)
     return read_meta(out_dir)
+
+
+#: a bench's table from run.json's facts and its raw rows; its figures drawn into a folder
+Table = Callable[[dict[str, Any], list[dict[str, Any]]], str]
+Figures = Callable[[list[dict[str, Any]], Path], list[Path]]
+
+
+def rebuild(
+    out_dir: Path, figures_dir: Path, rows_file: str, table: Table, figures: Figures
+) -> tuple[str, list[Path]]:
+    """A one-rows-file bench's ``report``: its table from ``out_dir``'s run.json and
+    ``rows_file``, its figures into ``figures_dir``."""
+    meta = open_results(out_dir, figures_dir)
+    rows = read_rows(out_dir / rows_file)
+    return table(meta, rows), figures(rows, figures_dir)
+
+
+def save_run(
+    out_dir: Path,
+    meta: dict[str, Any],
+    rows_file: str,
+    rows: list[dict[str, Any]],
+    table_file: str,
+    table: Table,
+    figures: Figures,
+) -> None:
+    """A finished run: run.json, the raw rows, then the table and figures made from them."""
+    write_meta(out_dir, meta)
+    write_rows(out_dir / rows_file, rows)
+    meta = read_meta(out_dir)  # the table sees what a rebuild will (JSON-typed facts)
+    write_table(out_dir / table_file, table(meta, rows), figures(rows, out_dir))
 
 
 def share_halfwidth(p1: float, n1: int, p2: float, n2: int) -> float:

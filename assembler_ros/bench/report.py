@@ -22,6 +22,9 @@ BENCHES = {
     "optima": ("local_optima", "results.md"),
     "bent_over": ("bent_over", "results.md"),
     "locked_legs": ("locked_legs", "results.md"),
+    "payload_id": ("payload_id", "results.md"),
+    "identification": ("identification", "results.md"),
+    "load_cells": ("load_cells", "results.md"),
 }
 
 
@@ -36,7 +39,12 @@ def rebuild(folder: Path, figures_dir: Path) -> tuple[Path, str, list[Path]]:
         )
     module_name, table = BENCHES[meta["bench"]]
     module = importlib.import_module(f"assembler_ros.bench.{module_name}")
-    text, figures = module.report(folder, figures_dir)
+    if hasattr(module, "report"):
+        text, figures = module.report(folder, figures_dir)
+    else:  # one rows file: ROWS, its table (format_table) and figures (plot)
+        text, figures = raw.rebuild(
+            folder, figures_dir, module.ROWS, module.format_table, module.plot
+        )
     return folder / table, text, figures
 
 

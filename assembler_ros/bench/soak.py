@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import dataclasses
 import json
 import math
@@ -42,11 +43,11 @@ import threading
 import time
 import uuid
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import can
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
 
 from assembler_ros import launch
@@ -91,7 +92,9 @@ MOTION_MARGIN = 10.0  # s ... plus this
 FEEDBACK_WAIT = 5.0  # s for every leg's feedback before an enable in driver mode
 BUSY_JOIN = 5.0  # s for the busy thread to exit
 BUSY_LIVE = 20000  # objects the busy thread keeps alive: gc passes walk them, as a real heap's
-CAUSES = ("staleness", "path tolerance", "guard", "other")
+CAUSES = ("staleness", "path tolerance", "guard", "contact", "other")
+#: the state node's load-cell checks: a report of these above OK during a normal motion is a flag
+MONITORS = ("state: load cells", "state: contact")
 STALENESS = re.compile(
     r"ms old \(limit \d+ ms\)|^no (feedback|load-cell data|actuator status) received"
 )
@@ -112,6 +115,8 @@ def cause(text: str) -> str:
         return "path tolerance"
     if text.startswith("setpoint guard"):
         return "guard"
+    if "contact:" in text:
+        return "contact"
     return "other"
 
 
@@ -168,6 +173,7 @@ class Trace:
         self.speed = 0.0  # m/s
         self.stops: list[dict[str, str]] = []
         self.latched = latched
+        self.flags: list[dict[str, str]] = []  # state-node load-cell reports above OK
 
     def lengths(self, lengths: np.ndarray) -> None:
         self.margin = min(
@@ -184,11 +190,17 @@ class Trace:
             self.stops.append({"cause": cause(text), "text": text})
         self.latched = text
 
+    def flag(self, name: str, level: str, message: str) -> None:
+        """A monitor's report above OK (each new message once)."""
+        if not self.flags or self.flags[-1]["message"] != message:
+            self.flags.append({"monitor": name, "level": level, "message": message})
+
     def row(self, status: str, final_error: float, velocity_max: float, **extra) -> dict[str, Any]:
         return {
             **extra,
             "status": status,
             "stops": self.stops,
+            "flags": self.flags,
             "final_error_mm": _mm(final_error),
             "max_speed_mps": self.speed,
             "velocity_max_mps": velocity_max,
@@ -217,6 +229,7 @@ def totals(rows: list[dict]) -> dict[str, Any]:
         "succeeded": sum(r["status"] == "SUCCEEDED" for r in rows),
         "aborted": sum(r["status"] == "ABORTED" for r in rows),
         "stops": {c: sum(s["cause"] == c for r in rows for s in r["stops"]) for c in CAUSES},
+        "flags": sum(len(r.get("flags", [])) for r in rows),
         "final_error_mm_max": max(errors, default=None),
         "unmeasured": len(rows) - len(errors),
         "max_speed_mps": max((r["max_speed_mps"] for r in rows), default=0.0),
@@ -225,13 +238,18 @@ def totals(rows: list[dict]) -> dict[str, Any]:
     }
 
 
-def verdicts(t: dict[str, Any]) -> list[str]:
-    """The soak's targets on totals: no stop, every final error below 0.01 mm; and the speed."""
+def verdicts(t: dict[str, Any], monitored: bool = False) -> list[str]:
+    """The soak's targets on totals: no stop, every final error below 0.01 mm; and the speed;
+    ``monitored`` (a run with the state node): no load-cell flag either."""
     stops = sum(t["stops"].values())
     error, target = t["final_error_mm_max"], 1e3 * FINAL_ERROR_TARGET
     errors_ok = error is not None and error < target and t["unmeasured"] == 0
     speed_ok = t["velocity_max_mps"] is not None and t["max_speed_mps"] <= t["velocity_max_mps"]
-    return [
+    flags = [
+        f"- no load-cell flag (state node: {', '.join(MONITORS)}) in {t['motions']} motions: "
+        f"{'met' if t['flags'] == 0 else 'MISSED'} ({t['flags']} flags)"
+    ]
+    return flags * monitored + [
         f"- no spurious stop in {t['motions']} motions: {'met' if stops == 0 else 'MISSED'} "
         f"({stops} stops: "
         + ", ".join(f"{c} {n}" for c, n in t["stops"].items())
@@ -251,16 +269,18 @@ def _fmt(value: float | None, digits: int) -> str:
 
 def motion_table(rows: list[dict]) -> list[str]:
     out = [
-        "| motion | variant | status | stops | final error mm | max speed m/s | "
+        "| motion | variant | status | stops | load-cell flags | final error mm | max speed m/s | "
         "stroke margin mm | feedback age "
         "p50 / p99 / max ms |",
-        "|" + " --- |" * 8,
+        "|" + " --- |" * 9,
     ]
     for r in rows:
         ages = r.get("ages_ms")
         out.append(
             f"| {r['motion']} | {r.get('variant', 'stack')} | {r['status']} | "
             + ("; ".join(f"{s['cause']}: {s['text']}" for s in r["stops"]) or "0")
+            + " | "
+            + ("; ".join(f"{f['level']} {f['message']}" for f in r.get("flags", [])) or "0")
             + f" | "
             f"{_fmt(r['final_error_mm'], 4)} | {r['max_speed_mps']:.5f} | "
             f"{_fmt(r['stroke_margin_mm'], 2)} | "
@@ -333,6 +353,9 @@ class StackRecorder:
                 self.trace.latch(
                     next((kv.value for kv in status.values if kv.key == "latched"), "")
                 )
+            elif status.name in MONITORS and status.level != DiagnosticStatus.OK:
+                level = {DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR"}
+                self.trace.flag(status.name, level.get(status.level, "STALE"), status.message)
 
 
 def _goal_state(client: StackClient, goal_id: str) -> int:
@@ -427,38 +450,49 @@ def stack_motion(
     )
 
 
-def run_stack(args, config: AssemblerConfig, sink: Callable[[dict], None]) -> list[dict]:
+@contextlib.contextmanager
+def sim_stack(
+    method: str, log_path: Path, name: str, driver: tuple[tuple[str, str], ...] = ()
+) -> Iterator[tuple[launch.Launch, StackClient]]:
+    """The simulated stack as main_job starts it, on a ROS domain and CAN channel of its own
+    (the planner with ``method``, the leg driver with the extra ``driver`` parameters), its
+    output to ``log_path``, and a ready client ``name``; stopped on exit."""
+    extra = {"planner": (("method", method),), "leg_driver": driver}
     specs = [
-        dataclasses.replace(s, overrides=s.overrides + (("method", args.method),))
-        if s.name == "planner"
-        else s
+        dataclasses.replace(s, overrides=s.overrides + extra.get(s.name, ()))
         for s in launch.stack(
-            "sim", launch.packaged_config_dir(), channel=f"soak-{uuid.uuid4().hex[:8]}"
+            "sim", launch.packaged_config_dir(), channel=f"{name}-{uuid.uuid4().hex[:8]}"
         )
     ]
-    goals, rows = Goals(config, args.seed, GOAL_SPREAD), []
     saved = os.environ.get("ROS_DOMAIN_ID")
     # the client's and, inherited, the nodes'
     os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
-    with open(Path(args.out) / "nodes.log", "w") as log:
+    with open(log_path, "w") as log:
         stack = launch.Launch(specs, out=log)
         client = None
         try:
             stack.start()
-            client = StackClient("bench_soak")
+            client = StackClient(name)
             client.wait_ready(READY)
-            rec = StackRecorder(client, config)
-            for k in range(args.n):
-                rows.append(stack_motion(client, rec, goals, config, k))
-                sink(rows[-1])
-                if stack.exited():
-                    raise RuntimeError(f"bench soak: {stack.exited()} exited (see {log.name})")
+            yield stack, client
         finally:
             if client is not None:
                 client.close()
             stack.stop()
             os.environ.pop("ROS_DOMAIN_ID")
             os.environ.update({} if saved is None else {"ROS_DOMAIN_ID": saved})
+
+
+def run_stack(args, config: AssemblerConfig, sink: Callable[[dict], None]) -> list[dict]:
+    goals, rows = Goals(config, args.seed, GOAL_SPREAD), []
+    log = Path(args.out) / "nodes.log"
+    with sim_stack(args.method, log, "bench_soak") as (stack, client):
+        rec = StackRecorder(client, config)
+        for k in range(args.n):
+            rows.append(stack_motion(client, rec, goals, config, k))
+            sink(rows[-1])
+            if stack.exited():
+                raise RuntimeError(f"bench soak: {stack.exited()} exited (see {log})")
     return rows
 
 
@@ -688,7 +722,9 @@ def document(
         "",
     ]
     for name, group in groups.items():
-        lines += ([f"{name}:"] if len(groups) > 1 else []) + verdicts(totals(group))
+        lines += ([f"{name}:"] if len(groups) > 1 else []) + verdicts(
+            totals(group), not args.driver_only
+        )
     return lines + ["", "## Motions", "", *motion_table(rows), ""]
 
 

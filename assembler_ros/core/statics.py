@@ -106,15 +106,60 @@ def leg_jacobian(bottom: np.ndarray, top: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.concatenate([cross(bottom, u), u], axis=-1), -1, -2)
 
 
-def leg_forces(config: AssemblerConfig, T_base_plate: np.ndarray) -> np.ndarray:
-    """Leg forces tau_i solving Jt_i tau_i = -W_i for every SP.
+def leg_forces(
+    config: AssemblerConfig, T_base_plate: np.ndarray, external: np.ndarray | None = None
+) -> np.ndarray:
+    """Leg forces tau_i solving Jt_i tau_i = -(W_i + sum_{k > i} E_k) for every SP.
 
     Args:
         T_base_plate: (N + 1, 4, 4) plate poses (any base pose; gravity from the config).
+        external: (N, 6) wrenches E_k [moment; force] (N m, N; base frame, moment about the
+            base origin) applied to plates 1..N from outside the robot (a contact, a push);
+            None for none.
     Returns:
         (N, 6) N, compression positive. Singular leg geometry raises
         numpy.linalg.LinAlgError.
     """
     bottom, top = leg_joints(config, T_base_plate)
     W = _sp_wrenches(config, T_base_plate, bottom, top)
+    if external is not None:
+        # plate k + 1 sits on SP k and on every SP below it
+        W = W + np.cumsum(np.asarray(external, dtype=float)[::-1], axis=0)[::-1]
     return np.linalg.solve(leg_jacobian(bottom, top), -W[..., None])[..., 0]
+
+
+def external_wrenches(
+    config: AssemblerConfig, T_base_plate: np.ndarray, residual: np.ndarray
+) -> np.ndarray:
+    """The external wrench on each plate that explains leg-force residuals r = measured -
+    model, the inverse of ``leg_forces``' ``external`` (statics are linear in it):
+
+        dW_i = -Jt_i r_i                     (extra load SP i's legs carry)
+        E_{N} = dW_{N-1},  E_{k} = dW_{k-1} - dW_{k}   (plate k = 1 .. N - 1)
+
+    Args:
+        T_base_plate: (N + 1, 4, 4) the measured plate poses.
+        residual: (N, 6) N, measured - model leg forces.
+    Returns:
+        (N, 6) wrenches [moment; force] on plates 1..N, base frame, moment about the base
+        origin (N m, N).
+    """
+    bottom, top = leg_joints(config, T_base_plate)
+    dW = -(leg_jacobian(bottom, top) @ np.asarray(residual, dtype=float)[..., None])[..., 0]
+    return dW - np.concatenate([dW[1:], np.zeros((1, 6))])
+
+
+def wrench_in_frame(T_base_frame: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """A base-frame wrench [m; f] (moment about the base origin) expressed in another frame:
+
+        f_F = R^T f,   m_F = R^T (m - p x f)        (T_base_frame = [R p; 0 1])
+
+    Args:
+        T_base_frame: (4, 4) the frame's pose in the base frame.
+        wrench: (6,) [N m, N].
+    Returns:
+        (6,) [moment about the frame's origin; force], frame axes.
+    """
+    R, p = T_base_frame[:3, :3], T_base_frame[:3, 3]
+    m, f = wrench[:3], wrench[3:]
+    return np.concatenate([R.T @ (m - np.cross(p, f)), R.T @ f])

@@ -10,9 +10,10 @@ wait (bounded) for the loop's answer, so callers (ROS callbacks) never touch it.
 
 Requests: :meth:`LegDriver.submit` (validate and load a trajectory; one at a time: a
 trajectory that arrives while one executes is rejected, one that is loaded but not
-started is replaced), :meth:`execute`, :meth:`stop`, :meth:`enable`, :meth:`lock` (the
-locked legs of the degraded mode, ``driver.locks``), :meth:`reconfigure`,
-:meth:`safe_stop`. Each returns a :class:`Result` with a reason.
+started is replaced), :meth:`execute`, :meth:`stop`, :meth:`stop_request` (the stop another
+node asks for, with its reason), :meth:`enable`, :meth:`lock` (the locked legs of the
+degraded mode, ``driver.locks``), :meth:`reconfigure`, :meth:`safe_stop`. Each returns a
+:class:`Result` with a reason.
 What a caller's thread needs of the driver's state (the busy check, execute's plan) it
 reads from the snapshot.
 
@@ -95,6 +96,23 @@ REQUEST_CYCLES = 10  # control periods a request may wait for the loop to pick i
 REQUEST_MARGIN = 0.5  # s ... plus this, for a loop stalled by a busy machine
 COMMAND_GRACE = 1.0  # s beyond command_timeout for a running request (enable) to answer
 HEARTBEAT_WRAP = 256  # the HostHeartbeat counter is one byte
+STOP_REASON_MAX = 500  # characters of a stop request's reason: one log line, not a document
+STOP_REQUEST_REFUSED = "stop request refused: "  # how a refused stop request's answer begins
+
+
+def stop_request_refusal(reason: object) -> str | None:
+    """Why a stop request giving ``reason`` is refused (a reason the status and the log can
+    carry: a non-empty line of at most STOP_REASON_MAX characters), or None."""
+    if not isinstance(reason, str) or not reason.strip():
+        return f"{STOP_REQUEST_REFUSED}no reason given (say why the driver should stop)"
+    if len(reason) > STOP_REASON_MAX:
+        return (
+            f"{STOP_REQUEST_REFUSED}a reason of {len(reason)} characters, more than "
+            f"{STOP_REASON_MAX}: {reason[:60]!r}..."
+        )
+    if not reason.isprintable():
+        return f"{STOP_REQUEST_REFUSED}the reason is not one printable line: {reason[:60]!r}"
+    return None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -333,6 +351,14 @@ class LegDriver:
     def stop(self, reason: str = "stopped by request") -> Result:
         """Abort any execution, brake to rest at acceleration_max and hold; latches."""
         return self._call(self._h_stop, reason)
+
+    def stop_request(self, reason: str) -> Result:
+        """The stop another node asks for (a contact detector): :meth:`stop` with the reason
+        ``stopped: <reason>``, the event logged as a WARN. Refused (counted, logged) for a
+        reason that is empty, over STOP_REASON_MAX characters or not one line; ignored
+        (counted, logged once while repeated) where ``stop`` changes nothing: disabled,
+        quick-stopped, or holding / braking already latched, so repeating it is harmless."""
+        return self._call(self._h_stop_request, reason)
 
     def enable(self, on: bool) -> Result:
         """Enable (waits for all 24 actuators to confirm, up to command_timeout) or disable."""
@@ -776,6 +802,34 @@ class LegDriver:
             f"{reason}: braking from {speed:.4f} m/s at {self.config.acceleration_max} m/s^2, "
             f"then holding; enable to re-arm",
         )
+
+    def _h_stop_request(self, now: float, reason: str) -> Result:
+        refusal = stop_request_refusal(reason)
+        if refusal is not None:
+            self._counters["stop_requests_refused"] += 1
+            self._notices.post(f"stop request: {refusal}", refusal)  # each kind logged once
+            return Result(False, refusal)
+        needless = self._stop_needless()
+        if needless is not None:
+            # a detector repeats its request while the cause lasts: one log line, not one each
+            self._counters["stop_requests_ignored"] += 1
+            text = f"stop request ignored ({needless}): {reason}"
+            self._notices.post("stop_request_ignored", text, Level.OK)
+            return Result(True, text)
+        self._counters["stop_requests"] += 1
+        result = self._h_stop(now, f"stopped: {reason}")
+        self._events.append(Level.WARN, f"stop request: {result.message}")
+        return result
+
+    def _stop_needless(self) -> str | None:
+        """Why a stop would change nothing now (what ``_h_stop`` leaves as it is), or None."""
+        if self._mode is Mode.DISABLED:
+            return "disabled: nothing moves"
+        if self._mode is Mode.QUICK_STOPPED:
+            return "quick-stopped: the actuators hold"
+        if self._mode in (Mode.HOLD, Mode.STOPPING) and self._latch is not None:
+            return f"{self._mode.value}, latched after '{self._latch.text}'"
+        return None
 
     def _h_enable(self, now: float, on: bool, fut: concurrent.futures.Future):
         if not on:

@@ -18,7 +18,19 @@ import numpy as np
 from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Transform, Vector3
+from geometry_msgs.msg import (
+    Inertia,
+    InertiaStamped,
+    Point,
+    Pose,
+    PoseArray,
+    PoseStamped,
+    Quaternion,
+    Transform,
+    Vector3,
+    Wrench,
+    WrenchStamped,
+)
 from nav_msgs.msg import Path
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
@@ -500,3 +512,45 @@ def locks_diagnostic(snap: Snapshot, hardware: str) -> DiagnosticStatus:
         KeyValue(key="last request", value="" if result is None else result.message)
     )
     return status
+
+
+# --- load cells (state node) -------------------------------------------------------------
+
+
+def raw_joint_values(msg: JointState, field: str, order: np.ndarray) -> np.ndarray:
+    """(M,) values of ``field`` in ``order`` (:func:`joint_order`), NaN and infinities kept.
+
+    Raises ConversionError when the field does not have one value per name."""
+    raw = getattr(msg, field)
+    if len(raw) != len(msg.name):
+        raise ConversionError(f"{field}[] has {len(raw)} values for {len(msg.name)} joint names")
+    return np.asarray(raw, dtype=float)[order]
+
+
+def effort_joint_state(names: list[str], efforts: np.ndarray, stamp: Time) -> JointState:
+    """JointState of ``names`` with ``effort`` the (M,) N values (NaN kept), ``position``
+    and ``velocity`` empty."""
+    msg = JointState(name=list(names), effort=np.asarray(efforts, dtype=float).tolist())
+    msg.header.stamp = stamp
+    return msg
+
+
+def wrench_stamped(wrench: np.ndarray, frame_id: str, stamp: Time) -> WrenchStamped:
+    """WrenchStamped of a (6,) wrench [moment (N m); force (N)] in ``frame_id``."""
+    m, f = np.asarray(wrench, dtype=float)[:3].tolist(), np.asarray(wrench, dtype=float)[3:]
+    return WrenchStamped(
+        header=Header(stamp=stamp, frame_id=frame_id),
+        wrench=Wrench(
+            force=Vector3(x=f[0], y=f[1], z=f[2]), torque=Vector3(x=m[0], y=m[1], z=m[2])
+        ),
+    )
+
+
+def inertia_stamped(mass: float, com: np.ndarray, frame_id: str, stamp: Time) -> InertiaStamped:
+    """InertiaStamped of a point mass: ``mass`` kg at ``com`` (3,) m in ``frame_id``; the
+    inertia tensor 0 (not identified)."""
+    c = np.asarray(com, dtype=float).tolist()
+    return InertiaStamped(
+        header=Header(stamp=stamp, frame_id=frame_id),
+        inertia=Inertia(m=float(mass), com=Vector3(x=c[0], y=c[1], z=c[2])),
+    )

@@ -7,6 +7,8 @@ loop (which runs on its own thread). Interfaces (relative names, node ``leg_driv
 - sub ``~/trajectory`` trajectory_msgs/JointTrajectory: validated and loaded (or rejected
   with the reason on /diagnostics and in the log);
 - srv ``~/execute``, ``~/stop`` (std_srvs/Trigger), ``~/enable`` (std_srvs/SetBool);
+- sub ``~/stop_request`` std_msgs/String: another node (the state node's contact detector)
+  asks for the ``stop``, ``data`` the reason, which the status and the log then carry;
 - sub ``~/lock_request`` sensor_msgs/JointState: the operator's set of locked legs (names,
   held lengths m, NaN: where it stands; an empty message unlocks all), answered on
   ``~/locked_legs`` (latched JointState, the set in force), /diagnostics and the log;
@@ -33,16 +35,18 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS
+from assembler_ros.can.legs import LEG_NAMES, NUM_LEGS, NUM_SPS
 from assembler_ros.can.protocol import ProtocolError
+from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig, ConfigError, load_config
-from assembler_ros.core.parameters import Param, Rule, Table, number
+from assembler_ros.core.parameters import Param, Rule, Table, integer, number
 from assembler_ros.driver.config import PARAMETERS as DRIVER_PARAMETERS
 from assembler_ros.driver.config import driver_config
-from assembler_ros.driver.control import LegDriver
+from assembler_ros.driver.control import STOP_REQUEST_REFUSED, LegDriver
 from assembler_ros.driver.locks import Locks
 from assembler_ros.driver.safety import Level
 from assembler_ros.driver.trajectory import TrajectoryError
@@ -65,11 +69,17 @@ from assembler_ros.nodes.conversions import (
     locks_diagnostic,
 )
 from assembler_ros.nodes.parameters import ASSEMBLER_CONFIG, ParameterNode
-from assembler_ros.nodes.sim import FAULT_NAME
+from assembler_ros.nodes.sim import FAULT_NAME, carried_payload
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess, SimProcessError
-from assembler_ros.sim.simulator import fault_named
+from assembler_ros.sim.simulator import SimConfig, fault_named
 
 #: The node's own parameters (the driver's are DriverConfig's fields).
+_JOINT_NAMES = Rule(
+    "comma-separated joint names sp<i>_leg<j>",
+    lambda v: all(n in LEG_NAMES for n in _names(v)),
+    form="{name}: {text}, got {value!r}",
+)
+_THREE_FINITE = Rule("expected 3 finite numbers", lambda v: finite_array(v, (3,)) is not None)
 NODE_PARAMETERS = Table(
     ASSEMBLER_CONFIG,
     # A faster timer would only republish the same snapshot, taking the GIL from the control loop.
@@ -109,11 +119,7 @@ NODE_PARAMETERS = Table(
         "-",
         "with simulate: actuators the simulator holds stuck, comma-separated joint names "
         "(sp<i>_leg<j>); applied when set",
-        Rule(
-            "comma-separated joint names sp<i>_leg<j>",
-            lambda v: all(n in LEG_NAMES for n in _names(v)),
-            form="{name}: {text}, got {value!r}",
-        ),
+        _JOINT_NAMES,
     ),
     Param(
         "simulate_stuck_fault",
@@ -123,9 +129,63 @@ NODE_PARAMETERS = Table(
         "with simulate: the fault the simulate_stuck_legs report while stuck ('': none)",
         FAULT_NAME,
     ),
+    Param(
+        "simulate_spiked_legs",
+        "string",
+        "",
+        "-",
+        "with simulate: load cells that read simulate_spike_force extra (an offset step), "
+        "comma-separated joint names; applied when set",
+        _JOINT_NAMES,
+    ),
+    Param(
+        "simulate_spike_force",
+        "double",
+        0.0,
+        "N",
+        "with simulate: added to the simulate_spiked_legs' readings",
+        number("must be a finite number (N)"),
+    ),
+    Param(
+        "simulate_external_force",
+        "double[3]",
+        [0.0, 0.0, 0.0],
+        "N",
+        "with simulate: a force from outside the robot, base frame, on plate "
+        "simulate_external_force_plate at simulate_external_force_point (zero: none); "
+        "applied when set",
+        _THREE_FINITE,
+    ),
+    Param(
+        "simulate_external_force_plate",
+        "int",
+        NUM_SPS,
+        "-",
+        f"with simulate: the plate the external force acts on, 1..{NUM_SPS} "
+        f"({NUM_SPS}: the end effector)",
+        integer(f"must be a plate 1..{NUM_SPS}", low=1, high=NUM_SPS),
+    ),
+    Param(
+        "simulate_external_force_point",
+        "double[3]",
+        [0.0, 0.0, 0.0],
+        "m",
+        "with simulate: where the external force acts, in that plate's frame",
+        _THREE_FINITE,
+    ),
 )
-PARAMETERS = DRIVER_PARAMETERS + NODE_PARAMETERS
-SIM_INJECTION = {"simulate_stuck_legs", "simulate_stuck_fault"}
+#: With simulate: the payload the simulated robot carries (the description's by default, so
+#: declared once the description is loaded).
+SIM_PAYLOAD = carried_payload("simulate_")
+PARAMETERS = DRIVER_PARAMETERS + NODE_PARAMETERS + SIM_PAYLOAD
+STUCK = {"simulate_stuck_legs", "simulate_stuck_fault"}
+SPIKE = {"simulate_spiked_legs", "simulate_spike_force"}
+PUSH = {
+    "simulate_external_force",
+    "simulate_external_force_plate",
+    "simulate_external_force_point",
+}
+SIM_INJECTION = STUCK | SPIKE | PUSH
 # executor and validation thread at SCHED_FIFO thread_priority - 20: below the control
 # loop (50) and the simulator (40); an equal FIFO priority would never yield them the CPU
 EXECUTOR_PRIORITY_DROP = 20
@@ -172,8 +232,9 @@ class LegDriverNode(ParameterNode):
         self.sim: SimProcess | None = None
         self._assembler: AssemblerConfig | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        values = self.declare_table(PARAMETERS)
+        values = self.declare_table(DRIVER_PARAMETERS + NODE_PARAMETERS)
         self._assembler = load_config(values["assembler_config"] or None)
+        values |= self.declare_table(SIM_PAYLOAD, self._assembler)
         config = driver_config({n: values[n] for n in DRIVER_PARAMETERS.names}, self._assembler)
         # simulate: this driver and the simulator's own process share the channel's ipc bus
         bus = bus or can.Bus(
@@ -184,7 +245,14 @@ class LegDriverNode(ParameterNode):
             if values[
                 "simulate"
             ]:  # after the bus, so the driver hears the simulator's first status
-                self.sim = SimProcess(config.channel, self._assembler)
+                self.sim = SimProcess(
+                    config.channel,
+                    self._assembler,
+                    SimConfig(
+                        payload_mass=values["simulate_payload_mass"],
+                        payload_point=np.array(values["simulate_payload_point"]),
+                    ),
+                )
             self.driver = LegDriver(config, bus, owns_bus=True).start()
         except Exception:
             if self.sim is not None:
@@ -210,6 +278,9 @@ class LegDriverNode(ParameterNode):
         # volatile: a restarted driver must not lock legs from a request made to its
         # predecessor (nothing is locked automatically)
         self.create_subscription(JointState, "~/lock_request", self._on_lock_request, STATE_QOS)
+        # reliable: a lost request is a motion that goes on; volatile: a restarted driver must
+        # not stop on a request made to its predecessor (it starts disabled anyway)
+        self.create_subscription(String, "~/stop_request", self._on_stop_request, STATE_QOS)
         # raw: rclpy's conversion of a message to Python holds the GIL throughout (a 1e5-point
         # one stalled the control loop 30+ ms), so the size is checked on the serialized bytes
         # and only a message that can be a valid trajectory is converted, off the executor
@@ -247,9 +318,11 @@ class LegDriverNode(ParameterNode):
                     f"simulate: the simulated bus needs interface 'virtual', "
                     f"got {merged['interface']!r}"
                 )
-            if merged["simulate_stuck_legs"] and not merged["simulate"]:
-                raise ConfigError("simulate_stuck_legs: needs simulate:=true (no simulator here)")
+            for name in ("simulate_stuck_legs", "simulate_spiked_legs"):
+                if merged[name] and not merged["simulate"]:
+                    raise ConfigError(f"{name}: needs simulate:=true (no simulator here)")
             assembler = self._assembler or load_config(merged["assembler_config"] or None)
+            SIM_PAYLOAD.check(merged)
             config = driver_config({n: merged[n] for n in DRIVER_PARAMETERS.names}, assembler)
         except ConfigError as e:
             return SetParametersResult(successful=False, reason=str(e))
@@ -261,12 +334,40 @@ class LegDriverNode(ParameterNode):
                 return SetParametersResult(successful=False, reason=result.message)
             if "publish_rate_hz" in changes:
                 self._timer.timer_period_ns = int(1e9 / changes["publish_rate_hz"])
-        if self.sim is not None and SIM_INJECTION & set(changes):
+        if self.sim is not None:
+            self._inject(merged, set(changes))
+        return SetParametersResult(successful=True)
+
+    def _inject(self, merged: dict[str, Any], changed: set[str]) -> None:
+        """Apply the simulator fault injections among ``changed`` (checked values)."""
+        assert self.sim is not None
+        log = self.get_logger()
+        if STUCK & changed:
             stuck = sorted({LEG_NAMES.index(n) for n in _names(merged["simulate_stuck_legs"])})
             self.sim.stick([k for k in range(NUM_LEGS) if k not in stuck], False)
             self.sim.stick(stuck, True, fault_named(merged["simulate_stuck_fault"]))
-            self.get_logger().warning(f"simulator: actuators {stuck} stuck (fault injection)")
-        return SetParametersResult(successful=True)
+            log.warning(f"simulator: actuators {stuck} stuck (fault injection)")
+        if SPIKE & changed:
+            spiked = sorted({LEG_NAMES.index(n) for n in _names(merged["simulate_spiked_legs"])})
+            force = float(merged["simulate_spike_force"])
+            self.sim.spike_load_cell(list(range(NUM_LEGS)), 0.0)
+            self.sim.spike_load_cell(spiked, force)
+            log.warning(
+                f"simulator: load cells {spiked} read {force:+g} N extra (fault injection)"
+            )
+        if PUSH & changed:
+            plate, force = (
+                merged["simulate_external_force_plate"],
+                merged["simulate_external_force"],
+            )
+            for k in range(1, NUM_SPS + 1):  # one push at a time: the others removed
+                if k != plate:
+                    self.sim.apply_external_force(k, (0.0, 0.0, 0.0))
+            self.sim.apply_external_force(plate, force, merged["simulate_external_force_point"])
+            log.warning(
+                f"simulator: external force {list(force)} N on plate {plate} at "
+                f"{list(merged['simulate_external_force_point'])} m (fault injection)"
+            )
 
     # -- requests --
 
@@ -330,6 +431,18 @@ class LegDriverNode(ParameterNode):
             self.driver.lock(*lock_request_args(msg))
         except Exception as e:  # noqa: BLE001 - the driver answers with a Result, never raises
             self._log(Level.ERROR, f"lock request refused: internal error: {e!r}")
+
+    def _on_stop_request(self, msg: String) -> None:
+        """Hand another node's stop request to the driver, as the stop service does: its
+        answer is a driver event (logged). One the loop did not serve is logged here."""
+        assert self.driver is not None  # set in __init__, before any callback exists
+        try:
+            result = self.driver.stop_request(msg.data)
+        except Exception as e:  # noqa: BLE001 - the driver answers with a Result, never raises
+            self._log(Level.ERROR, f"stop request failed: internal error: {e!r}")
+            return
+        if not result.ok and not result.message.startswith(STOP_REQUEST_REFUSED):
+            self._log(Level.ERROR, f"stop request not served: {result.message}")
 
     def _on_stop(self, request, response):
         result = self.driver.stop()

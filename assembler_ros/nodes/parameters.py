@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig, load_config
-from assembler_ros.core.parameters import Param, Rule, Table, number
+from assembler_ros.core.parameters import Param, Rule, Table, number, one_of
 
 #: The robot description every node loads at start.
 ASSEMBLER_CONFIG = Param(
@@ -30,6 +30,8 @@ ASSEMBLER_CONFIG = Param(
     'robot description file; "" = the packaged config/assembler.yaml',
     read_only=True,
 )
+#: payload.source: the configured payload, or the one the state node identified.
+PAYLOAD_SOURCES = ("configured", "measured")
 #: The payload the planner and the state node compute with, the description's by default.
 PAYLOAD_PARAMETERS = Table(
     Param(
@@ -50,6 +52,16 @@ PAYLOAD_PARAMETERS = Table(
             "expected 3 finite numbers (m, end-effector frame)",
             lambda v: finite_array(v, (3,)) is not None,
         ),
+    ),
+    Param(
+        "payload.source",
+        "string",
+        "configured",
+        "-",
+        "configured: plan and predict with payload.mass / payload.point; measured: with the "
+        "state node's latest identified payload (/state/payload_estimate) once there is one, "
+        "the configured payload until then",
+        one_of(PAYLOAD_SOURCES),
     ),
 )
 #: What ValidatedParameters declares ahead of a node's own table.
@@ -156,6 +168,8 @@ class ValidatedParameters(Generic[S]):
         self._build = build
         self._table = self.declared(table)
         self._config = self.robot
+        self._measured: tuple[float, np.ndarray] | None = None  # kg, (3,) m: the estimate
+        self._source = False  # the settings carry the measured payload
         self.settings: S  # set by the declaration below, replaced by every accepted set
         node.add_on_set_parameters_callback(self._on_set)
         node.declare_table(PAYLOAD_PARAMETERS + table, self.robot)
@@ -173,15 +187,47 @@ class ValidatedParameters(Generic[S]):
                 successful=False,
                 reason=f"{fixed[0]}: fixed at start; restart the node to load another",
             )
-        merged = self._node.merged_parameters(changes)
         try:
-            PAYLOAD_PARAMETERS.check(merged)
-            config = self._with_payload(merged["payload.mass"], merged["payload.point"])
-            settings = self._build(merged, config)
+            self._apply(self._node.merged_parameters(changes))
         except ValueError as e:
             return SetParametersResult(successful=False, reason=str(e))
-        self._config, self.settings = config, settings
         return SetParametersResult(successful=True)
+
+    def _apply(self, merged: dict[str, Any]) -> None:
+        """New settings from these values (ValueError, and nothing changes, if refused)."""
+        PAYLOAD_PARAMETERS.check(merged)
+        mass, point = merged["payload.mass"], merged["payload.point"]
+        measured = merged["payload.source"] == "measured" and self._measured is not None
+        if measured:
+            mass, point = self._measured  # type: ignore[misc]  # not None: checked above
+        config = self._with_payload(mass, point)
+        settings = self._build(merged, config)
+        self._config, self.settings, self._source = config, settings, measured
+
+    @property
+    def payload_in_use(self) -> str:
+        """Which payload the settings carry, in words (for logs and plan reasons)."""
+        c = self._config
+        source = "measured" if self._source else "configured"
+        point = np.round(c.payload_point, 4).tolist()
+        return f"{source} payload {c.payload_mass:.3f} kg at {point} m"
+
+    def use_measured_payload(self, mass: float, point: np.ndarray) -> None:
+        """Record an identified payload (kg; (3,) m, end-effector frame); the settings use it
+        from now on while ``payload.source`` is ``measured``. ValueError for a non-finite or
+        negative mass or a point that is not 3 finite numbers (the old estimate stays)."""
+        p = finite_array(np.asarray(point, dtype=float), (3,))
+        if p is None or not (np.isfinite(mass) and mass >= 0):
+            raise ValueError(
+                f"measured payload: expected a finite mass >= 0 kg and 3 finite numbers (m), "
+                f"got {mass!r}, {np.asarray(point).tolist()!r}"
+            )
+        previous, self._measured = self._measured, (float(mass), p)
+        try:
+            self._apply(self._node.merged_parameters({}))
+        except ValueError:
+            self._measured = previous
+            raise
 
     def _with_payload(self, mass: float, point: Any) -> AssemblerConfig:
         """The description with this (checked) payload; the same object while the payload is

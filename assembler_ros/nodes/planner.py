@@ -34,7 +34,7 @@ from typing import Any, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import InertiaStamped, PoseArray
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -347,6 +347,14 @@ class PlannerNode(ParameterNode):
             LATCHED_QOS,
             callback_group=MutuallyExclusiveCallbackGroup(),
         )
+        # the state node's identified payload, used while payload.source is measured
+        self._payload_sub = self.create_subscription(
+            InertiaStamped,
+            "state/payload_estimate",
+            self._on_payload_estimate,
+            LATCHED_QOS,
+            callback_group=self._locks_sub.callback_group,
+        )
         self._timer = self.create_timer(
             self.params.settings.diagnostics_period,
             self._publish_status,
@@ -387,6 +395,22 @@ class PlannerNode(ParameterNode):
             return
         self._locks = locks
         self.get_logger().info(f"locked legs: {locks.describe(self.params.robot.num_sps)}")
+
+    # -- measured payload --
+
+    def _on_payload_estimate(self, msg: InertiaStamped) -> None:
+        inertia = msg.inertia
+        try:
+            self.params.use_measured_payload(
+                inertia.m, np.array([inertia.com.x, inertia.com.y, inertia.com.z])
+            )
+        except ValueError as e:
+            self.get_logger().error(f"{self._payload_sub.topic_name} ignored: {e}")
+            return
+        self.get_logger().info(
+            f"identified payload {inertia.m:.3f} kg received; planning with the "
+            f"{self.params.payload_in_use}"
+        )
 
     def _current_locks(self) -> LegLocks:
         locks = self._locks
@@ -590,6 +614,7 @@ class PlannerNode(ParameterNode):
         values.update(
             method=settings.plan.method,
             payload_mass_kg=settings.config.payload_mass,
+            payload=self.params.payload_in_use,
             measured_pose_age_s="none"
             if measured is None
             else f"{time.monotonic() - measured[1]:.3f}",

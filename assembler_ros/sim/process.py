@@ -59,6 +59,10 @@ FORWARDED = frozenset(
         "silence_load_cells",
         "stick",
         "spike_load_cell",
+        "freeze_load_cells",
+        "kill_load_cells",
+        "drift_load_cells",
+        "apply_external_force",
         "fault_actuator",
         "set_drop_rate",
         "inject_error_frame",
@@ -154,6 +158,18 @@ class SimProcess:
 
     def spike_load_cell(self, legs, force: float) -> None:
         self._call("spike_load_cell", list(legs), force)
+
+    def freeze_load_cells(self, legs, frozen: bool = True) -> None:
+        self._call("freeze_load_cells", list(legs), frozen)
+
+    def kill_load_cells(self, legs, dead: bool = True) -> None:
+        self._call("kill_load_cells", list(legs), dead)
+
+    def drift_load_cells(self, legs, rate: float) -> None:
+        self._call("drift_load_cells", list(legs), rate)
+
+    def apply_external_force(self, plate: int, force, point=(0.0, 0.0, 0.0)) -> None:
+        self._call("apply_external_force", plate, force, point)
 
     def fault_actuator(self, legs, fault: Fault) -> None:
         self._call("fault_actuator", list(legs), Fault(fault))

@@ -9,9 +9,11 @@ actuators quick-stop, as real ones do when the host dies.
 Fault injection (thread-safe methods, also reachable as node parameters in
 ``nodes.sim``): silence a leg's feedback or load-cell frame, stick an actuator (holding its
 length, optionally reporting FAULT) on command or at a given sim time (``SimConfig.
-stuck_schedule``; sim time is s since :meth:`Simulator.start`), spike a load cell, latch an
-actuator fault, drop frames at a rate (both directions), and inject a controller error
-frame such as bus-off.
+stuck_schedule``; sim time is s since :meth:`Simulator.start`), spike, freeze, kill or
+drift a load cell, push a plate with an external force, latch an actuator fault, drop
+frames at a rate (both directions), and inject a controller error frame such as bus-off.
+The load cells weigh the payload the simulated robot really carries (``SimConfig.
+payload_mass`` / ``payload_point``; the description's by default).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from assembler_ros.can.protocol import (
     error_frame,
     load_protocol,
 )
-from assembler_ros.core.checks import is_finite_number
+from assembler_ros.core.checks import finite_array, is_finite_number
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.kinematics import leg_lengths
 from assembler_ros.sim.actuators import ActuatorBank, ActuatorLimits
@@ -96,6 +98,9 @@ class SimConfig:
     of the device thread (0 = normal scheduling): hardware answers on time, and in one
     process with the driver a preempted device thread would hold the GIL for both.
     stuck_schedule: scheduled jams (:class:`StuckLeg`), applied in time order.
+    payload_mass (kg, finite, >= 0), payload_point ((3,) m, end-effector frame): the
+    payload the simulated robot really carries, which the load cells weigh; None: the
+    description's (a payload the planner and the state node do not know is such a setting).
     """
 
     velocity_max: float = 0.03
@@ -107,6 +112,8 @@ class SimConfig:
     seed: int = 0
     thread_priority: int = 40
     stuck_schedule: tuple[StuckLeg, ...] = ()
+    payload_mass: float | None = None
+    payload_point: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not all(isinstance(s, StuckLeg) for s in self.stuck_schedule):
@@ -115,6 +122,29 @@ class SimConfig:
             raise ValueError(
                 f"heartbeat_timeout must be finite and > 0, got {self.heartbeat_timeout}"
             )
+        if self.payload_mass is not None and not (
+            is_finite_number(self.payload_mass) and self.payload_mass >= 0
+        ):
+            raise ValueError(
+                f"payload_mass must be finite and >= 0 kg (or None), got {self.payload_mass!r}"
+            )
+        if self.payload_point is not None:
+            point = finite_array(self.payload_point, (3,))
+            if point is None:
+                raise ValueError(
+                    "payload_point: expected 3 finite numbers (m, end-effector frame) or None, "
+                    f"got {self.payload_point!r}"
+                )
+            object.__setattr__(self, "payload_point", point)
+
+    def carried(self, assembler: AssemblerConfig) -> AssemblerConfig:
+        """The description with the payload the simulated robot carries (its own if unset)."""
+        changes: dict = {}
+        if self.payload_mass is not None:
+            changes["payload_mass"] = float(self.payload_mass)
+        if self.payload_point is not None:
+            changes["payload_point"] = self.payload_point
+        return assembler.replace(**changes) if changes else assembler
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +158,16 @@ class SimStats:
     bad_frames: int
     heartbeats: int
     last_error: str
+
+
+def leg_indices(legs) -> list[int]:
+    """``legs`` (any iterable of flat leg indices) as a list; ValueError naming one that is
+    no index 0..23 (a bool, a float, a negative index that numpy would wrap)."""
+    out = list(legs)
+    for k in out:
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < NUM_LEGS:
+            raise ValueError(f"leg {k!r} is not a leg index 0..{NUM_LEGS - 1}")
+    return [int(k) for k in out]
 
 
 def rest_lengths(config: AssemblerConfig) -> np.ndarray:
@@ -172,7 +212,11 @@ class Simulator:
         self._rng = np.random.default_rng(config.seed)
         offsets = np.zeros(NUM_LEGS) if config.force_offsets is None else config.force_offsets
         self._cells = LoadCells(
-            assembler, config.force_noise_std, offsets, self._rng, self.protocol.force_full_scale
+            config.carried(assembler),
+            config.force_noise_std,
+            offsets,
+            self._rng,
+            self.protocol.force_full_scale,
         )
         self._status_period = self.protocol.status_period
         self._lock = threading.Lock()
@@ -256,7 +300,8 @@ class Simulator:
             return self._bank.states.copy(), self._bank.faults.copy()
 
     def true_forces(self) -> np.ndarray:
-        """(24,) N, noise-free statics at the current (wire-rounded) lengths."""
+        """(24,) N, noise-free statics at the current (wire-rounded) lengths, with the
+        carried payload and any external force."""
         with self._lock:
             return self._cells.true_forces(np.round(self._bank.positions, 6))
 
@@ -275,37 +320,74 @@ class Simulator:
 
     # -- fault injection --
 
+    # ``legs``: flat leg indices 0..23; a bad one is a ValueError naming it (leg_indices)
+
     def silence_feedback(self, legs, silenced: bool = True) -> None:
         """Stop (or resume) sending the ActuatorFeedback frame of each leg in ``legs``.
 
         A frame carries 3 legs, so its two neighbours fall silent with it."""
+        legs = leg_indices(legs)
         with self._lock:
-            self._silent_feedback[list(legs)] = silenced
+            self._silent_feedback[legs] = silenced
 
     def silence_load_cells(self, legs, silenced: bool = True) -> None:
         """Stop (or resume) sending the LoadCell frame of each leg in ``legs`` (3 legs a frame)."""
+        legs = leg_indices(legs)
         with self._lock:
-            self._silent_cells[list(legs)] = silenced
+            self._silent_cells[legs] = silenced
 
     def stick(self, legs, stuck: bool = True, fault: Fault | None = None) -> None:
         """Jam (or free) actuators: they stop dead and hold their length, whatever they are
         told. With a ``fault`` a jammed one reports FAULT with that code (also after ENABLE,
         while jammed; freed, the fault stays latched until ENABLE); without, it reports none."""
         fault = None if fault is None else Fault(fault)
+        legs = leg_indices(legs)
         with self._lock:
             self._advance(time.monotonic())
-            self._bank.stick(list(legs), stuck, fault)
+            self._bank.stick(legs, stuck, fault)
 
     def spike_load_cell(self, legs, force: float) -> None:
         """Add ``force`` N to the readings of ``legs`` until spiked again with 0."""
+        legs = leg_indices(legs)
+        if not is_finite_number(force):
+            raise ValueError(f"spike force: expected a finite number of N, got {force!r}")
         with self._lock:
-            self._cells.spikes[list(legs)] = force
+            self._cells.spikes[legs] = force
+
+    def freeze_load_cells(self, legs, frozen: bool = True) -> None:
+        """A stuck sensor: the load cells of ``legs`` keep sending their last reading exactly
+        (no noise, no change) until freed with ``frozen=False``."""
+        legs = leg_indices(legs)
+        with self._lock:
+            self._cells.freeze(legs, frozen)
+
+    def kill_load_cells(self, legs, dead: bool = True) -> None:
+        """A dead sensor (a broken wire): the load cells of ``legs`` read 0.000 N, their
+        frames still sent, until revived with ``dead=False``."""
+        legs = leg_indices(legs)
+        with self._lock:
+            self._cells.kill(legs, dead)
+
+    def drift_load_cells(self, legs, rate: float) -> None:
+        """From now on each reading of ``legs`` drifts by ``rate`` N/s (its drift starts again
+        from 0; rate 0 stops and removes it)."""
+        legs = leg_indices(legs)
+        with self._lock:
+            self._cells.drift(legs, rate, self.sim_time())
+
+    def apply_external_force(self, plate: int, force, point=(0.0, 0.0, 0.0)) -> None:
+        """Push plate ``plate`` (1..4, 4 the end effector) with ``force`` (3,) N, base frame,
+        at ``point`` (3,) m of the plate's frame, until set again (a zero force removes it):
+        the load cells read the statics with that wrench at every pose."""
+        with self._lock:
+            self._cells.apply_external_force(plate, force, point)
 
     def fault_actuator(self, legs, fault: Fault) -> None:
         """Latch an actuator fault (it holds and reports FAULT until ENABLE)."""
+        legs = leg_indices(legs)
         with self._lock:
             self._advance(time.monotonic())
-            self._bank.fault(list(legs), Fault(fault))
+            self._bank.fault(legs, Fault(fault))
 
     def set_drop_rate(self, rate: float) -> None:
         """Drop each frame sent or received by the devices with probability ``rate``."""
@@ -392,14 +474,15 @@ class Simulator:
             self._last_counter = frame.counter
             self._last_heartbeat = now
             self._counts["heartbeats"] += 1
-            self._sample()
+            self._sample(now)
 
-    def _sample(self) -> None:
+    def _sample(self, now: float) -> None:
         """Answer a heartbeat: feedback and load-cell frames of the wire-rounded lengths."""
+        assert self._started is not None  # the device thread runs after start()
         lengths = np.round(self._bank.positions, 6)
         feedback = self.protocol.feedback(lengths)
         try:
-            cells = self.protocol.load_cells(self._cells.read(lengths))
+            cells = self.protocol.load_cells(self._cells.read(lengths, now - self._started))
         except LoadCellError as e:  # no statics: the host sees the load cells go stale
             self._last_error = str(e)
             cells = []

@@ -41,6 +41,12 @@ def test_stop_causes_are_told_apart():
         soak.cause("load cell of sp0_leg2 reads 896.2 N, beyond the limit +-889.644 N: quick stop")
         == "other"
     )
+    assert (
+        soak.cause(
+            "stopped: contact: external force 31.2 N on the end effector (threshold 20.0 N)"
+        )
+        == "contact"
+    )
 
 
 def test_totals_and_verdicts_of_synthetic_rows():
@@ -51,7 +57,13 @@ def test_totals_and_verdicts_of_synthetic_rows():
     ]
     t = soak.totals(rows)
     assert t["motions"] == 3 and t["succeeded"] == 2 and t["aborted"] == 1 and t["unmeasured"] == 1
-    assert t["stops"] == {"staleness": 1, "path tolerance": 1, "guard": 0, "other": 0}
+    assert t["stops"] == {
+        "staleness": 1,
+        "path tolerance": 1,
+        "guard": 0,
+        "contact": 0,
+        "other": 0,
+    }
     assert (
         t["final_error_mm_max"] == 0.02
         and t["max_speed_mps"] == 0.0251
@@ -60,7 +72,7 @@ def test_totals_and_verdicts_of_synthetic_rows():
     lines = soak.verdicts(t)
     assert lines[0] == (
         "- no spurious stop in 3 motions: MISSED (2 stops: staleness 1, path tolerance 1, "
-        "guard 0, other 0; 1 aborted)"
+        "guard 0, contact 0, other 0; 1 aborted)"
     )
     assert (
         lines[1]
@@ -71,6 +83,17 @@ def test_totals_and_verdicts_of_synthetic_rows():
     assert all(": met (" in line for line in good), good
 
 
+def test_a_load_cell_flag_in_a_normal_motion_misses_the_monitored_target():
+    flag = {"monitor": "state: load cells", "level": "WARN", "message": "sp1_leg3: offset"}
+    flagged = soak.totals([_row(0), _row(1, flags=[flag])])
+    assert flagged["flags"] == 1
+    lines = soak.verdicts(flagged, monitored=True)
+    assert lines[0].startswith("- no load-cell flag") and "MISSED (1 flags)" in lines[0]
+    assert not any("load-cell flag" in line for line in soak.verdicts(flagged))  # driver only
+    assert soak.verdicts(soak.totals([_row(0)]), monitored=True)[0].endswith("met (0 flags)")
+    assert "WARN sp1_leg3: offset" in "\n".join(soak.motion_table([_row(1, flags=[flag])]))
+
+
 def test_tables_show_each_motion_and_each_variant():
     rows = [
         _row(0, variant="inprocess", ages_ms={"n": 3, "p50": 6.0, "p99": 31.0, "max": 31.0}),
@@ -79,7 +102,7 @@ def test_tables_show_each_motion_and_each_variant():
     table = soak.motion_table(rows)
     assert (
         table[2]
-        == "| 0 | inprocess | SUCCEEDED | 0 | 0.0005 | 0.02000 | 70.00 | 6.0 / 31.0 / 31.0 |"
+        == "| 0 | inprocess | SUCCEEDED | 0 | 0 | 0.0005 | 0.02000 | 70.00 | 6.0 / 31.0 / 31.0 |"
     )
     ages = {
         "inprocess": soak.np.array([0.006, 0.007, 0.031]),

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from assembler_ros import batch
-from assembler_ros.bench import locked_legs, raw
+from assembler_ros.bench import locked_legs, raw, report
 from assembler_ros.core.kinematics import chain_leg_lengths
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -72,6 +72,6 @@ def test_a_tiny_run_writes_rows_table_and_figure_that_rebuild(config, tmp_path):
     assert len(rows) == 2 * len(locked_legs.lock_cases(config))  # one goal per dataset
     assert all(np.isfinite(r["max_force"]) for r in rows)
     assert (tmp_path / locked_legs.FIGURE).read_bytes()[:8] == PNG_MAGIC
-    text, figures = locked_legs.report(tmp_path, tmp_path / "figures")
-    assert text == (tmp_path / locked_legs.TABLE).read_text()
+    table, text, figures = report.rebuild(tmp_path, tmp_path / "figures")
+    assert table == tmp_path / locked_legs.TABLE and text == table.read_text()
     assert [p.read_bytes()[:8] for p in figures] == [PNG_MAGIC]

@@ -6,8 +6,15 @@ from scipy.spatial.transform import Rotation
 
 from assembler_ros.core.chain import compose, decompose
 from assembler_ros.core.kinematics import leg_lengths
-from assembler_ros.core.statics import leg_forces, leg_joints, sp_wrenches
-from assembler_ros.core.transforms import make_transform, taa_to_transform
+from assembler_ros.core.statics import (
+    external_wrenches,
+    gravity_wrench,
+    leg_forces,
+    leg_joints,
+    sp_wrenches,
+    wrench_in_frame,
+)
+from assembler_ros.core.transforms import apply, inverse, make_transform, taa_to_transform
 
 FORCE_TOL = 1e-4  # N, NOTES.md reference precision (4 decimals)
 BALANCE_REL_TOL = 1e-9  # free-body residual / (total weight, total weight x LEVER)
@@ -164,3 +171,49 @@ def test_forces_are_affine_in_payload_mass(config, random_valid_stack):
             f10 - f5, f5 - f0, rtol=0, atol=INVARIANCE_REL_TOL * np.abs(f10).max()
         )
         assert np.abs(f10 - f5).max() > 1.0  # N: the payload does load the legs
+
+
+# --- (f) external wrenches: forward and inverse --------------------------------
+
+
+def test_a_payload_is_an_external_wrench_on_the_end_effector(config, random_valid_stack):
+    """leg_forces with E = the payload's gravity wrench on plate N equals the payload model."""
+    rng = np.random.default_rng(35)
+    free = config.replace(payload_mass=0.0)
+    for _ in range(N_POSES):
+        plates = random_valid_stack(rng)
+        E = np.zeros((config.num_sps, 6))
+        E[-1] = gravity_wrench(
+            config.payload_mass, apply(plates[-1], config.payload_point), config.gravity
+        )
+        np.testing.assert_allclose(
+            leg_forces(free, plates, E),
+            leg_forces(config, plates),
+            rtol=0,
+            atol=INVARIANCE_REL_TOL * np.abs(leg_forces(config, plates)).max(),
+        )
+
+
+def test_external_wrenches_invert_leg_forces(config, random_valid_stack):
+    """Residuals made by random plate wrenches map back to the same wrenches (every plate)."""
+    rng = np.random.default_rng(36)
+    for _ in range(N_POSES):
+        plates = random_valid_stack(rng)
+        E = rng.normal(scale=[5, 5, 5, 30, 30, 30], size=(config.num_sps, 6))
+        residual = leg_forces(config, plates, E) - leg_forces(config, plates)
+        np.testing.assert_allclose(
+            external_wrenches(config, plates, residual), E, rtol=0, atol=1e-9 * 30
+        )
+    assert np.allclose(external_wrenches(config, plates, np.zeros((config.num_sps, 6))), 0)
+
+
+def test_wrench_in_frame_is_the_same_load(config, random_valid_stack):
+    """A force f at point c: in frame F it is R^T f at R^T (c - p), moment about F's origin."""
+    rng = np.random.default_rng(37)
+    T = random_valid_stack(rng)[-1]
+    c, f = rng.normal(size=3), rng.normal(size=3)
+    local = wrench_in_frame(T, np.concatenate([np.cross(c, f), f]))
+    c_F = apply(inverse(T), c)
+    np.testing.assert_allclose(
+        local, np.concatenate([np.cross(c_F, T[:3, :3].T @ f), T[:3, :3].T @ f]), atol=1e-12
+    )

@@ -24,6 +24,7 @@ from assembler_ros.driver.safety import Level, Mode
 PROTO = load_protocol()
 # a sent set's bus timestamp trails its control tick by a varying ~0.1 ms of the 10 ms
 SEND_JITTER = 1.05
+NOTICE_WAIT = 3.0  # s for the driver to report frames it did not send or cannot read
 
 
 def test_trajectory_reaches_the_goal_with_statics_forces(
@@ -165,11 +166,19 @@ def test_foreign_and_malformed_frames_are_reported(rig, wait_until):
     r.sniffer.send(PROTO.setpoints(np.full(24, 0.48))[0])
     r.sniffer.send(can.Message(arbitration_id=0x555, data=bytes(2), is_extended_id=False))
     r.sniffer.send(P.error_frame(P.ERR_CRTL, P.CRTL_RX_WARNING))
-    snap = wait_until(lambda: len(r.snap().conditions) == 3 and r.snap(), 1.0, "three notices")
-    texts = sorted(c.text for c in snap.conditions)
-    assert texts[0] == "CAN controller reports: controller; controller: rx warning"
-    assert texts[1].startswith("another host transmits on the leg bus (SetpointFrame 0x100)")
-    assert texts[2] == "malformed frame ignored: frame 0x555: unknown id"
+    notices = (
+        "CAN controller reports: controller; controller: rx warning",
+        "another host transmits on the leg bus (SetpointFrame 0x100)",
+        "malformed frame ignored: frame 0x555: unknown id",
+    )
+
+    def reported():
+        snap = r.snap()
+        texts = [c.text for c in snap.conditions]
+        return all(any(t.startswith(n) for t in texts) for n in notices) and snap
+
+    # a loaded machine may add a passing staleness notice: the three are looked for, not counted
+    snap = wait_until(reported, NOTICE_WAIT, "three notices")
     assert snap.counters["rx_malformed"] == 1 and snap.counters["error_frames"] == 1
 
 

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import InertiaStamped, PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -476,3 +476,63 @@ def test_the_planner_plans_with_the_legs_the_driver_holds_locked(ros, config):
         assert status.message.startswith("locked legs unknown") and "twice" in status.message
     finally:
         publish_locks(ros, [], [])  # nothing locked for the other tests
+
+
+# --- the identified payload ------------------------------------------------------------
+
+MEASURED_MASS = 8.0  # kg, an identified payload other than the configured 5 kg
+MEASURED_COM = (0.01, -0.02, 0.05)  # m, end-effector frame
+
+
+def publish_estimate(ros, mass, com):
+    """Latch a payload estimate as the state node does."""
+    publisher = ros.probe.create_publisher(InertiaStamped, "/state/payload_estimate", LATCHED_QOS)
+    msg = InertiaStamped()
+    msg.header.frame_id = "end_effector"
+    msg.inertia.m = float(mass)
+    msg.inertia.com.x, msg.inertia.com.y, msg.inertia.com.z = (float(c) for c in com)
+    publisher.publish(msg)
+    return publisher
+
+
+def payload_of(ros):
+    c = ros.node.params.settings.config
+    return c.payload_mass, tuple(c.payload_point)
+
+
+def wait_for_payload(ros, expected):
+    deadline = time.monotonic() + WAIT
+    while time.monotonic() < deadline and payload_of(ros) != expected:
+        time.sleep(0.02)
+    assert payload_of(ros) == expected
+
+
+def test_the_planner_plans_with_the_identified_payload_only_when_told_to(ros, config):
+    configured = (config.payload_mass, tuple(config.payload_point))
+    publisher = publish_estimate(ros, MEASURED_MASS, MEASURED_COM)
+    try:
+        time.sleep(0.5)  # the estimate arrives and is recorded ...
+        assert payload_of(ros) == configured  # ... but payload.source is configured
+        assert set_parameter(ros, "payload.source", "measured").successful
+        assert payload_of(ros) == (MEASURED_MASS, MEASURED_COM)
+        assert ros.node.params.payload_in_use.startswith("measured payload 8.000 kg")
+        assert len(ros.call(GetPlan, "/planner/plan_pose", request(GOAL), CALL_TIMEOUT).plan.poses)
+        heavier = config.replace(payload_mass=MEASURED_MASS, payload_point=np.array(MEASURED_COM))
+        expected = multistart.solve(heavier, multistart.PoseRequest(GOAL)).report.T_base_plate
+        plates = late_message(ros, PoseArray, "/planner/plates")
+        for pose, T in zip(plates.poses, expected):
+            assert max(pose_error(pose, T)) < POSE_TOL
+
+        # a bad estimate is refused and the last good one stays in use
+        ros.probe.destroy_publisher(publisher)
+        publisher = publish_estimate(ros, math.nan, MEASURED_COM)
+        time.sleep(0.5)
+        assert payload_of(ros) == (MEASURED_MASS, MEASURED_COM)
+        ros.probe.destroy_publisher(publisher)
+        publisher = publish_estimate(ros, 2.0, (0.0, 0.0, 0.1))
+        wait_for_payload(ros, (2.0, (0.0, 0.0, 0.1)))
+    finally:
+        ros.probe.destroy_publisher(publisher)
+        assert set_parameter(ros, "payload.source", "configured").successful
+    assert payload_of(ros) == configured
+    assert not set_parameter(ros, "payload.source", "identified").successful

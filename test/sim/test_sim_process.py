@@ -10,6 +10,10 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from test_load_cell_faults import check_bad_injections_are_refused as check_refusals
+from test_load_cell_faults import (
+    check_sensor_faults_and_a_push_reach_the_wire as check_load_cell_faults,
+)
 from test_simulator import answer
 from test_simulator import (
     test_a_stuck_leg_with_a_fault_reports_it_over_can as check_stuck_with_fault,
@@ -78,6 +82,11 @@ def test_the_proxy_injects_faults_as_the_simulator_does(rig):
 
 def test_a_stuck_actuator_and_drops_through_the_proxy(rig, config):
     check_stuck_and_drops(rig, config)
+
+
+def test_load_cell_faults_and_a_push_through_the_proxy(rig, config):
+    check_load_cell_faults(rig, config)
+    check_refusals(rig)
 
 
 def test_a_stuck_leg_with_a_fault_and_the_sim_time_through_the_proxy(rig, config):

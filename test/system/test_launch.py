@@ -8,6 +8,7 @@ real simulated stack (separate processes over DDS, in scripts/test.sh's namespac
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -213,6 +214,9 @@ def test_ctrl_c_on_the_launch_script_stops_every_node_and_holds_the_legs(tmp_pat
     assert "[launch] stopping: SIGINT to leg_driver, planner, state" in text, text
 
 
+MASS_TOL = 0.05  # kg: the identified payload against the simulated one
+
+
 def run_main_job(tmp_path, *argv, timeout=300):
     """README command 1's job, its output to ``tmp_path``."""
     return subprocess.run(
@@ -260,10 +264,33 @@ def test_the_main_job_survives_a_leg_that_fails_mid_motion(tmp_path):
     assert (tmp_path / "leg_failure.png").stat().st_size > 10_000
 
 
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_main_job_identifies_an_unknown_payload_before_the_task(tmp_path):
+    # the simulated robot carries 8 kg, every node is configured with 5 kg
+    goal = ("0.06", "-0.04", "1.98", "0.12", "-0.08", "0.05")
+    out = run_main_job(tmp_path, "--goal", *goal, "--unknown-payload", "8")
+    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
+    text = out.stdout
+    for line in (
+        "the simulated robot carries 8 kg",
+        "load-cell monitor: WARN",
+        "planner and state node now use the measured payload",
+        "execution: SUCCEEDED",
+        "GOAL REACHED",
+    ):
+        assert line in text, text
+    estimated = float(re.search(r"payload: estimated ([0-9.]+) kg, true 8.000 kg", text)[1])
+    assert abs(estimated - 8.0) <= MASS_TOL, text
+    assert (tmp_path / "joint_states.jsonl").stat().st_size > 10_000
+
+
 def test_the_main_job_refuses_a_bad_failure_request(tmp_path):
     for argv, words in (
         (["--fail-leg", "sp9_leg0"], "unknown leg"),
         (["--fail-leg", "sp1_leg3", "--at", "nan"], "--at needs"),
+        (["--unknown-payload", "-2"], "--unknown-payload needs"),
+        (["--unknown-payload", "inf"], "--unknown-payload needs"),
     ):
         out = run_main_job(tmp_path, *argv, timeout=60)
         assert out.returncode == 2 and words in out.stderr, out.stderr
