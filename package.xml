@@ -34,6 +34,9 @@
        (casadi-pip -> casadi, python3-cantools-pip -> cantools). -->
   <exec_depend>casadi-pip</exec_depend>
   <exec_depend>python3-cantools-pip</exec_depend>
+  <!-- Collision distances (core/collision.py): coal, the successor of hpp-fcl, from pip
+       (coal-pip -> coal; the wheel brings eigenpy and cmeel). -->
+  <exec_depend>coal-pip</exec_depend>
   <!-- Batches on a Dask cluster (assembler_ros/batch.py; used only when a
        scheduler is given). Keys named as the Debian/Ubuntu packages: rosdistro's
        python.yaml has none for dask yet; until it does, give rosdep install

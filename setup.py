@@ -37,6 +37,7 @@ setup(
         "python-can",
         "cantools",
         "casadi",
+        "coal",
         "tqdm",
         "matplotlib",
         "dask",

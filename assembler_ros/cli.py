@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -380,7 +381,9 @@ def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
         goal = parse_goal(list(args.goal), "--goal")
     except DocumentError as e:
         raise UsageError(str(e)) from None
-    settings = PlanSettings(method=args.method)
+    settings = PlanSettings(
+        method=args.method, scene=_scene(args.scene), clearance_min=args.clearance_min
+    )
     lengths = lock_lengths(args.lock)
     if lengths:  # a leg without a length keeps its length in the (unlocked) OPT start pose
         options = OptOptions(cosine_margin=settings.trust.cosine_margin)
@@ -417,6 +420,25 @@ def cmd_trajectory(args: argparse.Namespace, config: AssemblerConfig) -> int:
 
         print(f"plot: {plot_trajectory(config, result, args.plot)}", file=sys.stderr)
     return 0 if result.status.value == "ok" else 1
+
+
+def _scene(path: str | None):
+    """The scene file of --scene (core.scene), or None without one."""
+    if path is None:
+        return None
+    from assembler_ros.core.scene import SceneError, load_scene
+
+    try:
+        return load_scene(path)
+    except SceneError as e:
+        raise UsageError(f"--scene: {e}") from None
+
+
+def _clearance(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite distance >= 0 m, got {text}")
+    return value
 
 
 def cmd_rom(args: argparse.Namespace, config: AssemblerConfig) -> int:
@@ -747,6 +769,19 @@ def _parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--method", choices=values(Method), default=Method.AUTO.value)
     _lock_option(t, "its length in the start pose")
+    t.add_argument(
+        "--scene",
+        metavar="FILE",
+        help="obstacles and ground (YAML, msg_docs/scene.md): every pose and waypoint is "
+        "checked by the collision library, self-collision included",
+    )
+    t.add_argument(
+        "--clearance-min",
+        type=_clearance,
+        default=0.0,
+        metavar="M",
+        help="with --scene: the least distance kept between any two bodies (m, default 0)",
+    )
     t.add_argument(
         "--plot", metavar="FILE.png", help="max leg force and distance to the goal along the path"
     )

@@ -59,6 +59,7 @@ ACCEPT_TIMEOUT = 5.0  # s for the leg driver to accept or reject a published tra
 ACCEPT_POLL = 0.02  # s between looks at /leg_driver/status for the new goal
 MOVE_OVERRUN = 1.1  # x a motion's planned duration it may take to end (a late cycle slows it) ...
 MOVE_MARGIN = 10.0  # s ... plus this
+MOVE_ATTEMPTS = 3  # motions tried after safety stops (a loaded machine's late frames)
 IDENTIFY_HOLD = 2.5  # s held still at each identification pose (the state node's settle + hold)
 GOAL_ENDS = {
     GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED",
@@ -345,6 +346,19 @@ class StackClient:
             time.sleep(ACCEPT_POLL)
         return plan, "TIMED OUT"
 
+    def _move_retrying(self, goal: np.ndarray, what: str) -> None:
+        """:meth:`move`, and after a safety stop (the driver holds, latched) what an operator
+        does: enable and move again from where the legs stand, MOVE_ATTEMPTS in all."""
+        stops = []
+        for _ in range(MOVE_ATTEMPTS):
+            _, outcome = self.move(goal)
+            if outcome == "SUCCEEDED":
+                return
+            why = self.diagnostic("leg_driver: safety").msg
+            stops.append(f"{outcome} ({why.message if why else 'no report'})")
+            self.enable(True)
+        raise StackError(f"{what}: {MOVE_ATTEMPTS} motions stopped: {'; '.join(stops)}")
+
     def identify_payload(
         self, hold: float = IDENTIFY_HOLD, tilt: float | None = None
     ) -> tuple[str, InertiaStamped]:
@@ -360,9 +374,7 @@ class StackClient:
         self.state_trigger(STATE_TRIGGERS["identify-start"])
         for k, goal in enumerate(goals):
             if k:  # the first is where the robot stands
-                _, outcome = self.move(goal)
-                if outcome != "SUCCEEDED":
-                    raise StackError(f"identification pose {k + 1}: the motion {outcome}")
+                self._move_retrying(goal, f"identification pose {k + 1}")
             time.sleep(hold)
         sent = time.monotonic()
         message = self.state_trigger(STATE_TRIGGERS["identify-finish"])

@@ -42,6 +42,15 @@
         # Actuator limits used to time trajectories (typical small linear actuators).
         velocity_max: 0.025          # m/s
         acceleration_max: 0.1        # m/s^2
+        # Collision geometry (optional key; msg_docs/scene.md): each leg is a capsule
+        # of this radius from its bottom joint to its top joint.
+        radius: 0.02                 # m
+      # Collision geometry (optional keys; msg_docs/scene.md): each plate is a disc
+      # (cylinder) of this radius and thickness on the inner side of its exterior
+      # face; an interior plate is two plates back to back (2 x thickness).
+      plate:
+        radius: 0.19                 # m (the joint circle's radius is 0.155 m)
+        thickness: 0.02              # m
       plate_rotation_max_deg: 60.0   # R[k,k] >= cos(this), k = x, y, z
       # One mass per plate, base first (num_sps + 1). An interior plate is two
       # 7.235 kg halves.

@@ -23,6 +23,8 @@ planner:
       path_force_tol: 1.0         # N: every dense waypoint within the endpoints' max |force| + this
       step_headroom: 5.0          # N: each step's max |force| held this far below the endpoints' max
     waypoint_spacing: 0.005       # m, largest leg motion between waypoints
+    scene_file: ""                # obstacles and ground (msg_docs/scene.md); "" none: no collision check
+    clearance_min: 0.0            # m: with a scene, the least distance kept between any two bodies
     lock_tolerance: 0.001         # m: a locked leg measured this far from its held length at most
     measured_pose_timeout: 0.5    # s: an older state/plates message is not the current pose
     diagnostics_period: 1.0       # s between status reports on /diagnostics

@@ -102,6 +102,10 @@ class AssemblerConfig:
     payload_mass: float
     payload_point: np.ndarray  # (3,) m, end-effector frame
     gravity: np.ndarray  # (3,) m/s^2, base frame
+    # Collision geometry (core/collision.py); optional in the file, defaults below.
+    leg_radius: float = 0.02  # m, radius of a leg's capsule
+    plate_radius: float = 0.19  # m, radius of a plate's disc
+    plate_thickness: float = 0.02  # m, one plate's thickness (an interior plate is two)
 
     def __post_init__(self) -> None:
         for name in _ARRAY_FIELDS:
@@ -154,15 +158,16 @@ class AssemblerConfig:
 class _Key(NamedTuple):
     """What a parameter-file key fills: an AssemblerConfig field, from a scalar (``length``
     None) or a list of ``length`` numbers (-1: checked against num_sps), each made SI by
-    ``convert``."""
+    ``convert``. ``optional`` keys may be left out (the field's default applies)."""
 
     field: str
     length: int | None = None
     convert: Callable[[Any], Any] = float
+    optional: bool = False
 
 
 _DEG = math.radians
-#: Every key under ``assembler.`` (all required).
+#: Every key under ``assembler.`` (all required but the collision geometry).
 _KEYS: dict[str, _Key] = {
     "num_sps": _Key("num_sps", convert=int),
     "joints.bottom": _Key("joints_bottom", 18),
@@ -184,6 +189,9 @@ _KEYS: dict[str, _Key] = {
     "payload.mass": _Key("payload_mass"),
     "payload.point": _Key("payload_point", 3),
     "gravity": _Key("gravity", 3),
+    "leg.radius": _Key("leg_radius", optional=True),
+    "plate.radius": _Key("plate_radius", optional=True),
+    "plate.thickness": _Key("plate_thickness", optional=True),
 }
 
 
@@ -214,17 +222,21 @@ def _number(key: str, v: Any) -> float:
 def config_from_parameters(params: dict[str, Any]) -> AssemblerConfig:
     """Build a config from the ``assembler`` parameter tree (nested or dotted keys).
 
-    Every key of the schema is required; unknown keys are errors.
+    Every key of the schema is required but the optional collision geometry
+    (``leg.radius``, ``plate.radius``, ``plate.thickness``: the field defaults); unknown
+    keys are errors.
     """
     flat = _flatten(params)
     unknown = sorted(set(flat) - set(_KEYS))
     if unknown:
         raise ConfigError(f"assembler.{unknown[0]}: unknown key")
-    missing = [k for k in _KEYS if k not in flat]
+    missing = [k for k, e in _KEYS.items() if k not in flat and not e.optional]
     if missing:
         raise ConfigError(f"assembler.{missing[0]}: missing")
     values: dict[str, Any] = {}
-    for key, (field, length, convert) in _KEYS.items():
+    for key, (field, length, convert, _) in _KEYS.items():
+        if key not in flat:
+            continue
         v = flat[key]
         if length is None:
             if convert is int:
@@ -263,6 +275,9 @@ def _validate(c: AssemblerConfig) -> None:
         "velocity_max",
         "acceleration_max",
         "payload_mass",
+        "leg_radius",
+        "plate_radius",
+        "plate_thickness",
     )
     for name in scalars:
         v = getattr(c, name)
@@ -313,6 +328,9 @@ def _validate(c: AssemblerConfig) -> None:
     ):
         if not v > 0:
             raise ConfigError(f"assembler.{key}: must be > 0, got {v}")
+    for name in ("leg_radius", "plate_radius", "plate_thickness"):
+        if not getattr(c, name) > 0:
+            raise ConfigError(f"{_key(name)}: must be > 0, got {getattr(c, name)}")
     if np.any(c.plate_masses < 0):
         raise ConfigError(f"assembler.plate_masses: negative mass in {list(c.plate_masses)}")
     for key, a in (("payload.point", c.payload_point), ("gravity", c.gravity)):
@@ -328,17 +346,23 @@ def _validate(c: AssemblerConfig) -> None:
             )
 
 
-def load_config(path: str | os.PathLike | None = None) -> AssemblerConfig:
-    """Load and validate a parameter file; ``None`` means the packaged default."""
-    path = Path(path) if path is not None else default_config_path()
+def read_yaml(path: Path, error: type[ValueError]) -> Any:
+    """The YAML document in ``path``; ``error`` naming the file when it cannot be read or
+    is not YAML."""
     try:
         text = path.read_text()
     except OSError as e:
-        raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+        raise error(f"{path}: cannot read ({e.strerror})") from None
     try:
-        doc = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raise error(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+
+
+def load_config(path: str | os.PathLike | None = None) -> AssemblerConfig:
+    """Load and validate a parameter file; ``None`` means the packaged default."""
+    path = Path(path) if path is not None else default_config_path()
+    doc = read_yaml(path, ConfigError)
     try:
         params = doc["/**"]["ros__parameters"]
     except (TypeError, KeyError):

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
+import threading
 import time
 from typing import Callable
 
@@ -29,6 +30,7 @@ from assembler_ros.core.methods import Method, values
 from assembler_ros.core.multistart import PoseRequest, solve
 from assembler_ros.core.opt import OptOptions, OptResult
 from assembler_ros.core.path_timing import Timing, time_parameterise
+from assembler_ros.core.scene import Scene
 from assembler_ros.core.trajectory import (
     WAYPOINT_SPACING,
     Interpolation,
@@ -56,6 +58,7 @@ class PlanStatus(str, enum.Enum):
     GOAL_INFEASIBLE = "goal_infeasible"  # no valid goal pose
     INVALID_WAYPOINT = "invalid_waypoint"  # a waypoint is not a valid pose (naive: FK or validity)
     NO_CONVERGENCE = "no_convergence"  # trust region: not at the goal within its iteration budget
+    COLLISION = "collision"  # a waypoint closer than clearance_min to an obstacle or itself
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +89,37 @@ class PlanSettings:
     spacing: float = WAYPOINT_SPACING  # m, max leg change between waypoints
     trust: TrustRegionSettings = TrustRegionSettings()
     locks: LegLocks = LegLocks()  # legs held at their lengths at every pose and waypoint
+    # obstacles and ground: with a scene (an empty one too) every pose and waypoint is
+    # checked by the collision library, self-collision included; None checks none
+    scene: Scene | None = None
+    clearance_min: float = 0.0  # m, the least distance kept between any two bodies
+
+
+_MODELS = threading.local()  # a collision model moves its shapes in place: one per thread
+
+
+def collision_model(config: AssemblerConfig):
+    """This thread's CollisionModel of ``config`` (core.collision; built once)."""
+    from assembler_ros.core.collision import CollisionModel  # the library only when used
+
+    cached = getattr(_MODELS, "model", None)
+    if cached is None or cached[0] is not config:
+        _MODELS.model = cached = (config, CollisionModel(config))
+    return cached[1]
+
+
+def first_collision(
+    config: AssemblerConfig, T_base_plates: np.ndarray, scene: Scene, clearance_min: float
+) -> tuple[int, str] | None:
+    """(index, what) of the first stack of (K, N + 1, 4, 4) closer than clearance_min (m)
+    between two bodies or to the scene, or None: the collision library's check."""
+    for k, c in enumerate(collision_model(config).clearances(T_base_plates, scene)):
+        if not c.ok(clearance_min):
+            return k, (
+                f"{c.pair[0]} and {c.pair[1]} {1e3 * c.distance:.1f} mm apart "
+                f"(clearance_min {1e3 * clearance_min:g} mm)"
+            )
+    return None
 
 
 def _endpoint(config: AssemblerConfig, goal: np.ndarray, settings: PlanSettings) -> OptResult:
@@ -169,6 +203,14 @@ def plan(
             settings.method,
         )
     T_start, T_goal = start_report.T_base_plate, goal_report.T_base_plate
+    if settings.scene is not None:
+        for status, T, what in (
+            (PlanStatus.START_INFEASIBLE, T_start, "start"),
+            (PlanStatus.GOAL_INFEASIBLE, T_goal, "goal"),
+        ):
+            hit = first_collision(config, T[None], settings.scene, settings.clearance_min)
+            if hit is not None:
+                return failed(status, f"{what} pose collides: {hit[1]}", settings.method)
     methods = (
         [Method.NAIVE, Method.TRUST]
         if settings.method == Method.AUTO
@@ -249,6 +291,21 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
             WaypointPath(tuple(evaluate(config, p) for p in poses[:-1]) + (path.reports[-1],)),
         )
     )
+
+    def refused(status: PlanStatus, reason: str) -> PlanResult:
+        """A path made but not to be executed: no timing."""
+        return PlanResult(
+            status,
+            reason,
+            label,
+            path,
+            None,
+            metrics,
+            planned,
+            time.perf_counter() - t0,
+            iterations,
+        )
+
     moved = next(
         (
             k
@@ -274,17 +331,12 @@ def _plan_between(config, T_start, T_goal, T_goal_ee, method, settings, label, t
             if k is not None
             else ["no FK solution"]
         )
-        return PlanResult(
-            PlanStatus.INVALID_WAYPOINT,
-            f"{where}: {', '.join(names)}",
-            label,
-            path,
-            None,
-            metrics,
-            planned,
-            time.perf_counter() - t0,
-            iterations,
-        )
+        return refused(PlanStatus.INVALID_WAYPOINT, f"{where}: {', '.join(names)}")
+    if settings.scene is not None:
+        stacks = np.array([r.T_base_plate for r in path.reports])
+        hit = first_collision(config, stacks, settings.scene, settings.clearance_min)
+        if hit is not None:
+            return refused(PlanStatus.COLLISION, f"waypoint {hit[0]} of {len(stacks)}: {hit[1]}")
     lengths = path.leg_lengths.reshape(len(path.reports), -1)
     timing = time_parameterise(lengths, config.velocity_max, config.acceleration_max)
     reason = (

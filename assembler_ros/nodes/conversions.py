@@ -49,6 +49,7 @@ from assembler_ros.can.legs import LEG_NAMES
 from assembler_ros.core.checks import finite_array
 from assembler_ros.core.config import AssemblerConfig
 from assembler_ros.core.plan_document import JointTrajectoryArrays
+from assembler_ros.core.scene import Obstacle, Scene
 from assembler_ros.core.statics import leg_joints
 from assembler_ros.core.transforms import make_transform
 from assembler_ros.driver.config import DriverConfig
@@ -554,3 +555,109 @@ def inertia_stamped(mass: float, com: np.ndarray, frame_id: str, stamp: Time) ->
         header=Header(stamp=stamp, frame_id=frame_id),
         inertia=Inertia(m=float(mass), com=Vector3(x=c[0], y=c[1], z=c[2])),
     )
+
+
+#: Marker types a scene takes, and the obstacle kind each is (shape_msgs/SolidPrimitive's)
+SCENE_MARKERS = {Marker.CUBE: "box", Marker.SPHERE: "sphere", Marker.CYLINDER: "cylinder"}
+
+
+def obstacle_from_marker(marker: Marker) -> Obstacle:
+    """The obstacle an RViz marker shows (ADD): CUBE scale = the box's sides; SPHERE
+    scale x = y = z = its diameter; CYLINDER scale x = y = its diameter, z its height (m);
+    the pose in base_link. ConversionError naming the marker otherwise."""
+    name = f"{marker.ns}/{marker.id}"
+    kind = SCENE_MARKERS.get(marker.type)
+    if kind is None:
+        raise ConversionError(
+            f"scene marker {name}: type {marker.type} is not CUBE, SPHERE or CYLINDER"
+        )
+    if marker.header.frame_id not in ("", BASE_FRAME):
+        raise ConversionError(
+            f"scene marker {name}: frame {marker.header.frame_id!r}, expected {BASE_FRAME}"
+        )
+    s = (marker.scale.x, marker.scale.y, marker.scale.z)
+    if kind == "box":
+        dimensions: tuple[float, ...] = s
+    elif kind == "sphere":
+        if not s[0] == s[1] == s[2]:
+            raise ConversionError(f"scene marker {name}: a SPHERE needs scale x = y = z, got {s}")
+        dimensions = (s[0] / 2,)
+    else:
+        if s[0] != s[1]:
+            raise ConversionError(f"scene marker {name}: a CYLINDER needs scale x = y, got {s}")
+        dimensions = (s[2], s[0] / 2)
+    try:
+        return Obstacle(
+            name, kind, dimensions, pose_to_transform(marker.pose, f"scene marker {name}")
+        )
+    except ValueError as e:
+        raise ConversionError(f"scene marker {name}: {e}") from None
+
+
+def apply_scene_markers(scene: Scene, msg: MarkerArray) -> Scene:
+    """``scene`` after a MarkerArray with RViz's semantics, marker by marker: ADD (and
+    MODIFY) puts the obstacle named ``<ns>/<id>`` (replacing one of that name), DELETE
+    removes it, DELETEALL removes every obstacle. ConversionError (the scene unchanged) on
+    the first marker that cannot be applied."""
+    for marker in msg.markers:
+        if marker.action == Marker.DELETEALL:
+            scene = scene.empty()
+        elif marker.action == Marker.DELETE:  # of an unknown marker: nothing, as in RViz
+            name = f"{marker.ns}/{marker.id}"
+            scene = scene.without(name) if name in scene.names else scene
+        elif marker.action == Marker.ADD:
+            scene = scene.with_obstacle(obstacle_from_marker(marker))
+        else:
+            raise ConversionError(f"scene marker {marker.ns}/{marker.id}: action {marker.action}")
+    return scene
+
+
+SCENE_RGBA = ColorRGBA(r=0.55, g=0.5, b=0.45, a=0.8)  # obstacles: grey-brown
+GROUND_SIDE = 5.0  # m, the square drawn for a ground plane (a plane has no size)
+GROUND_THICKNESS = 0.001  # m
+
+
+def scene_markers(scene: Scene, stamp: Time, ns: str = "plan/scene") -> list[Marker]:
+    """RViz markers of a scene: a DELETEALL of ``ns`` (a removed obstacle leaves RViz too),
+    then each obstacle (id by order) as the marker :func:`obstacle_from_marker` reads back,
+    and the ground as a thin square; base_link."""
+    header = Header(stamp=stamp, frame_id=BASE_FRAME)
+    out = [Marker(header=header, ns=ns, action=Marker.DELETEALL)]
+    kinds = {kind: t for t, kind in SCENE_MARKERS.items()}
+    for k, o in enumerate(scene.obstacles):
+        d = o.dimensions
+        if o.kind == "box":
+            scale = d
+        elif o.kind == "sphere":
+            scale = (2 * d[0],) * 3
+        else:  # cylinder: (height, radius)
+            scale = (2 * d[1], 2 * d[1], d[0])
+        out.append(
+            Marker(
+                header=header,
+                ns=ns,
+                id=k,
+                type=kinds[o.kind],
+                action=Marker.ADD,
+                pose=transforms_to_poses(o.T_base_obstacle[None])[0],
+                scale=Vector3(x=float(scale[0]), y=float(scale[1]), z=float(scale[2])),
+                color=SCENE_RGBA,
+                text=o.name,
+            )
+        )
+    if scene.ground is not None:
+        T = make_transform(np.eye(3), np.array([0.0, 0.0, scene.ground - GROUND_THICKNESS / 2]))
+        out.append(
+            Marker(
+                header=header,
+                ns=ns,
+                id=len(scene.obstacles),
+                type=Marker.CUBE,
+                action=Marker.ADD,
+                pose=transforms_to_poses(T[None])[0],
+                scale=Vector3(x=GROUND_SIDE, y=GROUND_SIDE, z=GROUND_THICKNESS),
+                color=SCENE_RGBA,
+                text="ground",
+            )
+        )
+    return out

@@ -45,12 +45,13 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from assembler_ros.core import multistart
-from assembler_ros.core.config import AssemblerConfig
+from assembler_ros.core.config import AssemblerConfig, ConfigError
 from assembler_ros.core.locks import LegLocks, onto_locks
 from assembler_ros.core.opt import OptOptions, OptStatus
 from assembler_ros.core.parameters import Param, Rule, Table, integer, number, one_of
 from assembler_ros.core.plan_document import joint_trajectory
-from assembler_ros.core.planner import METHODS, PlanSettings, PlanStatus, plan
+from assembler_ros.core.planner import METHODS, PlanSettings, PlanStatus, first_collision, plan
+from assembler_ros.core.scene import Scene, SceneError, load_scene
 from assembler_ros.core.trajectory import WAYPOINT_SPACING
 from assembler_ros.core.transforms import transform_to_taa
 from assembler_ros.core.trust_region import TrustRegionSettings
@@ -67,6 +68,7 @@ from assembler_ros.nodes.common import (
 )
 from assembler_ros.nodes.conversions import (
     ConversionError,
+    apply_scene_markers,
     joint_trajectory_msg,
     markers_msg,
     path_msg,
@@ -74,6 +76,7 @@ from assembler_ros.nodes.conversions import (
     plates_to_pose_array,
     pose_array_to_plates,
     pose_stamped_to_transform,
+    scene_markers,
 )
 from assembler_ros.nodes.parameters import ParameterNode, ValidatedParameters
 
@@ -180,6 +183,24 @@ PARAMETERS = Table(
         number("must be a finite number > 0 (m)", above=0),
     ),
     Param(
+        "scene_file",
+        "string",
+        "",
+        "-",
+        "obstacles and ground (YAML, msg_docs/scene.md), loaded when set and replacing the "
+        "scene /planner/scene built; with a scene every plan is checked by the collision "
+        "library, self-collision included; '' for none",
+        Rule("must be a string", lambda v: isinstance(v, str)),
+    ),
+    Param(
+        "clearance_min",
+        "double",
+        0.0,
+        "m",
+        "with a scene: the least distance a plan keeps between any two bodies",
+        number("must be a finite number >= 0 (m)", low=0),
+    ),
+    Param(
         "lock_tolerance",
         "double",
         0.001,
@@ -225,6 +246,8 @@ class PlannerSettings:
     opt: OptOptions
     starts: int
     plan: PlanSettings
+    scene_file: str
+    scene: Scene | None  # the scene_file's obstacles; None without one
     lock_tolerance: float
     measured_pose_timeout: float
     diagnostics_period: float
@@ -252,12 +275,26 @@ def planner_settings(values: dict[str, Any], config: AssemblerConfig) -> Planner
         ),
         starts=values["opt.starts"],
         plan=PlanSettings(
-            method=values["method"], spacing=float(values["waypoint_spacing"]), trust=trust
+            method=values["method"],
+            spacing=float(values["waypoint_spacing"]),
+            trust=trust,
+            clearance_min=float(values["clearance_min"]),
         ),
+        scene_file=values["scene_file"],
+        scene=_scene_file(values["scene_file"]),
         lock_tolerance=float(values["lock_tolerance"]),
         measured_pose_timeout=float(values["measured_pose_timeout"]),
         diagnostics_period=float(values["diagnostics_period"]),
     )
+
+
+def _scene_file(path: str) -> Scene | None:
+    if not path:
+        return None
+    try:
+        return load_scene(path)
+    except SceneError as e:
+        raise ConfigError(f"scene_file: {e}") from None
 
 
 def locks_from_joint_state(msg: JointState, config: AssemblerConfig) -> LegLocks:
@@ -347,6 +384,17 @@ class PlannerNode(ParameterNode):
             LATCHED_QOS,
             callback_group=MutuallyExclusiveCallbackGroup(),
         )
+        # the scene: scene_file's, then changed by /planner/scene; (scene_file it started from)
+        self._scene_lock = threading.Lock()
+        self._scene: tuple[str, Scene | None] = ("", None)
+        self._plan_markers: list = []  # the last plan's, re-sent with every scene change
+        self._scene_sub = self.create_subscription(
+            MarkerArray,
+            "~/scene",
+            self._on_scene,
+            STATE_QOS,
+            callback_group=self._locks_sub.callback_group,
+        )
         # the state node's identified payload, used while payload.source is measured
         self._payload_sub = self.create_subscription(
             InertiaStamped,
@@ -395,6 +443,40 @@ class PlannerNode(ParameterNode):
             return
         self._locks = locks
         self.get_logger().info(f"locked legs: {locks.describe(self.params.robot.num_sps)}")
+
+    # -- scene --
+
+    def _current_scene(self, settings: PlannerSettings) -> Scene | None:
+        """The scene plans are checked against: scene_file's until /planner/scene changes
+        it; a new scene_file replaces it."""
+        with self._scene_lock:
+            return self._synced_scene(settings)
+
+    def _synced_scene(self, settings: PlannerSettings) -> Scene | None:
+        if self._scene[0] != settings.scene_file:
+            self._scene = (settings.scene_file, settings.scene)
+        return self._scene[1]
+
+    def _on_scene(self, msg: MarkerArray) -> None:
+        settings = self.params.settings
+        with self._scene_lock:
+            self._synced_scene(settings)
+            try:
+                scene = apply_scene_markers(self._scene[1] or Scene(), msg)
+            except ConversionError as e:
+                self.get_logger().error(f"{self._scene_sub.topic_name} refused: {e}")
+                return
+            self._scene = (settings.scene_file, scene)
+        self.get_logger().info(
+            f"scene: {len(scene.obstacles)} obstacles ({', '.join(scene.names) or 'none'})"
+        )
+        self._publish_markers(self._plan_markers, scene)
+
+    def _publish_markers(self, plan_markers: list, scene: Scene | None) -> None:
+        self._plan_markers = plan_markers
+        shown = [] if scene is None else scene_markers(scene, self.get_clock().now().to_msg())
+        # a DELETEALL first in the scene's namespace: an obstacle removed leaves RViz too
+        self._markers_pub.publish(MarkerArray(markers=plan_markers + shown))
 
     # -- measured payload --
 
@@ -515,11 +597,19 @@ class PlannerNode(ParameterNode):
                 + (f" ({', '.join(result.binding)})" if result.binding else ""),
                 values,
             )
-        stamp = self.get_clock().now().to_msg()
         plates = result.report.T_base_plate
+        scene = self._current_scene(settings)
+        if scene is not None:  # OPT keeps no clearance itself: its pose is checked
+            hit = first_collision(config, plates[None], scene, settings.plan.clearance_min)
+            if hit is not None:
+                raise RequestFailed(f"goal: the optimal pose collides: {hit[1]}", values)
+        stamp = self.get_clock().now().to_msg()
         self._plates_pub.publish(plates_to_pose_array(plates, stamp))
-        self._markers_pub.publish(
-            markers_msg(config, plates, result.report.leg_forces, stamp, "plan", PLAN_RGBA)
+        self._publish_markers(
+            markers_msg(
+                config, plates, result.report.leg_forces, stamp, "plan", PLAN_RGBA
+            ).markers,
+            scene,
         )
         message = (
             f"{result.status.value}: max |force| {result.max_force:.1f} N "
@@ -543,7 +633,10 @@ class PlannerNode(ParameterNode):
         else:
             start = transform_to_taa(pose_stamped_to_transform(request.start, "start"))
             start_text = str(np.round(start, 6).tolist())
-        result = plan(config, goal, start, dataclasses.replace(settings.plan, locks=locks))
+        scene = self._current_scene(settings)
+        result = plan(
+            config, goal, start, dataclasses.replace(settings.plan, locks=locks, scene=scene)
+        )
         values = {
             "locked_legs": locks.describe(config.num_sps),
             "status": result.status.value,
@@ -570,8 +663,11 @@ class PlannerNode(ParameterNode):
         stamp = self.get_clock().now().to_msg()
         plates = path.plates
         self._plates_pub.publish(plates_to_pose_array(plates[-1], stamp))
-        self._markers_pub.publish(
-            markers_msg(config, plates[-1], path.reports[-1].leg_forces, stamp, "plan", PLAN_RGBA)
+        self._publish_markers(
+            markers_msg(
+                config, plates[-1], path.reports[-1].leg_forces, stamp, "plan", PLAN_RGBA
+            ).markers,
+            scene,
         )
         self._joint_trajectory_pub.publish(joint_trajectory_msg(arrays))
         self._plate_trajectory_pub.publish(plate_trajectory_msg(plates, arrays.times))

@@ -418,3 +418,70 @@ def test_a_trust_plan_without_a_path_in_the_bound_says_so(config, monkeypatch):
     result = plan(config, goal, REST_GOAL, PlanSettings(method="trust"))
     assert result.status is PlanStatus.OK, result.reason
     assert "no path within the endpoints' max force" in result.reason
+
+
+# --- obstacles: every waypoint checked by the collision library --------------------------
+
+SWEEP_START = np.array([0.45, 0.0, 1.75, 0.0, 0.45, 0.0])  # end effector swings 0.9 m ...
+SWEEP_GOAL = np.array([-0.45, 0.0, 1.75, 0.0, -0.45, 0.0])  # ... over the base
+BALL_RADIUS = 0.03  # m
+BALL_DEPTH = 0.01  # m below the end effector's face at the sweep's middle waypoint: in its plate
+
+
+@pytest.fixture(scope="module")
+def sweep(config):
+    """The naive sweep without a scene, and a ball its middle waypoint's plate passes through."""
+    from assembler_ros.core.scene import Obstacle
+    from assembler_ros.core.transforms import make_transform
+
+    free = plan(config, SWEEP_GOAL, SWEEP_START, PlanSettings(method="naive"))
+    assert free.status is PlanStatus.OK
+    mid = free.path.reports[len(free.path.reports) // 2].T_base_plate[-1][:3, 3]
+    centre = mid - [0.0, 0.0, BALL_DEPTH]
+    ball = Obstacle("ball", "sphere", (BALL_RADIUS,), make_transform(np.eye(3), centre))
+    return free, ball
+
+
+def test_a_path_through_an_obstacle_is_never_ok(config, sweep):
+    from assembler_ros.core.collision import CollisionModel
+    from assembler_ros.core.scene import Scene
+
+    free, ball = sweep
+    scene = Scene((ball,))
+    model = CollisionModel(config)
+    for end in (free.path.reports[0], free.path.reports[-1]):  # the ends clear the ball
+        assert model.clearance(end.T_base_plate, scene).ok(0.0)
+    hit = plan(config, SWEEP_GOAL, SWEEP_START, PlanSettings(method="naive", scene=scene))
+    assert hit.status is PlanStatus.COLLISION and hit.timing is None
+    assert "obstacle ball" in hit.reason and hit.reason.startswith("waypoint ")
+    k = int(hit.reason.split()[1])
+    assert not model.clearance(hit.path.reports[k].T_base_plate, scene).ok(0.0)
+    assert all(model.clearance(r.T_base_plate, scene).ok(0.0) for r in hit.path.reports[:k])
+
+
+def test_an_empty_scene_checks_self_collision_and_changes_no_free_path(config, sweep):
+    from assembler_ros.core.collision import CollisionModel
+    from assembler_ros.core.scene import Scene
+
+    free, _ = sweep
+    checked = plan(config, SWEEP_GOAL, SWEEP_START, PlanSettings(method="naive", scene=Scene()))
+    assert checked.status is PlanStatus.OK
+    np.testing.assert_array_equal(checked.path.leg_lengths, free.path.leg_lengths)
+    model = CollisionModel(config)
+    assert all(model.clearance(r.T_base_plate).ok(0.0) for r in checked.path.reports)
+
+
+def test_a_start_within_the_clearance_is_refused_naming_the_bodies(config, sweep):
+    from assembler_ros.core.scene import Scene
+
+    _, ball = sweep
+    far = 1.0  # m: more than any two bodies of the robot are apart from the ball and others
+    result = plan(
+        config,
+        SWEEP_GOAL,
+        SWEEP_START,
+        PlanSettings(method="naive", scene=Scene((ball,)), clearance_min=far),
+    )
+    assert result.status is PlanStatus.START_INFEASIBLE
+    assert result.reason.startswith("start pose collides: ")
+    assert "(clearance_min 1000 mm)" in result.reason

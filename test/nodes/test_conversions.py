@@ -465,3 +465,78 @@ def test_driver_diagnostics_carry_the_latch_conditions_goals_and_rejection():
     }
     _, latest, _ = _diagnostics(_snapshot(goals=GOALS))
     assert latest[:2] == (DiagnosticStatus.OK, "executing")  # the latest goal's text
+
+
+# --- scenes from RViz markers -----------------------------------------------------------
+
+
+def _scene_marker(ns, id_, type_, scale, position=(0.5, 0.0, 1.0), action=None):
+    from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+    from visualization_msgs.msg import Marker
+
+    m = Marker(ns=ns, id=id_, type=type_, action=Marker.ADD if action is None else action)
+    m.header.frame_id = "base_link"
+    m.pose = Pose(position=Point(x=position[0], y=position[1], z=position[2]))
+    m.pose.orientation = Quaternion(w=1.0)
+    m.scale = Vector3(x=float(scale[0]), y=float(scale[1]), z=float(scale[2]))
+    return m
+
+
+def test_scene_markers_follow_rviz_add_delete_deleteall_and_round_trip():
+    from builtin_interfaces.msg import Time
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from assembler_ros.core.scene import Scene
+    from assembler_ros.nodes.conversions import apply_scene_markers, scene_markers
+
+    box = _scene_marker("walls", 1, Marker.CUBE, (0.1, 1.0, 1.5))
+    ball = _scene_marker("balls", 0, Marker.SPHERE, (0.2, 0.2, 0.2), (0.0, 0.6, 1.2))
+    post = _scene_marker("posts", 3, Marker.CYLINDER, (0.1, 0.1, 1.0), (-0.6, 0.0, 0.5))
+    scene = apply_scene_markers(Scene(ground=0.0), MarkerArray(markers=[box, ball, post]))
+    assert scene.names == ("walls/1", "balls/0", "posts/3") and scene.ground == 0.0
+    kinds = {o.name: (o.kind, o.dimensions) for o in scene.obstacles}
+    assert kinds == {
+        "walls/1": ("box", (0.1, 1.0, 1.5)),
+        "balls/0": ("sphere", (0.1,)),
+        "posts/3": ("cylinder", (1.0, 0.05)),
+    }
+    # what the planner echoes reads back as the same obstacles
+    echoed = scene_markers(scene, Time())
+    assert echoed[0].action == Marker.DELETEALL and echoed[-1].text == "ground"
+    again = apply_scene_markers(Scene(), MarkerArray(markers=echoed[1:-1]))
+    for a, b in zip(again.obstacles, scene.obstacles):
+        assert (a.kind, a.dimensions) == (b.kind, b.dimensions)
+        np.testing.assert_allclose(a.T_base_obstacle, b.T_base_obstacle, atol=1e-12)
+    # ADD again replaces, DELETE removes (an unknown one: nothing), DELETEALL empties
+    bigger = _scene_marker("balls", 0, Marker.SPHERE, (0.4, 0.4, 0.4))
+    gone = _scene_marker("walls", 1, Marker.CUBE, (1, 1, 1), action=Marker.DELETE)
+    unknown = _scene_marker("walls", 9, Marker.CUBE, (1, 1, 1), action=Marker.DELETE)
+    scene = apply_scene_markers(scene, MarkerArray(markers=[bigger, gone, unknown]))
+    assert scene.names == ("balls/0", "posts/3")
+    assert scene.obstacles[0].dimensions == (0.2,)
+    clear = Marker(action=Marker.DELETEALL)
+    assert apply_scene_markers(scene, MarkerArray(markers=[clear])).names == ()
+
+
+@pytest.mark.parametrize(
+    "marker, words",
+    [
+        (lambda M: _scene_marker("a", 0, M.ARROW, (1, 1, 1)), "not CUBE, SPHERE or CYLINDER"),
+        (lambda M: _scene_marker("a", 0, M.SPHERE, (0.1, 0.2, 0.1)), "scale x = y = z"),
+        (lambda M: _scene_marker("a", 0, M.CYLINDER, (0.1, 0.2, 1)), "scale x = y"),
+        (lambda M: _scene_marker("a", 0, M.CUBE, (0.0, 1, 1)), "a/0"),
+    ],
+)
+def test_a_scene_marker_that_cannot_be_an_obstacle_is_refused_naming_it(marker, words):
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from assembler_ros.core.scene import Scene
+    from assembler_ros.nodes.conversions import ConversionError, apply_scene_markers
+
+    with pytest.raises(ConversionError, match="scene marker a/0") as e:
+        apply_scene_markers(Scene(), MarkerArray(markers=[marker(Marker)]))
+    assert words in str(e.value)
+    other = _scene_marker("a", 0, Marker.CUBE, (1, 1, 1))
+    other.header.frame_id = "map"
+    with pytest.raises(ConversionError, match="frame 'map'"):
+        apply_scene_markers(Scene(), MarkerArray(markers=[other]))

@@ -536,3 +536,78 @@ def test_the_planner_plans_with_the_identified_payload_only_when_told_to(ros, co
         assert set_parameter(ros, "payload.source", "configured").successful
     assert payload_of(ros) == configured
     assert not set_parameter(ros, "payload.source", "identified").successful
+
+
+# --- the scene ----------------------------------------------------------------------------
+
+SWEEP_START = np.array([0.45, 0.0, 1.75, 0.0, 0.45, 0.0])
+SWEEP_GOAL = np.array([-0.45, 0.0, 1.75, 0.0, -0.45, 0.0])
+# a ball the end-effector plate of the naive sweep passes through (test/core/test_planner.py)
+BALL_CENTRE = (-0.1, 0.17, 1.96)
+
+
+def scene_marker(action, diameter=0.06):
+    from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+
+    m = Marker(ns="test", id=0, type=Marker.SPHERE, action=action)
+    m.header.frame_id = "base_link"
+    m.pose = Pose(position=Point(x=BALL_CENTRE[0], y=BALL_CENTRE[1], z=BALL_CENTRE[2]))
+    m.pose.orientation = Quaternion(w=1.0)
+    m.scale = Vector3(x=diameter, y=diameter, z=diameter)
+    return m
+
+
+def publish_scene(ros, *markers, names):
+    publisher = ros.probe.create_publisher(MarkerArray, "/planner/scene", STATE_QOS)
+    try:
+        deadline = time.monotonic() + WAIT
+        publisher.publish(MarkerArray(markers=list(markers)))
+        while time.monotonic() < deadline:
+            scene = ros.node._scene[1]
+            if scene is not None and scene.names == tuple(names):
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"the planner did not take the scene {names}")
+    finally:
+        ros.probe.destroy_publisher(publisher)
+
+
+def test_the_planner_checks_its_plans_against_the_scene_it_is_sent(ros):
+    assert set_parameter(ros, "method", "naive").successful
+    try:
+        publish_scene(ros, scene_marker(Marker.ADD), names=["test/0"])
+        n = len(ros.diagnostics.messages)
+        response = ros.call(
+            GetPlan, "/planner/plan_trajectory", request(SWEEP_GOAL, SWEEP_START), CALL_TIMEOUT
+        )
+        assert len(response.plan.poses) == 0
+        status = diagnostic(ros, "planner: plan_trajectory", lambda s: True, "refusal", n)
+        assert (
+            status.message.startswith("collision: waypoint ")
+            and "obstacle test/0" in status.message
+        )
+        # the scene is echoed in the planner's markers (the last plan's kept)
+        shown = late_message(ros, MarkerArray, "/planner/markers").markers
+        balls = [m for m in shown if m.ns == "plan/scene" and m.type == Marker.SPHERE]
+        assert len(balls) == 1 and abs(balls[0].scale.x - 0.06) < 1e-12
+
+        publish_scene(ros, Marker(action=Marker.DELETEALL), names=[])
+        response = ros.call(
+            GetPlan, "/planner/plan_trajectory", request(SWEEP_GOAL, SWEEP_START), CALL_TIMEOUT
+        )
+        assert len(response.plan.poses) > 1  # nothing in the way now (self-collision checked)
+    finally:
+        assert set_parameter(ros, "method", "auto").successful
+        ros.node._scene = ("", None)  # no scene for the other tests
+
+
+def test_a_scene_file_that_does_not_load_is_refused_with_its_reason(ros, tmp_path):
+    bad = tmp_path / "scene.yaml"
+    bad.write_text("obstacles:\n  - {name: ball, sphere: [0.0], position: [0, 0, 1]}\n")
+    result = set_parameter(ros, "scene_file", str(bad))
+    assert (
+        not result.successful
+        and result.reason.startswith("scene_file: ")
+        and "ball" in result.reason
+    )
+    assert not set_parameter(ros, "clearance_min", -0.01).successful

@@ -152,3 +152,15 @@ def test_the_fk_only_state_node_does_not_load_the_optimisers():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]", f"the state node loads CasADi: {out.stdout.strip()}"
+
+
+def test_the_collision_library_is_core_collision_s_alone():
+    """coal (and its eigenpy) only in core.collision; everything else reaches it through that
+    module, and only when a scene is used (the planner imports it lazily)."""
+    for module, targets in GRAPH.items():
+        roots = {t.split(".")[0] for t in targets}
+        if module != "assembler_ros.core.collision":
+            assert not roots & {"coal", "eigenpy"}, f"{module} imports the collision library"
+    code = "import sys, assembler_ros.core.planner; print('coal' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "False", out.stdout + out.stderr

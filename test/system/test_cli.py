@@ -257,3 +257,26 @@ def test_trajectory_with_a_lock_keeps_the_leg_at_every_waypoint(capsys):
         len(doc["waypoints"]), -1
     )
     assert np.abs(legs[:, 12] - 0.47).max() <= LOCK_TOL
+
+
+SWEEP = (["0.45", "0", "1.75", "0", "0.45", "0"], ["-0.45", "0", "1.75", "0", "-0.45", "0"])
+
+
+def test_trajectory_through_a_scene_obstacle_is_a_collision(capsys, tmp_path):
+    scene = tmp_path / "scene.yaml"
+    # a ball the end-effector plate passes through halfway (test/core/test_planner.py's sweep)
+    scene.write_text(
+        "obstacles:\n  - {name: ball, sphere: [0.03], position: [-0.1, 0.17, 1.96]}\n"
+    )
+    argv = ["trajectory", "--start", *SWEEP[0], "--goal", *SWEEP[1], "--method", "naive"]
+    code, out, err = run(capsys, *argv, "--scene", str(scene))
+    assert code == 1 and json.loads(out)["status"] == "collision"
+    assert "plate4 and obstacle ball" in err
+    code, out, err = run(capsys, *argv)  # without the scene the same sweep is a path
+    assert code == 0 and json.loads(out)["status"] == "ok"
+    scene.write_text("obstacles:\n  - {name: ball, sphere: [-1.0], position: [0, 0, 0]}\n")
+    code, _, err = run(capsys, *argv, "--scene", str(scene))
+    assert code == 2 and "--scene" in err and "ball" in err
+    with pytest.raises(SystemExit) as exit_:  # argparse's own usage error
+        run(capsys, *argv, "--clearance-min", "nan")
+    assert exit_.value.code == 2 and "--clearance-min" in capsys.readouterr().err

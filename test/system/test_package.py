@@ -39,6 +39,7 @@ REQUIRED_EXEC_DEPENDS = {
     "python3-matplotlib",
     "casadi-pip",
     "python3-cantools-pip",
+    "coal-pip",
     "python3-dask",
     "python3-distributed",
 }
