@@ -435,23 +435,29 @@ def test_a_diagnostics_period_that_overflows_the_timer_is_refused(config):
 LOCK_TOL = 1e-6  # m: a locked leg in the planned pose
 
 
+def publisher(ros, msg_type, topic, qos):
+    """One publisher per topic for the module: destroying one while the harness spins races
+    its executor (rclpy's InvalidHandle on the publisher's event handlers)."""
+    cache = ros.__dict__.setdefault("publishers", {})
+    if topic not in cache:
+        cache[topic] = ros.probe.create_publisher(msg_type, topic, qos)
+    return cache[topic]
+
+
 def publish_locks(ros, names, lengths, refused=False):
     """Latch a locked-legs message as the driver does; wait until the node has taken it
     (or, ``refused``, has refused it)."""
-    publisher = ros.probe.create_publisher(JointState, "/leg_driver/locked_legs", LATCHED_QOS)
-    try:
-        publisher.publish(JointState(name=list(names), position=[float(v) for v in lengths]))
-        deadline = time.monotonic() + WAIT
-        while time.monotonic() < deadline:
-            locks = ros.node._locks
-            if isinstance(locks, str) == refused and (
-                refused or locks.names(4) == dict(zip(names, lengths))
-            ):
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"the planner did not take the locked legs {list(names)}")
-    finally:
-        ros.probe.destroy_publisher(publisher)
+    pub = publisher(ros, JointState, "/leg_driver/locked_legs", LATCHED_QOS)
+    pub.publish(JointState(name=list(names), position=[float(v) for v in lengths]))
+    deadline = time.monotonic() + WAIT
+    while time.monotonic() < deadline:
+        locks = ros.node._locks
+        if isinstance(locks, str) == refused and (
+            refused or locks.names(4) == dict(zip(names, lengths))
+        ):
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"the planner did not take the locked legs {list(names)}")
 
 
 def test_the_planner_plans_with_the_legs_the_driver_holds_locked(ros, config):
@@ -486,13 +492,11 @@ MEASURED_COM = (0.01, -0.02, 0.05)  # m, end-effector frame
 
 def publish_estimate(ros, mass, com):
     """Latch a payload estimate as the state node does."""
-    publisher = ros.probe.create_publisher(InertiaStamped, "/state/payload_estimate", LATCHED_QOS)
     msg = InertiaStamped()
     msg.header.frame_id = "end_effector"
     msg.inertia.m = float(mass)
     msg.inertia.com.x, msg.inertia.com.y, msg.inertia.com.z = (float(c) for c in com)
-    publisher.publish(msg)
-    return publisher
+    publisher(ros, InertiaStamped, "/state/payload_estimate", LATCHED_QOS).publish(msg)
 
 
 def payload_of(ros):
@@ -509,7 +513,7 @@ def wait_for_payload(ros, expected):
 
 def test_the_planner_plans_with_the_identified_payload_only_when_told_to(ros, config):
     configured = (config.payload_mass, tuple(config.payload_point))
-    publisher = publish_estimate(ros, MEASURED_MASS, MEASURED_COM)
+    publish_estimate(ros, MEASURED_MASS, MEASURED_COM)
     try:
         time.sleep(0.5)  # the estimate arrives and is recorded ...
         assert payload_of(ros) == configured  # ... but payload.source is configured
@@ -524,15 +528,12 @@ def test_the_planner_plans_with_the_identified_payload_only_when_told_to(ros, co
             assert max(pose_error(pose, T)) < POSE_TOL
 
         # a bad estimate is refused and the last good one stays in use
-        ros.probe.destroy_publisher(publisher)
-        publisher = publish_estimate(ros, math.nan, MEASURED_COM)
+        publish_estimate(ros, math.nan, MEASURED_COM)
         time.sleep(0.5)
         assert payload_of(ros) == (MEASURED_MASS, MEASURED_COM)
-        ros.probe.destroy_publisher(publisher)
-        publisher = publish_estimate(ros, 2.0, (0.0, 0.0, 0.1))
+        publish_estimate(ros, 2.0, (0.0, 0.0, 0.1))
         wait_for_payload(ros, (2.0, (0.0, 0.0, 0.1)))
     finally:
-        ros.probe.destroy_publisher(publisher)
         assert set_parameter(ros, "payload.source", "configured").successful
     assert payload_of(ros) == configured
     assert not set_parameter(ros, "payload.source", "identified").successful
@@ -558,18 +559,17 @@ def scene_marker(action, diameter=0.06):
 
 
 def publish_scene(ros, *markers, names):
-    publisher = ros.probe.create_publisher(MarkerArray, "/planner/scene", STATE_QOS)
-    try:
-        deadline = time.monotonic() + WAIT
-        publisher.publish(MarkerArray(markers=list(markers)))
-        while time.monotonic() < deadline:
-            scene = ros.node._scene[1]
-            if scene is not None and scene.names == tuple(names):
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"the planner did not take the scene {names}")
-    finally:
-        ros.probe.destroy_publisher(publisher)
+    pub = publisher(ros, MarkerArray, "/planner/scene", STATE_QOS)
+    deadline = time.monotonic() + WAIT
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.02)  # a volatile message before discovery would be lost
+    pub.publish(MarkerArray(markers=list(markers)))
+    while time.monotonic() < deadline:
+        scene = ros.node._scene[1]
+        if scene is not None and scene.names == tuple(names):
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"the planner did not take the scene {names}")
 
 
 def test_the_planner_checks_its_plans_against_the_scene_it_is_sent(ros):
