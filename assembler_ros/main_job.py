@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 from action_msgs.msg import GoalStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState
 
 from assembler_ros import launch
@@ -62,7 +63,7 @@ from assembler_ros.core.config import load_config
 from assembler_ros.core.methods import Method, values
 from assembler_ros.core.same_sp import BENT_OVER_GOAL
 from assembler_ros.core.transforms import rotation_angle, taa_to_transform, transform_to_taa
-from assembler_ros.nodes.common import STATE_QOS
+from assembler_ros.nodes.common import STATE_QOS, level_name
 from assembler_ros.nodes.conversions import pose_array_to_plates
 from assembler_ros.plotting import plot_execution, plot_leg_failure
 
@@ -227,18 +228,17 @@ class LegFailure:
         say(f"      operator: lock {self.name} where it stands: held at {self.held:.6f} m")
 
 
-def _level(status) -> str:
-    return {b"\x00": "OK", b"\x01": "WARN", b"\x02": "ERROR"}.get(status.level, "STALE")
-
-
 def identify_payload(client: StackClient, true_mass: float, out: Path) -> tuple[float, str]:
     """The operator's answer to an unknown payload: see the monitor flag it, run the
     identification motion, switch planner and state node to the estimate. (estimated mass
     kg, the state node's message)."""
     flagged = client.diagnostic("state: load cells").wait(
-        -math.inf, MONITOR_WAIT, "load-cell monitor report", lambda s: _level(s) != "OK"
+        -math.inf,
+        MONITOR_WAIT,
+        "load-cell monitor report",
+        lambda s: s.level != DiagnosticStatus.OK,
     )
-    say(f"      load-cell monitor: {_level(flagged)}: {flagged.message}")
+    say(f"      load-cell monitor: {level_name(flagged.level)}: {flagged.message}")
     say(f"      enable: {client.enable(True)}")
     say("      identification: hold still here and at two tilts of the end effector")
     log = client.record_joint_states(str(out / "joint_states.jsonl"))
@@ -258,9 +258,12 @@ def identify_payload(client: StackClient, true_mass: float, out: Path) -> tuple[
         client.set_parameter(node, "payload.source", "measured")
     say("      planner and state node now use the measured payload (payload.source: measured)")
     report = client.diagnostic("state: load cells").wait(
-        time.monotonic(), MONITOR_WAIT, "load-cell monitor report", lambda s: _level(s) == "OK"
+        time.monotonic(),
+        MONITOR_WAIT,
+        "load-cell monitor report",
+        lambda s: s.level == DiagnosticStatus.OK,
     )
-    say(f"      load-cell monitor: {_level(report)}: {report.message}")
+    say(f"      load-cell monitor: {level_name(report.level)}: {report.message}")
     return m, message
 
 

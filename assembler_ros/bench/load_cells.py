@@ -63,7 +63,8 @@ class Watch:
 
     def __init__(self, client: StackClient) -> None:
         self._lock = threading.Lock()
-        self.reports: list[tuple[float, str, int, str, dict[str, str]]] = []
+        # (arrival, name, level: the message's bytes, message, values)
+        self.reports: list[tuple[float, str, Any, str, dict[str, str]]] = []
         self._lengths: list[tuple[float, np.ndarray]] = []
         client.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, STATE_QOS)
         client.node.create_subscription(JointState, "/joint_states", self._joints, STATE_QOS)
@@ -106,8 +107,8 @@ class Watch:
         return bool(np.max(np.abs(last - before)) < REST_TOL)
 
 
-def _ok(level: int, message: str, values: dict[str, str]) -> bool:
-    return level == int.from_bytes(DiagnosticStatus.OK, "big")
+def _ok(level: Any, message: str, values: dict[str, str]) -> bool:
+    return level == DiagnosticStatus.OK
 
 
 def offset_trial(client: StackClient, watch: Watch, leg: str) -> dict[str, Any]:

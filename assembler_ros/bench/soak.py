@@ -65,7 +65,7 @@ from assembler_ros.driver.config import driver_config
 from assembler_ros.driver.control import LegDriver
 from assembler_ros.driver.goals import TERMINAL, GoalState
 from assembler_ros.driver.trajectory import TrajectoryPoint
-from assembler_ros.nodes.common import STATE_QOS
+from assembler_ros.nodes.common import STATE_QOS, level_name
 from assembler_ros.sim.process import IPC_INTERFACE, SimProcess
 from assembler_ros.sim.simulator import Simulator, rest_lengths
 
@@ -354,8 +354,7 @@ class StackRecorder:
                     next((kv.value for kv in status.values if kv.key == "latched"), "")
                 )
             elif status.name in MONITORS and status.level != DiagnosticStatus.OK:
-                level = {DiagnosticStatus.WARN: "WARN", DiagnosticStatus.ERROR: "ERROR"}
-                self.trace.flag(status.name, level.get(status.level, "STALE"), status.message)
+                self.trace.flag(status.name, level_name(status.level), status.message)
 
 
 def _goal_state(client: StackClient, goal_id: str) -> int:

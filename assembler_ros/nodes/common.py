@@ -56,6 +56,15 @@ def diagnostic_status(
     )
 
 
+def level_name(level: bytes) -> str:
+    """OK / WARN / ERROR / STALE of a diagnostic level."""
+    return {
+        DiagnosticStatus.OK: "OK",
+        DiagnosticStatus.WARN: "WARN",
+        DiagnosticStatus.ERROR: "ERROR",
+    }.get(level, "STALE")
+
+
 def diagnostic_array(stamp: Time, *statuses: DiagnosticStatus) -> DiagnosticArray:
     msg = DiagnosticArray(status=list(statuses))
     msg.header.stamp = stamp

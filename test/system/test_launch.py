@@ -227,22 +227,32 @@ def run_main_job(tmp_path, *argv, timeout=300):
     )
 
 
+def main_job_says(tmp_path, argv, lines):
+    """The main job's stdout after a run that exits 0 and prints every one of ``lines``."""
+    out = run_main_job(tmp_path, *argv)
+    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
+    for line in lines:
+        assert line in out.stdout, out.stdout
+    return out.stdout
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_the_main_job_moves_the_simulated_robot_to_the_goal(tmp_path):
     # README command 1, on a goal a few seconds from rest (the default bent-over one takes ~25 s)
-    out = run_main_job(tmp_path, "--goal", "0.06", "-0.04", "1.98", "0.12", "-0.08", "0.05")
-    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
-    for line in (
-        "[2/5] plan_pose: optimal",
-        "[4/5] trajectory: accepted as goal",
-        "execution: SUCCEEDED",
-        "GOAL REACHED",
-        "stack stopped: leg_driver exit 0, state exit 0, planner exit 0",
-    ):
-        assert line in out.stdout, out.stdout
+    main_job_says(
+        tmp_path,
+        ["--goal", "0.06", "-0.04", "1.98", "0.12", "-0.08", "0.05"],
+        (
+            "[2/5] plan_pose: optimal",
+            "[4/5] trajectory: accepted as goal",
+            "execution: SUCCEEDED",
+            "GOAL REACHED",
+            "stack stopped: leg_driver exit 0, state exit 0, planner exit 0",
+            "safe stop from hold",
+        ),
+    )
     assert (tmp_path / "forces.png").stat().st_size > 10_000
-    assert "safe stop from hold" in out.stdout
 
 
 @pytest.mark.ros
@@ -250,17 +260,18 @@ def test_the_main_job_moves_the_simulated_robot_to_the_goal(tmp_path):
 def test_the_main_job_survives_a_leg_that_fails_mid_motion(tmp_path):
     # sp1_leg3 sticks 2 s into an ~8 s motion: safe stop, locked where it stands, re-planned
     goal = ("0.12", "-0.08", "1.95", "0.24", "-0.16", "0.1")
-    out = run_main_job(tmp_path, "--goal", *goal, "--fail-leg", "sp1_leg3", "--at", "2.0")
-    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
-    for line in (
-        "fault injection: the simulator sticks sp1_leg3",
-        "operator: lock sp1_leg3 where it stands: held at",
-        "the locked sp1_leg3 report fault",
-        "execution: SUCCEEDED",
-        "sp1_leg3 failed at 2 s and was locked at",
-        "GOAL REACHED",
-    ):
-        assert line in out.stdout, out.stdout
+    main_job_says(
+        tmp_path,
+        ["--goal", *goal, "--fail-leg", "sp1_leg3", "--at", "2.0"],
+        (
+            "fault injection: the simulator sticks sp1_leg3",
+            "operator: lock sp1_leg3 where it stands: held at",
+            "the locked sp1_leg3 report fault",
+            "execution: SUCCEEDED",
+            "sp1_leg3 failed at 2 s and was locked at",
+            "GOAL REACHED",
+        ),
+    )
     assert (tmp_path / "leg_failure.png").stat().st_size > 10_000
 
 
@@ -269,17 +280,17 @@ def test_the_main_job_survives_a_leg_that_fails_mid_motion(tmp_path):
 def test_the_main_job_identifies_an_unknown_payload_before_the_task(tmp_path):
     # the simulated robot carries 8 kg, every node is configured with 5 kg
     goal = ("0.06", "-0.04", "1.98", "0.12", "-0.08", "0.05")
-    out = run_main_job(tmp_path, "--goal", *goal, "--unknown-payload", "8")
-    assert out.returncode == 0, out.stdout + out.stderr + (tmp_path / "nodes.log").read_text()
-    text = out.stdout
-    for line in (
-        "the simulated robot carries 8 kg",
-        "load-cell monitor: WARN",
-        "planner and state node now use the measured payload",
-        "execution: SUCCEEDED",
-        "GOAL REACHED",
-    ):
-        assert line in text, text
+    text = main_job_says(
+        tmp_path,
+        ["--goal", *goal, "--unknown-payload", "8"],
+        (
+            "the simulated robot carries 8 kg",
+            "load-cell monitor: WARN",
+            "planner and state node now use the measured payload",
+            "execution: SUCCEEDED",
+            "GOAL REACHED",
+        ),
+    )
     estimated = float(re.search(r"payload: estimated ([0-9.]+) kg, true 8.000 kg", text)[1])
     assert abs(estimated - 8.0) <= MASS_TOL, text
     assert (tmp_path / "joint_states.jsonl").stat().st_size > 10_000
